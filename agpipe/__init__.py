@@ -1,0 +1,12 @@
+"""agpipe: energy-aware drive/fly path planning and log analysis for air-ground robots."""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("agpipe")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["__version__"]

@@ -1,0 +1,1 @@
+"""agpipe.batch."""

@@ -1,0 +1,371 @@
+"""Robot parameter file (TOML): energy model, M-index limits, planner and battery settings.
+
+The file has the tables ``[robot]``, ``[energy]``, ``[limits]``, ``[planner]``, ``[battery]`` and an
+optional ``[calibration]`` (written by ``agpipe calibrate``, carried along, not used to plan).
+Every key is optional; a missing key takes the default below (the paper's robot). An unknown key,
+a value of the wrong type, or a value out of range is a :class:`~agpipe.errors.ConfigError` that
+names the file and the key. See ``docs/robot.md`` for the meaning of each key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from agpipe.errors import ConfigError
+
+__all__ = [
+    "FORMAT_VERSION",
+    "BatteryParams",
+    "EnergyParams",
+    "LimitParams",
+    "PlannerParams",
+    "RobotParams",
+    "load_robot",
+    "robot_from_dict",
+    "robot_to_dict",
+    "robot_to_toml",
+    "save_robot",
+]
+
+FORMAT_VERSION = 1
+
+# (low, high, low_inclusive) bounds per key; checked on load and construction.
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class EnergyParams:
+    """The paper's energy model ("Energy Consumption Model") and the choices it leaves open.
+
+    Defaults are the paper's parameter table; ``transform_energy_j`` and ``battery_capacity_wh``
+    are not in the paper and are documented choices.
+    """
+
+    mass_kg: float = 39.5
+    air_density_kgpm3: float = 1.2
+    gravity_mps2: float = 9.81
+    prop_radius_m: float = 0.4191
+    n_props: int = 6
+    motor_efficiency: float = 0.58
+    friction_coefficient: float = 0.06
+    drag_coefficient: float = 1.5
+    v_fly_mps: float = 2.0
+    v_drive_mps: float = 1.0
+    area_fly_m2: float = 0.6
+    area_drive_m2: float = 0.05
+    standby_energy_j: float = 100.0
+    transform_energy_j: float = 1000.0
+    battery_capacity_wh: float = 1000.0
+    # Choices the paper leaves open.
+    standby_mode: str = "per_step"  # "per_step": J per grid move (paper); "per_second": W
+    fly_climb_term: bool = True  # add m*g*dh when climbing in flight (paper)
+    climb_through_motor_efficiency: bool = False  # divide the climb term by motor_efficiency
+    drag_through_motor_efficiency: bool = False  # divide the drag term by motor_efficiency
+    drive_slope_term: bool = True  # add m*g*dh when driving uphill
+    drive_regen_fraction: float = 0.0  # fraction of m*g*|dh| recovered driving downhill
+    transform_time_s: float = 10.0  # duration of one fold/unfold (for the time line)
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    """The maneuverability index (M-index): what the robot can drive, and where it can land."""
+
+    max_pitch_deg: float = 25.0  # along-track slope of a drive edge
+    max_roll_deg: float = 20.0  # cross slope of a drive edge
+    max_step_m: float = 15.0  # elevation change between adjacent cell centres
+    max_turn_deg: float = 180.0  # heading change between consecutive drive edges (180: no limit)
+    landing_max_slope_deg: float = 15.0  # terrain slope where take-off and landing are allowed
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Search settings shared by the planners (paper's thresholds and the flight grid)."""
+
+    takeoff_threshold: int = 7  # paper's thre: rejected neighbour evaluations in a row
+    heuristic: str = "octile"  # "octile" (admissible on 8-connected grids) or "manhattan" (paper)
+    distance_weight_j_per_m: float = 0.0  # optional extra cost per metre on the ground
+    dz_m: float = 10.0  # spacing of flight levels
+    clearance_m: float = 10.0  # lowest level above the highest terrain in the 3x3 neighbourhood
+    ceiling_agl_m: float = 100.0  # highest level above that terrain
+    direct_flight_distance_m: float = 300.0  # fly straight to the goal when this close
+    c_escape_m: float = 60.0  # trap escape: progress that ends the take-off stage
+    c_landing_m: float = 150.0  # trap escape: progress that starts the landing stage
+    epsilon_m: float = 10.0  # trap escape: dummy-altitude offset in the take-off stage
+    soc_ref: float = 0.3  # SOC used in one flight that forces the landing stage
+    max_switches: int = 20  # cap on mode switches (take-offs + landings)
+    takeoff_exclusion_m: float = 60.0  # no take-off decision this close to the last landing
+    max_expansions: int = 50_000_000  # search budget per phase
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    soc0: float = 1.0  # initial state of charge
+    soc_reserve: float = 0.1  # a plan whose SOC falls below this is infeasible
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    name: str = "paper-hexacopter"
+    energy: EnergyParams = field(default_factory=EnergyParams)
+    limits: LimitParams = field(default_factory=LimitParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    calibration: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        _validate(self, "<RobotParams>")
+
+    def with_overrides(self, section: str, **values: Any) -> RobotParams:
+        """A copy with some keys of one section replaced (validated)."""
+        current = getattr(self, section)
+        return dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
+
+    def param_hash(self) -> str:
+        """Content hash of every parameter that changes a plan (calibration provenance excluded)."""
+        data = robot_to_dict(self)
+        data.pop("calibration", None)
+        blob = json.dumps(data, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+_SECTIONS: dict[str, type[Any]] = {
+    "energy": EnergyParams,
+    "limits": LimitParams,
+    "planner": PlannerParams,
+    "battery": BatteryParams,
+}
+
+_POSITIVE = (0.0, _INF, False)
+_NONNEG = (0.0, _INF, True)
+_FRACTION = (0.0, 1.0, True)
+_ANGLE = (0.0, 90.0, False)
+
+_RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
+    "energy": {
+        "mass_kg": _POSITIVE,
+        "air_density_kgpm3": _POSITIVE,
+        "gravity_mps2": _POSITIVE,
+        "prop_radius_m": _POSITIVE,
+        "n_props": (1, 64, True),
+        "motor_efficiency": (0.0, 1.0, False),
+        "friction_coefficient": _NONNEG,
+        "drag_coefficient": _NONNEG,
+        "v_fly_mps": _POSITIVE,
+        "v_drive_mps": _POSITIVE,
+        "area_fly_m2": _NONNEG,
+        "area_drive_m2": _NONNEG,
+        "standby_energy_j": _NONNEG,
+        "transform_energy_j": _NONNEG,
+        "battery_capacity_wh": _POSITIVE,
+        "drive_regen_fraction": _FRACTION,
+        "transform_time_s": _NONNEG,
+    },
+    "limits": {
+        "max_pitch_deg": _ANGLE,
+        "max_roll_deg": _ANGLE,
+        "max_step_m": _POSITIVE,
+        "max_turn_deg": (0.0, 180.0, True),
+        "landing_max_slope_deg": _ANGLE,
+    },
+    "planner": {
+        "takeoff_threshold": (1, 10_000, True),
+        "distance_weight_j_per_m": _NONNEG,
+        "dz_m": _POSITIVE,
+        "clearance_m": _NONNEG,
+        "ceiling_agl_m": _POSITIVE,
+        "direct_flight_distance_m": _NONNEG,
+        "c_escape_m": _NONNEG,
+        "c_landing_m": _POSITIVE,
+        "epsilon_m": _NONNEG,
+        "soc_ref": (0.0, 1.0, False),
+        "max_switches": (0, 10_000, True),
+        "takeoff_exclusion_m": _NONNEG,
+        "max_expansions": (1, 10**12, True),
+    },
+    "battery": {"soc0": (0.0, 1.0, False), "soc_reserve": (0.0, 1.0, True)},
+}
+
+_CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("energy", "standby_mode"): ("per_step", "per_second"),
+    ("planner", "heuristic"): ("octile", "manhattan"),
+}
+
+
+def _validate(robot: RobotParams, source: str) -> None:
+    for section, cls in _SECTIONS.items():
+        obj = getattr(robot, section)
+        if not isinstance(obj, cls):
+            raise ConfigError(f"{source}: [{section}] must be a {cls.__name__}")
+        for f in fields(cls):
+            value = getattr(obj, f.name)
+            where = f"{source}: [{section}] {f.name}"
+            _check_type(where, value, f.type)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{where} = {value} is not finite")
+            bounds = _RANGES.get(section, {}).get(f.name)
+            if bounds is not None:
+                low, high, inclusive = bounds
+                ok_low = value >= low if inclusive else value > low
+                if not ok_low or value > high:
+                    op = ">=" if inclusive else ">"
+                    raise ConfigError(
+                        f"{where} = {value} is out of range (expected {op} {low} and <= {high})"
+                    )
+            choices = _CHOICES.get((section, f.name))
+            if choices is not None and value not in choices:
+                raise ConfigError(f"{where} = {value!r}: expected one of {', '.join(choices)}")
+    p = robot.planner
+    if p.c_landing_m <= p.c_escape_m:
+        raise ConfigError(f"{source}: [planner] c_landing_m must be greater than c_escape_m")
+    if p.ceiling_agl_m < p.clearance_m:
+        raise ConfigError(f"{source}: [planner] ceiling_agl_m must be at least clearance_m")
+    if robot.battery.soc_reserve >= robot.battery.soc0:
+        raise ConfigError(f"{source}: [battery] soc_reserve must be below soc0")
+
+
+def _check_type(where: str, value: Any, annotation: Any) -> None:
+    name = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    if name == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected true or false")
+    elif name == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+    elif name == "float":
+        if isinstance(value, bool) or not isinstance(value, float):
+            raise ConfigError(f"{where} = {value!r}: expected a number")
+    elif name == "str" and not isinstance(value, str):
+        raise ConfigError(f"{where} = {value!r}: expected a string")
+
+
+def _coerce(section: str, cls: type[Any], table: Any, source: str) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [{section}] must be a table")
+    known = {f.name: f for f in fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in known:
+            raise ConfigError(
+                f"{source}: unknown key [{section}] {key} (valid keys: {', '.join(sorted(known))})"
+            )
+        ftype = known[key].type
+        tname = ftype if isinstance(ftype, str) else getattr(ftype, "__name__", "")
+        if tname == "float" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        values[key] = value
+    obj = cls(**values)
+    return obj
+
+
+def robot_from_dict(data: dict[str, Any], source: str = "<dict>") -> RobotParams:
+    """Build and validate robot parameters from a parsed TOML document."""
+    allowed = {"format_version", "robot", "calibration", *_SECTIONS}
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(
+                f"{source}: unknown table or key {key!r} (valid: {', '.join(sorted(allowed))})"
+            )
+    version = data.get("format_version", FORMAT_VERSION)
+    if version != FORMAT_VERSION:
+        raise ConfigError(
+            f"{source}: format_version {version!r} is not supported (expected {FORMAT_VERSION})"
+        )
+    robot_table = data.get("robot", {})
+    if not isinstance(robot_table, dict) or set(robot_table) - {"name"}:
+        raise ConfigError(f"{source}: [robot] takes only the key name")
+    name = robot_table.get("name", RobotParams.name)
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: [robot] name must be a string")
+    sections = {s: _coerce(s, cls, data.get(s, {}), source) for s, cls in _SECTIONS.items()}
+    calibration = data.get("calibration", {})
+    if not isinstance(calibration, dict):
+        raise ConfigError(f"{source}: [calibration] must be a table")
+    robot = RobotParams.__new__(RobotParams)
+    for key, value in {"name": name, **sections, "calibration": calibration}.items():
+        object.__setattr__(robot, key, value)
+    _validate(robot, source)
+    return robot
+
+
+def load_robot(path: str | os.PathLike[str] | None) -> RobotParams:
+    """Read a robot TOML file; ``None`` gives the paper's robot."""
+    if path is None:
+        return RobotParams()
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise ConfigError(f"robot file {p} does not exist") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"robot file {p} is not valid TOML: {err}") from err
+    except OSError as err:
+        raise ConfigError(f"could not read robot file {p}: {err}") from err
+    return robot_from_dict(data, source=str(p))
+
+
+def robot_to_dict(robot: RobotParams) -> dict[str, Any]:
+    out: dict[str, Any] = {"format_version": FORMAT_VERSION, "robot": {"name": robot.name}}
+    for section in _SECTIONS:
+        out[section] = dataclasses.asdict(getattr(robot, section))
+    if robot.calibration:
+        out["calibration"] = robot.calibration
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {value!r} to TOML")
+
+
+def _toml_table(name: str, table: dict[str, Any], lines: list[str]) -> None:
+    scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+    subtables = {k: v for k, v in table.items() if isinstance(v, dict)}
+    lines.append(f"[{name}]")
+    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+    lines.append("")
+    for key, sub in subtables.items():
+        _toml_table(f"{name}.{json.dumps(key) if not key.isidentifier() else key}", sub, lines)
+
+
+def robot_to_toml(robot: RobotParams) -> str:
+    data = robot_to_dict(robot)
+    lines = [f"format_version = {FORMAT_VERSION}", ""]
+    for name, table in data.items():
+        if name == "format_version":
+            continue
+        _toml_table(name, table, lines)
+    return "\n".join(lines)
+
+
+def save_robot(robot: RobotParams, path: str | os.PathLike[str]) -> Path:
+    """Write the robot TOML atomically (temporary file in the same folder, then rename)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(robot_to_toml(robot))
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p

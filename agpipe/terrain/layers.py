@@ -1,0 +1,109 @@
+"""Layers derived from a DEM: gradients, slope, aspect, roughness, the flight base surface.
+
+Conventions: ``gx`` is dz/dx towards east and ``gy`` is dz/dy towards north, both in m/m;
+grids are ``[row, col]`` with row 0 at the north edge, so a step of +1 row is a step of
+-cell_size in y. All layers are NaN on nodata cells except ``flight_base_m``, which is defined
+everywhere (see :func:`flight_base`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from agpipe.config import LimitParams
+from agpipe.errors import DemError
+from agpipe.types import FloatArray, Terrain
+
+__all__ = ["TerrainLayers", "derive_layers", "fill_nodata_nearest", "flight_base", "landable_mask"]
+
+
+@dataclass(frozen=True, eq=False)
+class TerrainLayers:
+    elevation_m: FloatArray
+    valid: np.ndarray  # bool [row, col]: cell has data
+    gx: FloatArray
+    gy: FloatArray
+    slope_deg: FloatArray
+    aspect_deg: FloatArray  # compass bearing of the downslope direction, 0 = north
+    roughness_m: FloatArray  # std of the 3x3 residual after removing the local plane
+    flight_base_m: FloatArray  # highest valid terrain in the 3x3 neighbourhood (filled over holes)
+    cell_size_m: float
+
+
+def fill_nodata_nearest(z: FloatArray) -> FloatArray:
+    """Copy of ``z`` with each NaN replaced by the value of the nearest valid cell."""
+    invalid = ~np.isfinite(z)
+    if not invalid.any():
+        return z.copy()
+    if invalid.all():
+        raise DemError("the DEM window holds no valid cell")
+    idx = ndimage.distance_transform_edt(invalid, return_distances=False, return_indices=True)
+    return np.asarray(z[tuple(idx)], dtype=np.float64)
+
+
+def flight_base(z: FloatArray) -> FloatArray:
+    """Highest valid terrain in each cell's 3x3 neighbourhood; over nodata holes wider than one
+    cell, the highest valid terrain around the hole's nearest edge (found by repeated dilation)."""
+    valid = np.isfinite(z)
+    if not valid.any():
+        raise DemError("the DEM window holds no valid cell")
+    work = np.where(valid, z, -np.inf)
+    base = ndimage.maximum_filter(work, size=3, mode="nearest")
+    missing = ~np.isfinite(base)
+    while missing.any():
+        grown = ndimage.maximum_filter(base, size=3, mode="nearest")
+        base = np.where(missing, grown, base)
+        still = ~np.isfinite(base)
+        if still.sum() == missing.sum():
+            raise DemError("could not extend the flight surface over the nodata area")
+        missing = still
+    return np.asarray(base, dtype=np.float64)
+
+
+def derive_layers(terrain: Terrain) -> TerrainLayers:
+    """Compute every derived layer of ``terrain`` once (pure; keep the result to reuse it)."""
+    z = terrain.elevation_m
+    cell = terrain.grid.cell_size_m
+    valid = np.isfinite(z)
+    if not valid.any():
+        raise DemError(f"{terrain.source or 'DEM'}: the DEM window holds no valid cell")
+    filled = fill_nodata_nearest(z)
+    d_drow, d_dcol = np.gradient(filled, cell)
+    gx = d_dcol
+    gy = -d_drow
+    slope = np.degrees(np.arctan(np.hypot(gx, gy)))
+    aspect = np.degrees(np.arctan2(-gx, -gy)) % 360.0
+    # Residual of each 3x3 neighbour from the plane through the centre with the local gradient.
+    res_sq = np.zeros_like(filled)
+    padded = np.pad(filled, 1, mode="edge")
+    rows, cols = filled.shape
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            nb = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+            plane = filled + gx * (dc * cell) + gy * (-dr * cell)
+            res_sq += (nb - plane) ** 2
+    roughness = np.sqrt(res_sq / 9.0)
+    nan = np.where(valid, 0.0, np.nan)
+    return TerrainLayers(
+        elevation_m=z,
+        valid=valid,
+        gx=gx + nan,
+        gy=gy + nan,
+        slope_deg=slope + nan,
+        aspect_deg=aspect + nan,
+        roughness_m=roughness + nan,
+        flight_base_m=flight_base(z),
+        cell_size_m=cell,
+    )
+
+
+def landable_mask(layers: TerrainLayers, limits: LimitParams) -> np.ndarray:
+    """Cells where the robot may take off or land: valid, with valid 3x3 neighbours (not the edge of
+    a hole), and terrain slope at most ``landing_max_slope_deg``."""
+    valid = layers.valid
+    neighbours_valid = ndimage.minimum_filter(valid.astype(np.uint8), size=3, mode="constant") > 0
+    slope_ok = np.where(valid, layers.slope_deg, np.inf) <= limits.landing_max_slope_deg
+    return np.asarray(valid & neighbours_valid & slope_ok)
