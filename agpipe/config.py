@@ -64,7 +64,7 @@ class EnergyParams:
     area_drive_m2: float = 0.05
     standby_energy_j: float = 100.0
     transform_energy_j: float = 1000.0
-    battery_capacity_wh: float = 1000.0
+    battery_capacity_wh: float = 2000.0
     # Choices the paper leaves open.
     standby_mode: str = "per_step"  # "per_step": J per grid move (paper); "per_second": W
     fly_climb_term: bool = True  # add m*g*dh when climbing in flight (paper)
@@ -97,11 +97,11 @@ class PlannerParams:
     clearance_m: float = 10.0  # lowest level above the highest terrain in the 3x3 neighbourhood
     ceiling_agl_m: float = 100.0  # highest level above that terrain
     direct_flight_distance_m: float = 300.0  # fly straight to the goal when this close
-    c_escape_m: float = 60.0  # trap escape: progress that ends the take-off stage
-    c_landing_m: float = 150.0  # trap escape: progress that starts the landing stage
+    c_escape_m: float = 100.0  # trap escape: progress that ends the take-off stage
+    c_landing_m: float = 300.0  # trap escape: progress that starts the landing stage
     epsilon_m: float = 10.0  # trap escape: dummy-altitude offset in the take-off stage
     soc_ref: float = 0.3  # SOC used in one flight that forces the landing stage
-    max_switches: int = 20  # cap on mode switches (take-offs + landings)
+    max_switches: int = 40  # cap on mode switches (take-offs + landings)
     takeoff_exclusion_m: float = 60.0  # no take-off decision this close to the last landing
     max_expansions: int = 50_000_000  # search budget per phase
 

@@ -1,0 +1,90 @@
+"""``agpipe plan``: plan one scenario on a DEM and write the plan output layout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from agpipe.cli.options import (
+    CellSizeOpt,
+    CrsOpt,
+    OutDirOpt,
+    ResolutionOpt,
+    RobotOpt,
+    SeedOpt,
+    handle_errors,
+    parse_xy,
+)
+from agpipe.outputs.parquet import safe_scenario_dir, write_results
+from agpipe.planning.planners import PLANNERS
+from agpipe.scenario import Scenario, plan_scenario
+
+__all__ = ["plan", "register"]
+
+
+@handle_errors
+def plan(
+    dem: Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")],
+    start: Annotated[
+        str, typer.Option("--start", help="Start as X,Y (in the DEM's CRS unless --crs).")
+    ],
+    goal: Annotated[
+        str, typer.Option("--goal", help="Goal as X,Y (in the DEM's CRS unless --crs).")
+    ],
+    out: OutDirOpt,
+    crs: CrsOpt = None,
+    planner: Annotated[
+        str, typer.Option("--planner", help=f"Planner: {' | '.join(PLANNERS)}.")
+    ] = "hybrid",
+    robot: RobotOpt = None,
+    seed: SeedOpt = 0,
+    scenario_id: Annotated[
+        str, typer.Option("--id", help="Scenario id (a safe file name).")
+    ] = "plan",
+    cell_size: CellSizeOpt = None,
+    resolution: ResolutionOpt = None,
+) -> None:
+    """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
+    DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet.
+
+    Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
+    input.
+    """
+    sx, sy = parse_xy(start, "--start")
+    gx, gy = parse_xy(goal, "--goal")
+    if planner not in PLANNERS:
+        raise typer.BadParameter(f"unknown planner {planner!r}; choose from {', '.join(PLANNERS)}")
+    safe_scenario_dir(out, scenario_id)
+    scenario = Scenario(
+        scenario_id=scenario_id,
+        dem=dem,
+        start_x=sx,
+        start_y=sy,
+        goal_x=gx,
+        goal_y=gy,
+        crs=crs,
+        planner=planner,
+        seed=seed,
+        robot=robot,
+        cell_size=cell_size,
+        resolution=resolution,
+    )
+    result = plan_scenario(scenario)
+    result.metadata["input_hash"] = scenario.input_hash()
+    write_results(out, [result])
+    p = result.plan
+    if p.ok:
+        typer.echo(
+            f"{scenario_id}: ok, {p.energy_j / 1000:.1f} kJ, {p.duration_s:.0f} s, "
+            f"drive {p.drive_distance_m:.0f} m, fly {p.fly_distance_m:.0f} m, "
+            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, planned in {p.plan_time_s:.2f} s"
+        )
+        return
+    typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
+    raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("plan")(plan)

@@ -1,0 +1,159 @@
+"""The planning graph of one terrain: flat arrays, masks and the kernels' parameter vectors.
+
+:class:`PlanningGrid` is computed once per DEM (derived layers, flat views, the flight base) and
+reused for every scenario on it; parameter vectors depend on the robot and are cheap to build.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agpipe.config import RobotParams
+from agpipe.energy.model import drive_coefficients, fly_coefficients
+from agpipe.planning import kernels as K
+from agpipe.terrain.layers import TerrainLayers, derive_layers, landable_mask
+from agpipe.types import FloatArray, Terrain
+
+__all__ = [
+    "PlanningGrid",
+    "drive_heuristic_scale",
+    "flight_levels",
+    "flight_params",
+    "ground_params",
+    "prepare",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningGrid:
+    """Flat (row-major) arrays of a terrain for the kernels. ``N = rows*cols`` ground nodes."""
+
+    terrain: Terrain
+    layers: TerrainLayers
+    elev: FloatArray
+    gx: FloatArray
+    gy: FloatArray
+    base: FloatArray
+    rows: int
+    cols: int
+
+    @property
+    def n(self) -> int:
+        return self.rows * self.cols
+
+    @property
+    def cell_size_m(self) -> float:
+        return self.terrain.grid.cell_size_m
+
+    def landable(self, robot: RobotParams) -> npt.NDArray[np.uint8]:
+        """Flat uint8 mask of cells where take-off and landing are allowed for ``robot``."""
+        return landable_mask(self.layers, robot.limits).ravel().astype(np.uint8)
+
+    def node(self, row: int, col: int) -> int:
+        return row * self.cols + col
+
+
+def prepare(terrain: Terrain, layers: TerrainLayers | None = None) -> PlanningGrid:
+    """Derive the layers (unless given) and the flat arrays of ``terrain``."""
+    lay = layers if layers is not None else derive_layers(terrain)
+    rows, cols = terrain.grid.shape
+    return PlanningGrid(
+        terrain=terrain,
+        layers=lay,
+        elev=np.ascontiguousarray(terrain.elevation_m, dtype=np.float64).ravel(),
+        gx=np.ascontiguousarray(np.nan_to_num(lay.gx), dtype=np.float64).ravel(),
+        gy=np.ascontiguousarray(np.nan_to_num(lay.gy), dtype=np.float64).ravel(),
+        base=np.ascontiguousarray(lay.flight_base_m, dtype=np.float64).ravel(),
+        rows=rows,
+        cols=cols,
+    )
+
+
+def flight_levels(robot: RobotParams) -> int:
+    """Number of flight levels from clearance to ceiling, ``dz_m`` apart."""
+    p = robot.planner
+    return math.floor((p.ceiling_agl_m - p.clearance_m) / p.dz_m + 1e-9) + 1
+
+
+def _heuristic_kind(robot: RobotParams) -> int:
+    return K.H_MANHATTAN if robot.planner.heuristic == "manhattan" else K.H_OCTILE
+
+
+def drive_heuristic_scale(robot: RobotParams, cell_size_m: float) -> float:
+    """A lower bound of drive energy per horizontal metre (J/m), so octile distance times it is
+    an admissible, consistent heuristic on the 8-connected grid."""
+    c = drive_coefficients(robot.energy)
+    tan_pitch = math.tan(math.radians(robot.limits.max_pitch_deg))
+    bound = (
+        c.step_j / (math.sqrt(2.0) * cell_size_m)
+        + c.per_m_j
+        + c.down_per_m_j * tan_pitch
+        + robot.planner.distance_weight_j_per_m
+    )
+    return max(bound, 0.0)
+
+
+def ground_params(
+    robot: RobotParams, cell_size_m: float, *, takeoff_decision: bool, heuristic: bool = True
+) -> FloatArray:
+    """Parameter vector of :func:`kernels.ground_search` for ``robot``."""
+    c = drive_coefficients(robot.energy)
+    lim = robot.limits
+    gp = np.zeros(K.G_SIZE, dtype=np.float64)
+    gp[K.G_STEP] = c.step_j
+    gp[K.G_PER_M] = c.per_m_j
+    gp[K.G_UP] = c.up_per_m_j
+    gp[K.G_DOWN] = c.down_per_m_j
+    gp[K.G_TAN_PITCH] = math.tan(math.radians(lim.max_pitch_deg))
+    gp[K.G_TAN_ROLL] = math.tan(math.radians(lim.max_roll_deg))
+    gp[K.G_MAX_STEP] = lim.max_step_m
+    gp[K.G_COS_TURN] = (
+        -1.0 if lim.max_turn_deg >= 180.0 else math.cos(math.radians(lim.max_turn_deg))
+    )
+    gp[K.G_H_SCALE] = drive_heuristic_scale(robot, cell_size_m)
+    gp[K.G_HKIND] = _heuristic_kind(robot) if heuristic else K.H_ZERO
+    gp[K.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
+    gp[K.G_CELL] = cell_size_m
+    gp[K.G_DIST_W] = robot.planner.distance_weight_j_per_m
+    return gp
+
+
+def flight_params(
+    robot: RobotParams,
+    cell_size_m: float,
+    *,
+    trap: bool,
+    allow_drive: bool,
+    h2d_takeoff_m: float = math.inf,
+    soc_ref_j: float = math.inf,
+) -> FloatArray:
+    """Parameter vector of :func:`kernels.layered_search` for ``robot``.
+
+    The admissible heuristic scale is the smaller of the drive and flight lower bounds per metre
+    when driving is allowed, the flight bound otherwise.
+    """
+    f = fly_coefficients(robot.energy)
+    p = robot.planner
+    fp = np.zeros(K.F_SIZE, dtype=np.float64)
+    fp[K.F_PER_M] = f.per_m_j
+    fp[K.F_UP] = f.up_per_m_j
+    fp[K.F_CLEARANCE] = p.clearance_m
+    fp[K.F_DZ] = p.dz_m
+    fp[K.F_TRANSFORM] = robot.energy.transform_energy_j
+    scale = f.per_m_j
+    if allow_drive and not trap:
+        scale = min(scale, drive_heuristic_scale(robot, cell_size_m))
+    fp[K.F_H_SCALE] = scale
+    fp[K.F_HMODE] = K.HMODE_TRAP if trap else K.HMODE_ADMISSIBLE
+    fp[K.F_C_ESCAPE] = p.c_escape_m
+    fp[K.F_C_LANDING] = p.c_landing_m
+    fp[K.F_EPSILON] = p.epsilon_m
+    fp[K.F_SOC_REF_J] = soc_ref_j
+    fp[K.F_ALLOW_DRIVE] = 1.0 if allow_drive else 0.0
+    fp[K.F_H2D_TAKEOFF] = h2d_takeoff_m
+    fp[K.F_CEILING_LEVELS] = flight_levels(robot)
+    return fp

@@ -1,0 +1,391 @@
+"""The planners: ``hybrid`` (the paper's method), ``optimal`` (exact), ``ground``, ``air``.
+
+Every planner takes a :class:`PlanningGrid`, start and goal cells ``(row, col)`` and the robot,
+and returns a :class:`Plan`; failure is a plan with status ``infeasible`` and a reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+import numpy.typing as npt
+
+from agpipe.config import RobotParams
+from agpipe.energy.model import joules_per_soc
+from agpipe.errors import PlanningError
+from agpipe.planning import kernels as K
+from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
+from agpipe.planning.paths import assemble_plan, failed_plan
+from agpipe.types import Plan, PlanStats
+
+__all__ = [
+    "PLANNERS",
+    "check_endpoints",
+    "plan_air",
+    "plan_ground",
+    "plan_hybrid",
+    "plan_optimal",
+    "plan_path",
+]
+
+Cell = tuple[int, int]
+IntArray = npt.NDArray[np.int64]
+
+
+def _drivable_edges(
+    grid: PlanningGrid, gp: npt.NDArray[np.float64], node: int, outgoing: bool
+) -> int:
+    """How many drive edges out of (or into) ``node`` the M-index allows."""
+    r, c = divmod(node, grid.cols)
+    count = 0
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr == 0 and dc == 0:
+                continue
+            vr, vc = r + dr, c + dc
+            if not (0 <= vr < grid.rows and 0 <= vc < grid.cols):
+                continue
+            v = vr * grid.cols + vc
+            if math.isnan(grid.elev[v]):
+                continue
+            if outgoing:
+                e = K._drive_edge(grid.elev, grid.gx, grid.gy, node, v, dr, dc, gp)
+            else:
+                e = K._drive_edge(grid.elev, grid.gx, grid.gy, v, node, -dr, -dc, gp)
+            count += e >= 0.0
+    return count
+
+
+def check_endpoints(
+    grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams, planner: str
+) -> str:
+    """Reason why start or goal cannot be used by ``planner`` (empty string when both can)."""
+    for name, (r, c) in (("start", start), ("goal", goal)):
+        if not (0 <= r < grid.rows and 0 <= c < grid.cols):
+            raise PlanningError(
+                f"{name} cell ({r}, {c}) is outside the DEM grid {grid.rows}x{grid.cols}"
+            )
+        if math.isnan(grid.elev[r * grid.cols + c]):
+            return f"{name} is on a nodata cell (row {r}, col {c})"
+    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
+    landable = grid.landable(robot)
+    s = grid.node(*start)
+    g = grid.node(*goal)
+    slope_s = float(grid.layers.slope_deg[start])
+    slope_g = float(grid.layers.slope_deg[goal])
+    limit = robot.limits.landing_max_slope_deg
+    can_drive_out = _drivable_edges(grid, gp, s, outgoing=True) > 0
+    can_drive_in = _drivable_edges(grid, gp, g, outgoing=False) > 0
+    if planner == "air":
+        if not landable[s]:
+            return (
+                f"start is not a take-off place: slope {slope_s:.1f} deg exceeds {limit:.1f} deg "
+                "or borders nodata"
+            )
+        if not landable[g]:
+            return (
+                f"goal is not a landing place: slope {slope_g:.1f} deg exceeds {limit:.1f} deg "
+                "or borders nodata"
+            )
+        return ""
+    if start == goal:
+        return ""
+    if not can_drive_out and (planner == "ground" or not landable[s]):
+        return (
+            f"start is on a cliff: no drivable edge leaves it and its slope {slope_s:.1f} deg "
+            f"exceeds the take-off limit {limit:.1f} deg"
+            if planner != "ground"
+            else "start is on a cliff: no drivable edge leaves it within the M-index"
+        )
+    if not can_drive_in and (planner == "ground" or not landable[g]):
+        return (
+            f"goal is on a cliff: no drivable edge reaches it and its slope {slope_g:.1f} deg "
+            f"exceeds the landing limit {limit:.1f} deg"
+            if planner != "ground"
+            else "goal is on a cliff: no drivable edge reaches it within the M-index"
+        )
+    return ""
+
+
+def _stats(expansions: int, phases: list[tuple[str, float]], **extra: float) -> PlanStats:
+    return PlanStats(
+        expansions=expansions,
+        phase_times_s=tuple(phases),
+        n_phases=len(phases),
+        extra=tuple(sorted(extra.items())),
+    )
+
+
+def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
+    """Drive only: A* with the M-index; infeasible (with the reason) when the goal is cut off."""
+    t0 = time.perf_counter()
+    s, g = grid.node(*start), grid.node(*goal)
+    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
+    landable = grid.landable(robot)
+    status, end, _, _, parent, exp = K.ground_search(
+        grid.elev,
+        grid.gx,
+        grid.gy,
+        np.zeros(1),
+        landable,
+        grid.rows,
+        grid.cols,
+        s,
+        g,
+        gp,
+        -1,
+        0.0,
+        robot.planner.max_expansions,
+    )
+    stats = _stats(exp, [("ground", time.perf_counter() - t0)])
+    if status != K.GROUND_GOAL:
+        what = (
+            "the search budget ran out" if status == K.GROUND_BUDGET else "no drivable path exists"
+        )
+        return failed_plan(
+            "ground",
+            f"goal unreachable on the ground: {what} within the M-index "
+            f"(pitch {robot.limits.max_pitch_deg} deg, roll {robot.limits.max_roll_deg} deg, "
+            f"step {robot.limits.max_step_m} m); {exp} cells explored",
+            stats=stats,
+        )
+    return assemble_plan(
+        grid, robot, K.reconstruct_path(parent, end), planner="ground", stats=stats
+    )
+
+
+def _layered(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    start: int,
+    goal: int,
+    fp: npt.NDArray[np.float64],
+    takeoff: npt.NDArray[np.uint8],
+    landing: npt.NDArray[np.uint8],
+) -> tuple[int, int, IntArray, int]:
+    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
+    status, end, _, parent, exp = K.layered_search(
+        grid.elev,
+        grid.gx,
+        grid.gy,
+        grid.base,
+        takeoff,
+        landing,
+        np.zeros(1),
+        grid.rows,
+        grid.cols,
+        flight_levels(robot),
+        start,
+        goal,
+        gp,
+        fp,
+        robot.planner.max_expansions,
+    )
+    return status, end, parent, exp
+
+
+def plan_optimal(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
+    """Exact minimum-energy path over the layered ground + flight graph (the lower bound)."""
+    t0 = time.perf_counter()
+    s, g = grid.node(*start), grid.node(*goal)
+    landable = grid.landable(robot)
+    fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
+    status, end, parent, exp = _layered(grid, robot, s, g, fp, landable, landable)
+    stats = _stats(exp, [("layered", time.perf_counter() - t0)])
+    if status != K.LAYER_FOUND:
+        why = (
+            "search budget exhausted"
+            if status == K.LAYER_BUDGET
+            else "no path in the layered graph"
+        )
+        return failed_plan("optimal", f"goal unreachable: {why}; {exp} nodes expanded", stats=stats)
+    return assemble_plan(
+        grid, robot, K.reconstruct_path(parent, end), planner="optimal", stats=stats
+    )
+
+
+def plan_air(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
+    """Fly only: take off at the start, the minimum-energy flight, land at the goal."""
+    t0 = time.perf_counter()
+    s, g = grid.node(*start), grid.node(*goal)
+    takeoff = np.zeros(grid.n, dtype=np.uint8)
+    landing = np.zeros(grid.n, dtype=np.uint8)
+    takeoff[s] = 1
+    landing[g] = 1
+    fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=False)
+    status, end, parent, exp = _layered(grid, robot, s, g, fp, takeoff, landing)
+    stats = _stats(exp, [("flight", time.perf_counter() - t0)])
+    if status != K.LAYER_FOUND:
+        return failed_plan(
+            "air",
+            f"no flight from start to goal under the ceiling; {exp} nodes expanded",
+            stats=stats,
+        )
+    return assemble_plan(grid, robot, K.reconstruct_path(parent, end), planner="air", stats=stats)
+
+
+def _walk_back_to_landable(parent: IntArray, node: int, landable: npt.NDArray[np.uint8]) -> int:
+    while node >= 0 and not landable[node]:
+        node = int(parent[node])
+    return node
+
+
+def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
+    """The paper's alternating ground A* / flight search.
+
+    Ground phase: A* with the take-off decision function; the take-off point is the node being
+    expanded when the counter fires, moved back along its search parents to the nearest
+    landable cell (take-off needs a landable place); when the open list empties, the closed
+    landable cell nearest the goal. Flight phase: when the goal is within
+    ``direct_flight_distance_m`` and landable, the minimum-energy flight to it; otherwise the
+    trap-escape search, which lands at the first landable cell of its landing stage. Guards:
+    the take-off decision is not armed within ``takeoff_exclusion_m`` of the last landing, each
+    trap-escape landing is closer to the goal (H2D) than its take-off, and at most
+    ``max_switches`` switches.
+    """
+    p = robot.planner
+    cell = grid.cell_size_m
+    s, g = grid.node(*start), grid.node(*goal)
+    landable = grid.landable(robot)
+    gp = ground_params(robot, cell, takeoff_decision=True)
+    q = joules_per_soc(robot.energy)
+    path: list[IntArray] = []
+    phases: list[tuple[str, float]] = []
+    expansions = 0
+    switches = 0
+    current = s
+    exclusion = -1
+    gr, gc = goal
+    while True:
+        tp = time.perf_counter()
+        status, end, best, _, parent, exp = K.ground_search(
+            grid.elev,
+            grid.gx,
+            grid.gy,
+            np.zeros(1),
+            landable,
+            grid.rows,
+            grid.cols,
+            current,
+            g,
+            gp,
+            exclusion,
+            p.takeoff_exclusion_m / cell,
+            p.max_expansions,
+        )
+        expansions += exp
+        phases.append(("ground", time.perf_counter() - tp))
+        stats = _stats(expansions, phases, switches=switches)
+        if status == K.GROUND_GOAL:
+            part = K.reconstruct_path(parent, end)
+            path.append(part if not path else part[1:])
+            break
+        if status == K.GROUND_BUDGET:
+            return failed_plan(
+                "hybrid",
+                f"ground search budget of {p.max_expansions} expansions exhausted",
+                stats=stats,
+            )
+        takeoff = -1
+        if status == K.GROUND_TAKEOFF:
+            takeoff = _walk_back_to_landable(parent, end, landable)
+        if takeoff < 0:
+            takeoff = best
+        if takeoff < 0:
+            return failed_plan(
+                "hybrid",
+                "no landable cell is reachable on the ground from "
+                f"row {current // grid.cols}, col {current % grid.cols} to take off from",
+                stats=stats,
+            )
+        if switches + 2 > p.max_switches:
+            return failed_plan(
+                "hybrid", f"switch cap of {p.max_switches} mode switches reached", stats=stats
+            )
+        part = K.reconstruct_path(parent, takeoff)
+        path.append(part if not path else part[1:])
+        tr, tc = divmod(takeoff, grid.cols)
+        direct = landable[g] and math.hypot(tr - gr, tc - gc) * cell <= p.direct_flight_distance_m
+        tf = time.perf_counter()
+        flight = _flight_phase(grid, robot, takeoff, g, landable, direct, p.soc_ref * q)
+        if flight is None and direct:
+            flight = _flight_phase(grid, robot, takeoff, g, landable, False, p.soc_ref * q)
+        phases.append(("flight", time.perf_counter() - tf))
+        if flight is None:
+            return failed_plan(
+                "hybrid",
+                f"the flight phase from row {tr}, col {tc} found no landing place under the "
+                f"ceiling ({p.ceiling_agl_m} m above terrain)",
+                stats=_stats(expansions, phases, switches=switches),
+            )
+        fnodes, fexp = flight
+        expansions += fexp
+        path.append(fnodes[1:])
+        switches += 2
+        landing = int(fnodes[-1])
+        if landing == g:
+            break
+        current = landing
+        exclusion = landing
+    nodes = np.concatenate(path)
+    stats = _stats(expansions, phases, switches=switches)
+    return assemble_plan(grid, robot, nodes, planner="hybrid", stats=stats)
+
+
+def _flight_phase(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    takeoff: int,
+    goal: int,
+    landable: npt.NDArray[np.uint8],
+    direct: bool,
+    soc_ref_j: float,
+) -> tuple[IntArray, int] | None:
+    """One flight from the ground node ``takeoff``: nodes from it to the landing ground node."""
+    cell = grid.cell_size_m
+    tr, tc = divmod(takeoff, grid.cols)
+    gr, gc = divmod(goal, grid.cols)
+    takeoff_mask = np.zeros(grid.n, dtype=np.uint8)
+    takeoff_mask[takeoff] = 1
+    if direct:
+        landing_mask = np.zeros(grid.n, dtype=np.uint8)
+        landing_mask[goal] = 1
+        fp = flight_params(robot, cell, trap=False, allow_drive=False)
+    else:
+        landing_mask = landable
+        kind = K.H_MANHATTAN if robot.planner.heuristic == "manhattan" else K.H_OCTILE
+        h2d = cell * K.h2d_cells(tr - gr, tc - gc, kind)
+        fp = flight_params(
+            robot, cell, trap=True, allow_drive=False, h2d_takeoff_m=h2d, soc_ref_j=soc_ref_j
+        )
+    status, end, parent, exp = _layered(grid, robot, takeoff, goal, fp, takeoff_mask, landing_mask)
+    if status != K.LAYER_FOUND:
+        return None
+    return K.reconstruct_path(parent, end), exp
+
+
+PlannerFn = Callable[[PlanningGrid, Cell, Cell, RobotParams], Plan]
+
+PLANNERS: dict[str, PlannerFn] = {
+    "hybrid": plan_hybrid,
+    "optimal": plan_optimal,
+    "ground": plan_ground,
+    "air": plan_air,
+}
+
+
+def plan_path(
+    grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams, planner: str = "hybrid"
+) -> Plan:
+    """Plan with the named planner; bad endpoints give an ``infeasible`` plan with the reason."""
+    fn = PLANNERS.get(planner)
+    if fn is None:
+        raise PlanningError(f"unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
+    t0 = time.perf_counter()
+    reason = check_endpoints(grid, start, goal, robot, planner)
+    plan = failed_plan(planner, reason) if reason else fn(grid, start, goal, robot)
+    return replace(plan, plan_time_s=time.perf_counter() - t0)

@@ -1,0 +1,160 @@
+"""A planning scenario and the one function that plans it: used by ``agpipe plan`` and batches.
+
+:class:`TerrainCache` loads each DEM (and derives its layers) once per process and hands the same
+:class:`PlanningGrid` to every scenario on it; :func:`plan_scenario` converts the scenario's
+coordinates to cells, runs the planner (and, later in the pipeline, the switching-point
+optimiser), and returns a :class:`ScenarioResult` with everything the writers need.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agpipe import __version__
+from agpipe.config import RobotParams, load_robot
+from agpipe.errors import AgpipeError, PlanningError
+from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.planners import PLANNERS, plan_path
+from agpipe.terrain.crs import points_to_grid_crs
+from agpipe.terrain.dem import load_dem
+from agpipe.terrain.grid import cell_of
+from agpipe.types import Plan, PlanStatus
+
+__all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "plan_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One start/goal request. Coordinates are in ``crs`` (default: the DEM's CRS)."""
+
+    scenario_id: str
+    dem: Path
+    start_x: float
+    start_y: float
+    goal_x: float
+    goal_y: float
+    crs: str | None = None
+    planner: str = "hybrid"
+    optimizer: str = "none"
+    evaluations: int = 200
+    seed: int = 0
+    robot: Path | None = None
+    soc0: float | None = None
+    soc_ref: float | None = None
+    cell_size: float | None = None
+    resolution: float | None = None
+
+    def input_hash(self) -> str:
+        """Hash of the scenario fields and the contents of the DEM and robot files."""
+        h = hashlib.sha256()
+        fields = dataclasses.asdict(self)
+        fields["dem"] = str(self.dem)
+        fields["robot"] = str(self.robot) if self.robot else ""
+        h.update(json.dumps(fields, sort_keys=True, default=str).encode())
+        for path in (self.dem, self.robot):
+            if path is not None and Path(path).is_file():
+                h.update(_file_digest(Path(path)).encode())
+        h.update(__version__.encode())
+        return h.hexdigest()[:20]
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class TerrainCache:
+    """DEMs loaded and prepared once per ``(path, cell_size, resolution)`` (one per worker)."""
+
+    grids: dict[tuple[str, float | None, float | None], PlanningGrid] = field(default_factory=dict)
+    robots: dict[str, RobotParams] = field(default_factory=dict)
+
+    def grid(self, dem: Path, cell_size: float | None, resolution: float | None) -> PlanningGrid:
+        key = (str(Path(dem).resolve()), cell_size, resolution)
+        if key not in self.grids:
+            terrain = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+            self.grids[key] = prepare(terrain)
+        return self.grids[key]
+
+    def robot(self, path: Path | None) -> RobotParams:
+        key = str(Path(path).resolve()) if path else ""
+        if key not in self.robots:
+            self.robots[key] = load_robot(path)
+        return self.robots[key]
+
+
+def apply_overrides(robot: RobotParams, scenario: Scenario) -> RobotParams:
+    """The scenario's SOC overrides applied to the robot parameters."""
+    if scenario.soc0 is not None:
+        robot = robot.with_overrides("battery", soc0=float(scenario.soc0))
+    if scenario.soc_ref is not None:
+        robot = robot.with_overrides("planner", soc_ref=float(scenario.soc_ref))
+    return robot
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioResult:
+    """A scenario's plan with the context the writers need."""
+
+    scenario: Scenario
+    plan: Plan
+    grid: PlanningGrid | None
+    robot: RobotParams | None
+    start_xy: tuple[float, float] = (float("nan"), float("nan"))
+    goal_xy: tuple[float, float] = (float("nan"), float("nan"))
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> ScenarioResult:
+    """Plan one scenario. Domain errors (bad DEM, point outside it, bad robot file) propagate as
+    :class:`AgpipeError`; an impossible plan is a result with an ``infeasible`` plan."""
+    cache = cache if cache is not None else TerrainCache()
+    if scenario.planner not in PLANNERS:
+        raise PlanningError(
+            f"unknown planner {scenario.planner!r} (choose from {', '.join(PLANNERS)})"
+        )
+    robot = apply_overrides(cache.robot(scenario.robot), scenario)
+    grid = cache.grid(scenario.dem, scenario.cell_size, scenario.resolution)
+    spec = grid.terrain.grid
+    xs, ys = points_to_grid_crs(
+        spec, [scenario.start_x, scenario.goal_x], [scenario.start_y, scenario.goal_y], scenario.crs
+    )
+    start_xy = (float(xs[0]), float(ys[0]))
+    goal_xy = (float(xs[1]), float(ys[1]))
+    try:
+        start = cell_of(spec, *start_xy)
+    except PlanningError as err:
+        raise PlanningError(f"start: {err}") from err
+    try:
+        goal = cell_of(spec, *goal_xy)
+    except PlanningError as err:
+        raise PlanningError(f"goal: {err}") from err
+    plan = plan_path(grid, start, goal, robot, scenario.planner)
+    metadata = {
+        "scenario_id": scenario.scenario_id,
+        "dem": str(scenario.dem),
+        "dem_notes": list(grid.terrain.notes),
+        "robot": robot.name,
+        "param_hash": robot.param_hash(),
+        "agpipe_version": __version__,
+        "seed": scenario.seed,
+    }
+    return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy, metadata)
+
+
+def error_result(
+    scenario: Scenario, err: AgpipeError | str, status: PlanStatus = PlanStatus.ERROR
+) -> ScenarioResult:
+    """A result row for a scenario that could not be planned at all (bad input)."""
+    return ScenarioResult(
+        scenario, Plan(status=status, planner=scenario.planner, reason=str(err)), None, None
+    )
