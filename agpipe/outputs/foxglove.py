@@ -1,0 +1,393 @@
+"""Foxglove MCAP files of a plan: terrain, path coloured by mode, switch points, SOC/energy series.
+
+Every topic, its schema and encoding is documented in ``schemas/mcap_channels.json`` and
+``docs/outputs.md``. Times: a message about sample ``i`` is logged at
+``start_ns + round(t_s[i] * 1e9)`` ns (``start_ns`` defaults to :data:`PLAN_EPOCH_NS`); static
+messages (terrain, whole path, switch points) at ``start_ns``. A real run logged from the same
+start lines up on Foxglove's timeline. Positions are in the ``map`` frame: the terrain CRS
+shifted to the DEM's south-west corner (:class:`~agpipe.outputs._scene.MapFrame`).
+
+:func:`add_terrain_channels` and :func:`add_path_channels` add the same channels to any open
+file under a topic prefix, so one file can hold ``/plan/*`` and ``/real/*``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import foxglove
+import numpy as np
+import numpy.typing as npt
+import rasterio.warp
+from foxglove import channels as fch
+from foxglove import messages as fm
+from foxglove.mcap import MCAPWriteOptions, MCAPWriter
+
+from agpipe.outputs import _fox_messages as msg
+from agpipe.outputs import _scene
+from agpipe.outputs._files import atomic_path, json_safe, run_metadata
+from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
+from agpipe.terrain.layers import TerrainLayers
+from agpipe.types import Plan, SwitchPoint, Terrain
+
+__all__ = [
+    "ENERGY_SCHEMA",
+    "MODE_SCHEMA",
+    "PLAN_EPOCH_NS",
+    "SOC_SCHEMA",
+    "McapTarget",
+    "TerrainScene",
+    "add_path_channels",
+    "add_terrain_channels",
+    "build_terrain_scene",
+    "child_frame_id",
+    "open_mcap_atomic",
+    "topic_name",
+    "write_plan_mcap",
+]
+
+PLAN_EPOCH_NS = 946_684_800 * 1_000_000_000
+"""Where ``t_s = 0`` of a plan sits on Foxglove's clock: 2000-01-01T00:00:00Z, ns since 1970."""
+
+SOC_SCHEMA: dict[str, Any] = {
+    "title": "agpipe.Soc",
+    "type": "object",
+    "properties": {"soc": {"type": ["number", "null"], "description": "state of charge in [0, 1]"}},
+    "required": ["soc"],
+}
+ENERGY_SCHEMA: dict[str, Any] = {
+    "title": "agpipe.Energy",
+    "type": "object",
+    "properties": {
+        "energy_j": {"type": ["number", "null"], "description": "cumulative energy in J"}
+    },
+    "required": ["energy_j"],
+}
+MODE_SCHEMA: dict[str, Any] = {
+    "title": "agpipe.Mode",
+    "type": "object",
+    "properties": {
+        "mode": {"type": "string", "enum": ["drive", "fly"]},
+        "fly": {"type": "integer", "enum": [0, 1], "description": "1 while flying"},
+    },
+    "required": ["mode", "fly"],
+}
+
+
+@dataclass(frozen=True)
+class McapTarget:
+    """An MCAP file being written: create channels on ``context``; ``writer`` takes metadata."""
+
+    context: foxglove.Context
+    writer: MCAPWriter
+
+
+@contextlib.contextmanager
+def open_mcap_atomic(path: Path) -> Iterator[McapTarget]:
+    """Open an MCAP writer on a fresh ``foxglove.Context``, writing a temporary file that
+    replaces ``path`` only when the body finishes. If the body raises, nothing is left at
+    ``path`` beyond what was there before."""
+    with atomic_path(path) as tmp:
+        ctx = foxglove.Context()
+        # One compression thread per file: batch workers already run in parallel.
+        options = MCAPWriteOptions(compression_threads=0)
+        try:
+            writer = foxglove.open_mcap(tmp, context=ctx, writer_options=options)
+        except Exception as err:
+            raise OSError(f"Could not open MCAP {path} for writing: {err}.") from err
+        try:
+            yield McapTarget(context=ctx, writer=writer)
+        except BaseException:
+            writer.close()
+            raise
+        try:
+            writer.close()
+        except Exception as err:
+            raise OSError(f"Could not finish MCAP {path}: {err}.") from err
+
+
+@dataclass(frozen=True, eq=False)
+class TerrainScene:
+    """Encoded terrain messages for one DEM, built once and reusable across many files.
+
+    ``grid_message`` is a serialised ``foxglove.Grid`` with float32 fields ``grid_fields``
+    (``elevation`` in m, plus ``slope_deg`` and ``roughness_m`` when layers were given);
+    ``mesh_message`` a ``foxglove.SceneUpdate`` holding one triangle mesh coloured by
+    elevation. ``grid``/``mesh`` are the resampled surfaces behind them.
+    """
+
+    frame: MapFrame
+    grid: TerrainSurface
+    mesh: TerrainSurface
+    grid_fields: tuple[str, ...]
+    grid_message: bytes
+    mesh_message: bytes
+    source_transform: tuple[float, float, float, float, float, float]
+    source_shape: tuple[int, int]
+
+    def matches(self, terrain: Terrain) -> bool:
+        """True when this scene was built from a DEM on the same grid as ``terrain``."""
+        return (
+            self.source_transform == terrain.grid.transform
+            and self.source_shape == terrain.grid.shape
+            and self.frame.crs == terrain.grid.crs
+        )
+
+    def facts(self) -> dict[str, str]:
+        """Metadata entries saying where the map frame is and how the terrain was resampled."""
+        rows, cols = self.source_shape
+        k = self.grid.factor
+        note = (
+            f"full resolution {rows}x{cols}"
+            if k == 1
+            else f"downsampled from {rows}x{cols} by the NaN-aware mean of {k}x{k} cell blocks"
+        )
+        return {
+            "map_frame": "map = terrain CRS - (map_origin_x_m, map_origin_y_m); z unchanged",
+            "map_origin_x_m": repr(self.frame.origin_x_m),
+            "map_origin_y_m": repr(self.frame.origin_y_m),
+            "grid_shape": "{}x{}".format(*self.grid.shape),
+            "grid_fields": ",".join(self.grid_fields),
+            "grid_cell_size_m": repr(self.grid.cell_x_m),
+            "grid_downsample_factor": str(k),
+            "grid_note": note,
+            "mesh_shape": "{}x{}".format(*self.mesh.shape),
+            "mesh_downsample_factor": str(self.mesh.factor),
+        }
+
+
+def build_terrain_scene(
+    terrain: Terrain,
+    layers: TerrainLayers | None = None,
+    *,
+    grid_max_side: int = 512,
+    mesh_max_side: int = 128,
+) -> TerrainScene:
+    """Resample ``terrain`` (and the slope and roughness of ``layers``) for display and encode
+    the Grid and the mesh. Block averaging keeps each side within ``grid_max_side`` cells and
+    ``mesh_max_side`` vertices."""
+    frame = MapFrame.of_grid(terrain.grid)
+    grid = _scene.terrain_surface(terrain, frame, grid_max_side)
+    fields: dict[str, TerrainSurface] = {"elevation": grid}
+    if layers is not None:
+        for name, values in (("slope_deg", layers.slope_deg), ("roughness_m", layers.roughness_m)):
+            layer = Terrain(elevation_m=values, grid=terrain.grid)
+            fields[name] = _scene.terrain_surface(layer, frame, grid_max_side)
+    mesh = _scene.terrain_surface(terrain, frame, mesh_max_side)
+    return TerrainScene(
+        frame=frame,
+        grid=grid,
+        mesh=mesh,
+        grid_fields=tuple(fields),
+        grid_message=msg.grid_message(grid, fields, frame.frame_id).encode(),
+        mesh_message=msg.mesh_message(mesh, frame.frame_id).encode(),
+        source_transform=terrain.grid.transform,
+        source_shape=terrain.grid.shape,
+    )
+
+
+def topic_name(prefix: str, name: str) -> str:
+    """``/name`` or ``/prefix/name`` (slashes around ``prefix`` are ignored)."""
+    stem = prefix.strip("/")
+    return f"/{stem}/{name}" if stem else f"/{name}"
+
+
+def child_frame_id(prefix: str) -> str:
+    """The robot body frame of a prefix: ``base_link``, or e.g. ``plan/base_link``."""
+    stem = prefix.strip("/")
+    return f"{stem}/base_link" if stem else "base_link"
+
+
+def add_terrain_channels(
+    ctx: foxglove.Context, scene: TerrainScene, *, start_ns: int, prefix: str = ""
+) -> dict[str, int]:
+    """Log the terrain Grid (``{prefix}/terrain/grid``) and mesh (``{prefix}/terrain/mesh``)
+    once, at ``start_ns`` (ns). Returns the number of messages written per topic."""
+    counts: dict[str, int] = {}
+    for name, schema, payload in (
+        ("terrain/grid", fm.Grid.get_schema(), scene.grid_message),
+        ("terrain/mesh", fm.SceneUpdate.get_schema(), scene.mesh_message),
+    ):
+        topic = topic_name(prefix, name)
+        channel = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=ctx)
+        channel.log(payload, log_time=start_ns)
+        counts[topic] = 1
+    return counts
+
+
+def _json(payload: Mapping[str, object]) -> bytes:
+    return json.dumps(json_safe(payload), allow_nan=False).encode("utf-8")
+
+
+def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[list[float], list[float]] | None:
+    if frame.crs is None or len(path) == 0:
+        return None
+    xs = (path.x + frame.origin_x_m).tolist()
+    ys = (path.y + frame.origin_y_m).tolist()
+    lon, lat = rasterio.warp.transform(frame.crs, "EPSG:4326", xs, ys)
+    return list(lon), list(lat)
+
+
+def add_path_channels(
+    ctx: foxglove.Context,
+    prefix: str,
+    *,
+    frame: MapFrame,
+    t_s: npt.ArrayLike,
+    x: npt.ArrayLike,
+    y: npt.ArrayLike,
+    z: npt.ArrayLike,
+    fly: npt.ArrayLike,
+    soc: npt.ArrayLike,
+    energy_j: npt.ArrayLike,
+    marker_size_m: float,
+    switch_points: Sequence[SwitchPoint] = (),
+    start_ns: int = PLAN_EPOCH_NS,
+) -> dict[str, int]:
+    """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``ctx``.
+
+    ``x``/``y`` are metres in the terrain CRS (shifted into ``frame`` here), ``z`` absolute
+    metres, ``t_s`` seconds from the start, ``fly`` the mode of each sample, ``soc`` in [0, 1]
+    and ``energy_j`` cumulative joules (NaN is written as JSON null). ``marker_size_m`` sizes
+    switch-point spheres and the robot body. The robot moves along the path through
+    ``map -> child_frame_id(prefix)`` transforms. LocationFix messages are written only when
+    ``frame.crs`` is set. Returns the number of messages written per topic.
+    """
+    path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
+    base = child_frame_id(prefix)
+    stamp0 = msg.timestamp(start_ns)
+    poses, quats = msg.path_poses(path)
+
+    def topic(name: str) -> str:
+        return topic_name(prefix, name)
+
+    fch.SceneUpdateChannel(topic("path"), context=ctx).log(
+        msg.path_scene(path, frame.frame_id, stamp0), log_time=start_ns
+    )
+    fch.PosesInFrameChannel(topic("path/poses"), context=ctx).log(
+        fm.PosesInFrame(timestamp=stamp0, frame_id=frame.frame_id, poses=poses),
+        log_time=start_ns,
+    )
+    fch.SceneUpdateChannel(topic("switch_points"), context=ctx).log(
+        msg.switch_scene(switch_points, frame, marker_size_m, stamp0), log_time=start_ns
+    )
+    fch.SceneUpdateChannel(topic("robot/model"), context=ctx).log(
+        msg.robot_scene(base, prefix.strip("/"), marker_size_m, stamp0), log_time=start_ns
+    )
+    pose_ch = fch.PoseInFrameChannel(topic("robot/pose"), context=ctx)
+    tf_ch = fch.FrameTransformChannel(topic("tf"), context=ctx)
+    soc_ch = foxglove.Channel(topic("soc"), schema=SOC_SCHEMA, context=ctx)
+    energy_ch = foxglove.Channel(topic("energy"), schema=ENERGY_SCHEMA, context=ctx)
+    mode_ch = foxglove.Channel(topic("mode"), schema=MODE_SCHEMA, context=ctx)
+    lonlat = _lon_lat(path, frame)
+    fix_ch = fch.LocationFixChannel(topic("location"), context=ctx) if lonlat else None
+
+    log_ns = (start_ns + np.rint(path.t_s * 1e9).astype(np.int64)).tolist()
+    points = path.points().tolist()
+    for i, (tns, p, q, pose) in enumerate(zip(log_ns, points, quats.tolist(), poses, strict=True)):
+        stamp = msg.timestamp(tns)
+        fly = bool(path.fly[i])
+        pose_ch.log(
+            fm.PoseInFrame(timestamp=stamp, frame_id=frame.frame_id, pose=pose), log_time=tns
+        )
+        tf_ch.log(
+            fm.FrameTransform(
+                timestamp=stamp,
+                parent_frame_id=frame.frame_id,
+                child_frame_id=base,
+                translation=fm.Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+            log_time=tns,
+        )
+        soc_ch.log(_json({"soc": float(path.soc[i])}), log_time=tns)
+        energy_ch.log(_json({"energy_j": float(path.energy_j[i])}), log_time=tns)
+        mode_ch.log(_json({"mode": "fly" if fly else "drive", "fly": int(fly)}), log_time=tns)
+        if fix_ch is not None and lonlat is not None:
+            fix_ch.log(
+                fm.LocationFix(
+                    timestamp=stamp,
+                    frame_id=base,
+                    latitude=lonlat[1][i],
+                    longitude=lonlat[0][i],
+                    altitude=p[2],
+                    color=msg.color(_scene.FLY_RGBA if fly else _scene.DRIVE_RGBA),
+                ),
+                log_time=tns,
+            )
+    n = len(path)
+    counts = {topic(k): 1 for k in ("path", "path/poses", "switch_points", "robot/model")}
+    counts |= {topic(k): n for k in ("robot/pose", "tf", "soc", "energy", "mode")}
+    if fix_ch is not None:
+        counts[topic("location")] = n
+    return counts
+
+
+def write_plan_mcap(
+    path: Path,
+    *,
+    scenario_id: str,
+    plan: Plan,
+    terrain: Terrain,
+    layers: TerrainLayers | None = None,
+    metadata: Mapping[str, str] = {},
+    topic_prefix: str = "",
+    scene: TerrainScene | None = None,
+    start_ns: int = PLAN_EPOCH_NS,
+) -> Path:
+    """Write ``plan`` over ``terrain`` as a Foxglove MCAP at ``path`` (atomically) and return it.
+
+    Terrain topics carry no prefix; path topics are under ``topic_prefix``. Pass ``scene``
+    (from :func:`build_terrain_scene`) to reuse terrain messages across plans on one DEM;
+    otherwise one is built from ``terrain`` and ``layers``. A plan without waypoints still gets
+    the terrain and the metadata. The ``agpipe`` metadata record holds the scenario, plan
+    summary, parameters (``plan.metadata`` as JSON), versions, the time and frame conventions,
+    the terrain resampling, and ``metadata`` (whose keys must not collide with those).
+    """
+    if scene is None:
+        scene = build_terrain_scene(terrain, layers)
+    elif not scene.matches(terrain):
+        raise ValueError(
+            f"{path}: the terrain scene was built for another grid than {terrain.source!r}"
+        )
+    wp = plan.waypoints
+    has_path = wp is not None and len(wp) > 0
+    location = (
+        "written: one foxglove.LocationFix per waypoint, EPSG:4326 from the terrain CRS"
+        if terrain.grid.crs is not None and has_path
+        else ("omitted: the terrain has no CRS" if terrain.grid.crs is None else "omitted: no path")
+    )
+    facts = scene.facts() | {
+        "time_origin_ns": str(start_ns),
+        "time_convention": "log_time_ns = time_origin_ns + round(t_s * 1e9)",
+        "topic_prefix": topic_prefix,
+        "location_fix": location,
+    }
+    record = run_metadata(
+        scenario_id=scenario_id, plan=plan, terrain=terrain, extra=metadata, facts=facts
+    )
+    with open_mcap_atomic(path) as target:
+        add_terrain_channels(target.context, scene, start_ns=start_ns)
+        if wp is not None and has_path:
+            add_path_channels(
+                target.context,
+                topic_prefix,
+                frame=scene.frame,
+                t_s=wp.t_s,
+                x=wp.x,
+                y=wp.y,
+                z=wp.z,
+                fly=wp.fly,
+                soc=wp.soc,
+                energy_j=wp.energy_j,
+                marker_size_m=2.0 * terrain.grid.cell_size_m,
+                switch_points=plan.switch_points,
+                start_ns=start_ns,
+            )
+        target.writer.write_metadata("agpipe", record)
+    return path

@@ -1,0 +1,498 @@
+"""Foxglove MCAP writer: every file is read back with the mcap reader and decoded.
+
+No protobuf runtime is installed, so the Foxglove messages are decoded with a small wire-format
+reader driven by the FileDescriptorSet each channel's schema carries.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pytest
+import rasterio.crs
+import rasterio.warp
+from mcap.reader import make_reader
+
+from agpipe.outputs import _scene
+from agpipe.outputs import foxglove as fx
+from agpipe.terrain.layers import derive_layers
+from agpipe.types import GridSpec, Plan, PlanStatus, SwitchPoint, Terrain, Waypoints
+
+REPO = Path(__file__).resolve().parents[2]
+UTM11 = rasterio.crs.CRS.from_epsg(32611).to_wkt()
+
+
+# --- synthetic inputs -------------------------------------------------------------------------
+
+
+def hill_terrain(
+    rows: int = 60, cols: int = 80, cell: float = 10.0, crs: str | None = UTM11
+) -> Terrain:
+    """A Gaussian hill on a north-up grid whose north-west corner is at (400000, 3780000)."""
+    r, c = np.mgrid[0:rows, 0:cols]
+    z = 500.0 + 200.0 * np.exp(
+        -(((c - cols / 2) / (cols / 5)) ** 2 + ((r - rows / 2) / (rows / 5)) ** 2)
+    )
+    z[0, 0] = np.nan  # one nodata cell
+    grid = GridSpec(
+        transform=(cell, 0.0, 400_000.0, 0.0, -cell, 3_780_000.0),
+        shape=(rows, cols),
+        crs=crs,
+        cell_size_m=cell,
+    )
+    return Terrain(elevation_m=z, grid=grid, source="synthetic-hill")
+
+
+def drive_fly_plan() -> Plan:
+    """Drive 10 waypoints east, take off, fly 10, land, drive 10; irregular times."""
+    n = 30
+    x = 400_105.0 + 13.7 * np.arange(n, dtype=np.float64)
+    y = 3_779_895.0 - 7.3 * np.arange(n, dtype=np.float64)
+    fly = np.zeros(n, dtype=bool)
+    fly[10:20] = True
+    z = 520.0 + 40.0 * fly
+    dt = np.where(fly, 0.7, 3.1) + 0.013 * np.arange(n)
+    t_s = np.concatenate([[0.0], np.cumsum(dt[1:])])
+    energy = np.concatenate([[0.0], np.cumsum(np.where(fly[1:], 950.3, 120.7))])
+    soc = 1.0 - energy / 3.6e5
+    wp = Waypoints(
+        x=x, y=y, z=z, fly=fly, t_s=t_s, energy_j=energy, soc=soc,
+        row=np.zeros(n, np.int64), col=np.zeros(n, np.int64), level=np.where(fly, 1, -1),
+    )  # fmt: skip
+    switches = (
+        SwitchPoint("takeoff", x[9], y[9], 520.0, x[9] - 20.0, y[9], 521.0, 0.4, 1.5, 2.0),
+        SwitchPoint("landing", x[19], y[19], 520.0, x[19], y[19], 520.0),
+    )
+    return Plan(
+        status=PlanStatus.OK,
+        planner="hybrid",
+        waypoints=wp,
+        switch_points=switches,
+        energy_j=float(energy[-1]),
+        duration_s=float(t_s[-1]),
+        soc_final=float(soc[-1]),
+        metadata={"robot": "demo.toml", "optimizer": "pso", "seed": 7, "w_energy": 0.5},
+    )
+
+
+# --- reading MCAP and protobuf ----------------------------------------------------------------
+
+
+def read_mcap(path: Path) -> dict[str, Any]:
+    """Channels, schemas, messages (per topic, as (log_time, data)) and metadata of a file."""
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        channels = {ch.topic: ch for ch in summary.channels.values()}
+        schemas = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+        messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in channels}
+        for _, channel, message in reader.iter_messages():
+            messages[channel.topic].append((message.log_time, message.data))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return {"channels": channels, "schemas": schemas, "messages": messages, "metadata": metadata}
+
+
+def _varint(buf: bytes, i: int) -> tuple[int, int]:
+    shift = value = 0
+    while True:
+        byte = buf[i]
+        i += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            return value, i
+
+
+def _wire(buf: bytes) -> Iterator[tuple[int, int, Any]]:
+    i = 0
+    while i < len(buf):
+        key, i = _varint(buf, i)
+        number, wire_type = key >> 3, key & 7
+        value: Any
+        if wire_type == 0:
+            value, i = _varint(buf, i)
+        elif wire_type == 1:
+            value, i = buf[i : i + 8], i + 8
+        elif wire_type == 2:
+            length, i = _varint(buf, i)
+            value, i = buf[i : i + length], i + length
+        elif wire_type == 5:
+            value, i = buf[i : i + 4], i + 4
+        else:
+            raise ValueError(f"unsupported wire type {wire_type}")
+        yield number, wire_type, value
+
+
+_FIXED = {1: "<d", 2: "<f", 6: "<Q", 7: "<I", 15: "<i", 16: "<q"}
+_VARINT = {3, 4, 5, 8, 13, 14, 17, 18}
+
+
+class ProtoDecoder:
+    """Decodes messages of the types described by a serialised FileDescriptorSet."""
+
+    def __init__(self, descriptor_set: bytes) -> None:
+        self.types: dict[str, dict[int, tuple[str, int, str, bool]]] = {}
+        for num, _, file_bytes in _wire(descriptor_set):
+            if num != 1:
+                continue
+            fields = list(_wire(file_bytes))
+            package = next((v.decode() for n, _, v in fields if n == 2), "")
+            for n, _, msg in fields:
+                if n == 4:
+                    self._add_message(package, msg)
+
+    def _add_message(self, scope: str, desc: bytes) -> None:
+        parts = list(_wire(desc))
+        name = f"{scope}.{next(v.decode() for n, _, v in parts if n == 1)}".lstrip(".")
+        fields: dict[int, tuple[str, int, str, bool]] = {}
+        for n, _, v in parts:
+            if n == 2:
+                f = {k: val for k, _, val in _wire(v)}
+                type_name = f.get(6, b"").decode().lstrip(".")
+                fields[f[3]] = (f[1].decode(), f[5], type_name, f.get(4) == 3)
+            elif n == 3:
+                self._add_message(name, v)
+        self.types[name] = fields
+
+    def decode(self, type_name: str, buf: bytes) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        fields = self.types[type_name]
+        for num, wire_type, raw in _wire(buf):
+            if num not in fields:
+                continue
+            name, ftype, sub, repeated = fields[num]
+            if ftype == 11:
+                values: list[Any] = [self.decode(sub, raw)]
+            elif ftype == 9:
+                values = [raw.decode("utf-8")]
+            elif ftype == 12:
+                values = [bytes(raw)]
+            elif ftype in _FIXED:
+                fmt = _FIXED[ftype]
+                values = [v for (v,) in struct.iter_unpack(fmt, raw)]
+            elif wire_type == 2:  # packed varints
+                values, i = [], 0
+                while i < len(raw):
+                    v, i = _varint(raw, i)
+                    values.append(v)
+            else:
+                values = [raw]
+            if repeated:
+                out.setdefault(name, []).extend(values)
+            else:
+                out[name] = values[0]
+        return out
+
+
+def decode(data: dict[str, Any], topic: str) -> list[dict[str, Any]]:
+    schema = data["schemas"][topic]
+    assert schema.encoding == "protobuf"
+    decoder = ProtoDecoder(schema.data)
+    return [decoder.decode(schema.name, payload) for _, payload in data["messages"][topic]]
+
+
+def documented_topics(prefix: str) -> dict[str, dict[str, Any]]:
+    doc = json.loads((REPO / "schemas" / "mcap_channels.json").read_text())
+    return {t["topic"].replace("{prefix}", prefix): t for t in doc["topics"]}
+
+
+# --- tests ------------------------------------------------------------------------------------
+
+
+class Written(NamedTuple):
+    path: Path
+    plan: Plan
+    wp: Waypoints
+    terrain: Terrain
+
+
+def waypoints(plan: Plan) -> Waypoints:
+    assert plan.waypoints is not None
+    return plan.waypoints
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory: pytest.TempPathFactory) -> Written:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    path = tmp_path_factory.mktemp("mcap") / "mcap" / "s1.mcap"
+    written = fx.write_plan_mcap(
+        path, scenario_id="s1", plan=plan, terrain=terrain, metadata={"robot_file": "demo.toml"}
+    )
+    assert written == path
+    return Written(path, plan, waypoints(plan), terrain)
+
+
+def test_every_channel_is_a_documented_foxglove_or_json_schema(plan_file: Written) -> None:
+    path = plan_file.path
+    data = read_mcap(path)
+    documented = documented_topics("")
+    assert set(data["channels"]) == set(documented)
+    for topic, channel in data["channels"].items():
+        schema, doc = data["schemas"][topic], documented[topic]
+        assert (schema.name, schema.encoding, channel.message_encoding) == (
+            doc["schema"],
+            doc["schema_encoding"],
+            doc["message_encoding"],
+        )
+        if schema.encoding == "jsonschema":
+            assert json.loads(schema.data) == doc["json_schema"]
+        else:
+            assert schema.name.startswith("foxglove.")
+            assert schema.name in ProtoDecoder(schema.data).types
+
+
+def test_message_counts(plan_file: Written) -> None:
+    path, wp = plan_file.path, plan_file.wp
+    data = read_mcap(path)
+    n = len(wp)
+    counts = {t: len(m) for t, m in data["messages"].items()}
+    per_waypoint = {"/robot/pose", "/tf", "/soc", "/energy", "/mode", "/location"}
+    assert counts == {t: (n if t in per_waypoint else 1) for t in data["channels"]}
+
+
+def test_series_equal_waypoints_exactly(plan_file: Written) -> None:
+    path, wp = plan_file.path, plan_file.wp
+    data = read_mcap(path)
+    expected_ns = [fx.PLAN_EPOCH_NS + round(t * 1e9) for t in wp.t_s.tolist()]
+    for topic, key, values in (("/soc", "soc", wp.soc), ("/energy", "energy_j", wp.energy_j)):
+        got = data["messages"][topic]
+        assert [t for t, _ in got] == expected_ns
+        assert [json.loads(d)[key] for _, d in got] == values.tolist()
+    modes = [json.loads(d) for _, d in data["messages"]["/mode"]]
+    assert [m["mode"] for m in modes] == wp.modes
+    assert [m["fly"] for m in modes] == wp.fly.astype(int).tolist()
+    poses = decode(data, "/robot/pose")
+    stamps = [
+        p["timestamp"].get("seconds", 0) * 10**9 + p["timestamp"].get("nanos", 0) for p in poses
+    ]
+    assert stamps == expected_ns
+    tfs = decode(data, "/tf")
+    assert {(t["parent_frame_id"], t["child_frame_id"]) for t in tfs} == {("map", "base_link")}
+    origin = _scene.MapFrame.of_grid(plan_file.terrain.grid)
+    xs = [t["translation"].get("x", 0.0) for t in tfs]
+    np.testing.assert_allclose(xs, wp.x - origin.origin_x_m, atol=1e-9)
+
+
+def test_metadata_record(plan_file: Written) -> None:
+    path, plan, _, terrain = plan_file
+    record = read_mcap(path)["metadata"]["agpipe"]
+    assert record["scenario_id"] == "s1"
+    assert (record["planner"], record["status"]) == ("hybrid", "ok")
+    assert json.loads(record["parameters"]) == plan.metadata
+    versions = json.loads(record["versions"])
+    assert {"agpipe", "foxglove-sdk", "mcap", "numpy"} <= set(versions)
+    assert record["robot_file"] == "demo.toml"
+    assert record["time_origin_ns"] == str(fx.PLAN_EPOCH_NS)
+    assert record["crs"] == terrain.grid.crs
+    assert (float(record["map_origin_x_m"]), float(record["map_origin_y_m"])) == (
+        400_000.0,
+        3_779_400.0,
+    )
+    assert record["grid_downsample_factor"] == "1"
+    assert record["location_fix"].startswith("written")
+
+
+def test_grid_decodes_to_the_dem(plan_file: Written) -> None:
+    path, terrain = plan_file.path, plan_file.terrain
+    (grid,) = decode(read_mcap(path), "/terrain/grid")
+    assert grid["frame_id"] == "map"
+    assert grid["column_count"] == 80
+    assert (grid["cell_size"]["x"], grid["cell_size"]["y"]) == (10.0, 10.0)
+    assert (
+        grid["pose"]["position"].get("x", 0.0) == 0.0
+        and grid["pose"]["position"].get("y", 0.0) == 0.0
+    )
+    assert [(f["name"], f.get("offset", 0), f["type"]) for f in grid["fields"]] == [
+        ("elevation", 0, 7)
+    ]
+    assert (grid["cell_stride"], grid["row_stride"]) == (4, 320)
+    values = np.frombuffer(grid["data"], dtype="<f4").reshape(-1, 80)
+    assert values.shape == (60, 80)
+    # Row 0 of the grid is the south edge: the DEM flipped upside down.
+    np.testing.assert_array_equal(values, terrain.elevation_m[::-1].astype(np.float32))
+
+
+def test_mesh_path_and_switch_points_decode(plan_file: Written) -> None:
+    path, wp = plan_file.path, plan_file.wp
+    data = read_mcap(path)
+    (mesh,) = decode(data, "/terrain/mesh")
+    tri = mesh["entities"][0]["triangles"][0]
+    assert len(tri["points"]) == 60 * 80 == len(tri["colors"])
+    # Every quad but the one touching the nodata corner, two triangles each.
+    assert len(tri["indices"]) == 3 * 2 * (59 * 79 - 1)
+    (scene,) = decode(data, "/path")
+    lines = scene["entities"][0]["lines"]
+    colours = [(round(ln["color"]["r"], 2), round(ln["color"]["g"], 2)) for ln in lines]
+    drive, fly = _scene.DRIVE_RGBA, _scene.FLY_RGBA
+    assert colours == [(round(c[0], 2), round(c[1], 2)) for c in (drive, fly, drive)]
+    assert [len(ln["points"]) for ln in lines] == [10, 11, 11]
+    (switch,) = decode(data, "/switch_points")
+    entities = {e["id"]: e for e in switch["entities"]}
+    assert set(entities) == {"takeoff_1", "landing_1"}
+    assert entities["takeoff_1"]["texts"][0]["text"] == "takeoff 1"
+    assert "cubes" in entities["takeoff_1"] and "cubes" not in entities["landing_1"]
+    (poses,) = decode(data, "/path/poses")
+    assert len(poses["poses"]) == len(wp)
+
+
+def test_location_fix_matches_rasterio_projection(plan_file: Written) -> None:
+    path, _, wp, terrain = plan_file
+    fixes = decode(read_mcap(path), "/location")
+    lon, lat = rasterio.warp.transform(terrain.grid.crs, "EPSG:4326", wp.x, wp.y)
+    np.testing.assert_allclose([f["longitude"] for f in fixes], lon, atol=1e-9)
+    np.testing.assert_allclose([f["latitude"] for f in fixes], lat, atol=1e-9)
+    assert 34.0 < lat[0] < 34.2 and -118.2 < lon[0] < -118.0
+
+
+def test_no_crs_writes_no_location_fix(tmp_path: Path) -> None:
+    path = fx.write_plan_mcap(
+        tmp_path / "nocrs.mcap",
+        scenario_id="n",
+        plan=drive_fly_plan(),
+        terrain=hill_terrain(crs=None),
+    )
+    data = read_mcap(path)
+    assert "/location" not in data["channels"]
+    assert "/soc" in data["channels"]
+    assert data["metadata"]["agpipe"]["location_fix"] == "omitted: the terrain has no CRS"
+
+
+def test_large_dem_is_downsampled_and_says_so(tmp_path: Path) -> None:
+    terrain = hill_terrain(rows=1100, cols=700, cell=2.0)
+    path = fx.write_plan_mcap(
+        tmp_path / "big.mcap", scenario_id="b", plan=drive_fly_plan(), terrain=terrain
+    )
+    data = read_mcap(path)
+    (grid,) = decode(data, "/terrain/grid")
+    rows = len(grid["data"]) // grid["row_stride"]
+    assert (rows, grid["column_count"]) == (367, 234)
+    assert grid["cell_size"]["x"] == 6.0
+    record = data["metadata"]["agpipe"]
+    assert record["grid_downsample_factor"] == "3"
+    assert "downsampled from 1100x700" in record["grid_note"]
+    assert record["mesh_shape"] == "123x78"
+
+
+def test_layers_add_slope_and_roughness_fields(tmp_path: Path) -> None:
+    terrain = hill_terrain()
+    layers = derive_layers(terrain)
+    path = tmp_path / "layers.mcap"
+    fx.write_plan_mcap(path, scenario_id="l", plan=drive_fly_plan(), terrain=terrain, layers=layers)
+    (grid,) = decode(read_mcap(path), "/terrain/grid")
+    assert [f["name"] for f in grid["fields"]] == ["elevation", "slope_deg", "roughness_m"]
+    cells = np.frombuffer(grid["data"], dtype="<f4").reshape(60, 80, 3)
+    np.testing.assert_array_equal(cells[..., 1], layers.slope_deg[::-1].astype(np.float32))
+
+
+def test_prefixed_plan_and_real_in_one_file(tmp_path: Path) -> None:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    wp = waypoints(plan)
+    scene = fx.build_terrain_scene(terrain)
+    path = tmp_path / "compare.mcap"
+    with fx.open_mcap_atomic(path) as target:
+        fx.add_terrain_channels(target.context, scene, start_ns=fx.PLAN_EPOCH_NS)
+        for prefix, soc in (("/plan", wp.soc), ("/real", wp.soc - 0.01)):
+            counts = fx.add_path_channels(
+                target.context, prefix, frame=scene.frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z,
+                fly=wp.fly, soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
+            )  # fmt: skip
+            assert counts[f"{prefix}/soc"] == len(wp)
+    data = read_mcap(path)
+    expected = set(documented_topics("/plan")) | set(documented_topics("/real"))
+    assert set(data["channels"]) == expected
+    real = [json.loads(d)["soc"] for _, d in data["messages"]["/real/soc"]]
+    assert real == (wp.soc - 0.01).tolist()
+    assert {t["child_frame_id"] for t in decode(data, "/real/tf")} == {"real/base_link"}
+
+
+def test_plan_without_waypoints_writes_terrain_and_reason(tmp_path: Path) -> None:
+    plan = Plan(status=PlanStatus.INFEASIBLE, planner="hybrid", reason="SOC below reserve")
+    path = fx.write_plan_mcap(
+        tmp_path / "inf.mcap", scenario_id="i", plan=plan, terrain=hill_terrain()
+    )
+    data = read_mcap(path)
+    assert set(data["channels"]) == {"/terrain/grid", "/terrain/mesh"}
+    record = data["metadata"]["agpipe"]
+    assert (record["status"], record["reason"], record["n_waypoints"]) == (
+        "infeasible",
+        "SOC below reserve",
+        "0",
+    )
+
+
+def test_bad_inputs_are_refused(tmp_path: Path) -> None:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    with pytest.raises(ValueError, match="reserved"):
+        fx.write_plan_mcap(
+            tmp_path / "a.mcap",
+            scenario_id="a",
+            plan=plan,
+            terrain=terrain,
+            metadata={"status": "x"},
+        )
+    other = fx.build_terrain_scene(hill_terrain(rows=40))
+    with pytest.raises(ValueError, match="another grid"):
+        fx.write_plan_mcap(
+            tmp_path / "b.mcap", scenario_id="b", plan=plan, terrain=terrain, scene=other
+        )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    target = tmp_path / "s.mcap"
+    fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
+    before = target.read_bytes()
+    calls = {"n": 0}
+    real_json = fx._json
+
+    def failing_json(payload: dict[str, object]) -> bytes:
+        calls["n"] += 1
+        if calls["n"] > 20:  # midway through the per-waypoint messages
+            raise RuntimeError("disk full (simulated)")
+        return real_json(payload)
+
+    monkeypatch.setattr(fx, "_json", failing_json)
+    with pytest.raises(RuntimeError, match="simulated"):
+        fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
+    assert calls["n"] == 21
+    assert target.read_bytes() == before
+    fresh = tmp_path / "new.mcap"
+    with pytest.raises(RuntimeError, match="simulated"):
+        fx.write_plan_mcap(fresh, scenario_id="s", plan=plan, terrain=terrain)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.mcap"]
+
+
+def test_layout_refers_to_written_topics(plan_file: Written) -> None:
+    layout = json.loads((REPO / "layouts" / "agpipe-plan.json").read_text())
+    configs = layout["configById"]
+    kinds = {panel_id.split("!")[0] for panel_id in configs}
+    assert {"3D", "map", "Plot"} <= kinds
+
+    def leaves(node: Any) -> Iterator[str]:
+        if isinstance(node, str):
+            yield node
+        else:
+            yield from leaves(node["first"])
+            yield from leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(configs)
+    data = read_mcap(plan_file.path)
+    three_d = next(v for k, v in configs.items() if k.startswith("3D!"))
+    visible = {t for t, s in three_d["topics"].items() if s.get("visible")}
+    assert {"/terrain/mesh", "/path", "/switch_points", "/robot/model"} <= visible
+    assert three_d["topics"]["/terrain/grid"]["colorField"] == "elevation"
+    assert set(three_d["topics"]) <= set(data["channels"])
+    map_panel = next(v for k, v in configs.items() if k.startswith("map!"))
+    assert map_panel["followTopic"] == "/location"
+    plotted = [p["value"] for k, v in configs.items() if k.startswith("Plot!") for p in v["paths"]]
+    assert {"/soc.soc", "/energy.energy_j"} <= set(plotted)
+    for value in plotted:
+        topic, field = value.split(".", 1)
+        assert field in json.loads(data["schemas"][topic].data)["properties"]
