@@ -1,0 +1,292 @@
+"""Rerun ``.rrd`` files of a plan: terrain mesh, path coloured by mode, switch points, SOC and
+energy series on the ``time`` timeline, and a blueprint with the 3D view beside the plots.
+
+Entity paths (``P`` is the optional prefix, e.g. ``plan``; without one the ``/P`` part is left
+out) are documented in ``docs/outputs.md``:
+
+- ``world`` (static): view coordinates, right-handed, z up; the ``map`` frame in metres, i.e.
+  the terrain CRS shifted to the DEM's south-west corner.
+- ``world/terrain`` (static): ``Mesh3D`` with vertex colours by elevation.
+- ``world/terrain_slope`` (static, only with terrain layers): the same mesh coloured by slope
+  (green flat, red 45 degrees and steeper), hidden in the blueprint until switched on.
+- ``world/P/path`` (static): ``LineStrips3D``, one strip per run of one mode.
+- ``world/P/switch_points`` (static): ``Points3D`` with labels.
+- ``world/P/robot``: ``Points3D``, one row per sample on ``time``.
+- ``plots/soc/P``, ``plots/energy_j/P``: ``Scalars``, one row per sample on ``time``.
+
+``time`` is a duration timeline in seconds from the start (``t_s``), so a real run aligned to
+the same start shares it. The run metadata is the recording property ``agpipe``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.blueprint.api import VisualizerLike
+from rerun.encodings import EntityPathLike
+from rerun.error_utils import catch_and_log_exceptions
+
+from agpipe.outputs import _scene
+from agpipe.outputs._files import atomic_path, run_metadata
+from agpipe.outputs._scene import MapFrame, PathArrays, Rgba
+from agpipe.terrain.layers import TerrainLayers
+from agpipe.types import Plan, SwitchPoint, Terrain
+
+__all__ = [
+    "TIMELINE",
+    "entity_path",
+    "log_path_entities",
+    "log_terrain_entities",
+    "open_rrd_atomic",
+    "plan_blueprint",
+    "write_plan_rrd",
+]
+
+TIMELINE = "time"
+"""The duration timeline (seconds from the start) every series is logged on."""
+
+_LINE_UI_POINTS = 2.5  # path half-width in UI points, independent of zoom
+
+
+def entity_path(root: str, name: str, prefix: str) -> str:
+    """``root/prefix/name`` for 3D entities (``root`` = ``world``) and ``root/name/prefix`` for
+    plots (``root`` = ``plots``), so one plot view shows every prefix of a quantity."""
+    stem = prefix.strip("/")
+    if not stem:
+        return f"{root}/{name}"
+    return f"{root}/{name}/{stem}" if root == "plots" else f"{root}/{stem}/{name}"
+
+
+def plan_blueprint(
+    plots: Sequence[tuple[str, str]] = (("plots/soc", "SOC"), ("plots/energy_j", "Energy (J)")),
+    hidden: Sequence[str] = ("world/terrain_slope",),
+) -> rrb.Blueprint:
+    """The 3D view of ``world`` on the left (entities ``hidden`` switched off until the user
+    turns them on), one time-series view per ``(origin, title)`` of ``plots`` stacked on the
+    right."""
+    overrides: dict[EntityPathLike, VisualizerLike] = {
+        entity: rrb.EntityBehavior(visible=False) for entity in hidden
+    }
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="Terrain and path", overrides=overrides),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=f"/{o}", name=n) for o, n in plots)),
+            column_shares=[2.0, 1.0],
+        ),
+        collapse_panels=True,
+    )
+
+
+@contextlib.contextmanager
+def open_rrd_atomic(
+    path: Path, *, recording_name: str, blueprint: rrb.Blueprint
+) -> Iterator[rr.RecordingStream]:
+    """A new recording saved (with ``blueprint`` as its default) to a temporary file that
+    replaces ``path`` when the body finishes; if it raises, ``path`` is left as it was.
+
+    Inside the body the Rerun SDK runs in strict mode (on this thread), so a bad call raises
+    instead of logging a warning and writing an incomplete file.
+    """
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream("agpipe", recording_id=uuid.uuid4())
+        try:
+            rec.save(tmp, default_blueprint=blueprint)
+        except Exception as err:
+            raise OSError(f"Could not open {path} for writing: {err}.") from err
+        try:
+            with catch_and_log_exceptions(context="agpipe rrd writer", strict=True):
+                rec.send_recording_name(recording_name)
+                yield rec
+            rec.flush()
+        finally:
+            rec.disconnect()  # closes (and on success finalises) the file sink
+
+
+def log_terrain_entities(
+    rec: rr.RecordingStream,
+    terrain: Terrain,
+    *,
+    frame: MapFrame,
+    layers: TerrainLayers | None = None,
+    max_side: int = 256,
+) -> list[str]:
+    """Log ``world`` view coordinates and the terrain mesh (block-averaged to at most
+    ``max_side`` vertices a side) at ``world/terrain``, and with ``layers`` the same mesh
+    coloured by slope at ``world/terrain_slope``; all static. Returns the mesh entities."""
+    surface = _scene.terrain_surface(terrain, frame, max_side)
+    vertices, triangles, colors = _scene.surface_mesh(surface)
+    positions = vertices.astype(np.float32)
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    meshes = {"world/terrain": colors}
+    if layers is not None:
+        slope = Terrain(elevation_m=layers.slope_deg, grid=terrain.grid)
+        slope_surface = _scene.terrain_surface(slope, frame, max_side)
+        meshes["world/terrain_slope"] = _scene.slope_colors(slope_surface.elevation_m).reshape(
+            -1, 4
+        )
+    for entity, rgba in meshes.items():
+        rec.log(
+            entity,
+            rr.Mesh3D(
+                vertex_positions=positions,
+                triangle_indices=triangles,
+                vertex_colors=(rgba * 255).round().astype(np.uint8),
+            ),
+            static=True,
+        )
+    return list(meshes)
+
+
+def _rgb(rgba: Rgba) -> list[int]:
+    return [round(255 * c) for c in rgba[:3]]
+
+
+def log_path_entities(
+    rec: rr.RecordingStream,
+    prefix: str,
+    *,
+    frame: MapFrame,
+    t_s: npt.ArrayLike,
+    x: npt.ArrayLike,
+    y: npt.ArrayLike,
+    z: npt.ArrayLike,
+    fly: npt.ArrayLike,
+    soc: npt.ArrayLike,
+    energy_j: npt.ArrayLike,
+    marker_size_m: float,
+    switch_points: Sequence[SwitchPoint] = (),
+) -> dict[str, int]:
+    """Log one path under ``prefix`` (``""`` or e.g. ``"plan"``); see the module docstring.
+
+    ``x``/``y`` are metres in the terrain CRS (shifted into ``frame`` here), ``z`` absolute
+    metres, ``t_s`` seconds from the start, ``soc`` in [0, 1], ``energy_j`` cumulative joules.
+    ``marker_size_m`` is the diameter of switch points and the robot (m). Returns the number of
+    rows logged per entity.
+    """
+    path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
+    points = path.points().astype(np.float32)
+    runs = [(a, b, f) for a, b, f in _scene.mode_runs(path.fly) if b > a]
+    path_entity = entity_path("world", "path", prefix)
+    rec.log(
+        path_entity,
+        rr.LineStrips3D(
+            [points[a : b + 1] for a, b, _ in runs],
+            colors=[_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for _, _, f in runs],
+            radii=rr.components.Radius.ui_points(_LINE_UI_POINTS),
+            labels=["fly" if f else "drive" for _, _, f in runs],
+            show_labels=False,
+        ),
+        static=True,
+    )
+    counters: dict[str, int] = {}
+    labels: list[str] = []
+    for sp in switch_points:
+        counters[sp.kind] = counters.get(sp.kind, 0) + 1
+        labels.append(f"{sp.kind} {counters[sp.kind]}")
+    switch_entity = entity_path("world", "switch_points", prefix)
+    rec.log(
+        switch_entity,
+        rr.Points3D(
+            np.array(
+                [[sp.x - frame.origin_x_m, sp.y - frame.origin_y_m, sp.z] for sp in switch_points],
+                dtype=np.float32,
+            ).reshape(-1, 3),
+            radii=0.5 * marker_size_m,
+            colors=[
+                _rgb(_scene.TAKEOFF_RGBA if sp.kind == "takeoff" else _scene.LANDING_RGBA)
+                for sp in switch_points
+            ],
+            labels=labels,
+            show_labels=True,
+        ),
+        static=True,
+    )
+    # Whole nanoseconds, rounded as the MCAP log times are (the SDK would truncate floats).
+    offsets = np.rint(path.t_s * 1e9).astype(np.int64).astype("timedelta64[ns]")
+    times = [rr.TimeColumn(TIMELINE, duration=offsets)]
+    robot_entity = entity_path("world", "robot", prefix)
+    rec.send_columns(
+        robot_entity,
+        indexes=times,
+        columns=rr.Points3D.columns(
+            positions=points,
+            colors=np.array(
+                [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in path.fly.tolist()],
+                dtype=np.uint8,
+            ).reshape(-1, 3),
+            radii=np.full(len(path), 0.5 * marker_size_m, dtype=np.float32),
+        ),
+    )
+    soc_entity = entity_path("plots", "soc", prefix)
+    energy_entity = entity_path("plots", "energy_j", prefix)
+    rec.send_columns(soc_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.soc))
+    rec.send_columns(
+        energy_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.energy_j)
+    )
+    n = len(path)
+    return {
+        path_entity: 1,
+        switch_entity: 1,
+        robot_entity: n,
+        soc_entity: n,
+        energy_entity: n,
+    }
+
+
+def write_plan_rrd(
+    path: Path,
+    *,
+    scenario_id: str,
+    plan: Plan,
+    terrain: Terrain,
+    layers: TerrainLayers | None = None,
+    metadata: Mapping[str, str] = {},
+) -> Path:
+    """Write ``plan`` over ``terrain`` as a Rerun recording at ``path`` (atomically), with
+    :func:`plan_blueprint` as its default blueprint, and return ``path``.
+
+    With ``layers``, a second terrain mesh coloured by slope is logged (hidden at first). The
+    recording property ``agpipe`` holds the same run metadata as the MCAP ``agpipe``
+    record (plus ``metadata``, whose keys must not collide with it).
+    """
+    frame = MapFrame.of_grid(terrain.grid)
+    wp = plan.waypoints
+    facts = {
+        "map_frame": "map = terrain CRS - (map_origin_x_m, map_origin_y_m); z unchanged",
+        "map_origin_x_m": repr(frame.origin_x_m),
+        "map_origin_y_m": repr(frame.origin_y_m),
+        "time_convention": f"timeline '{TIMELINE}' = t_s as a duration in seconds",
+    }
+    record = run_metadata(
+        scenario_id=scenario_id, plan=plan, terrain=terrain, extra=metadata, facts=facts
+    )
+    with open_rrd_atomic(path, recording_name=scenario_id, blueprint=plan_blueprint()) as rec:
+        values = rr.AnyValues()
+        for key, value in record.items():
+            # A one-element list: a bare empty string would be dropped as an empty batch.
+            values.with_component_from_data(key, [value])
+        rec.send_property("agpipe", values)
+        log_terrain_entities(rec, terrain, frame=frame, layers=layers)
+        if wp is not None and len(wp) > 0:
+            log_path_entities(
+                rec,
+                "",
+                frame=frame,
+                t_s=wp.t_s,
+                x=wp.x,
+                y=wp.y,
+                z=wp.z,
+                fly=wp.fly,
+                soc=wp.soc,
+                energy_j=wp.energy_j,
+                marker_size_m=2.0 * terrain.grid.cell_size_m,
+                switch_points=plan.switch_points,
+            )
+    return path

@@ -1,0 +1,311 @@
+"""Rerun writer: every .rrd is read back with ``rerun.chunk.RrdReader``."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pytest
+import rasterio.crs
+from rerun.chunk import RrdReader
+
+from agpipe.outputs import _scene
+from agpipe.outputs import rerun as rrw
+from agpipe.terrain.layers import derive_layers
+from agpipe.types import GridSpec, Plan, PlanStatus, SwitchPoint, Terrain, Waypoints
+
+UTM11 = rasterio.crs.CRS.from_epsg(32611).to_wkt()
+
+
+def hill_terrain(rows: int = 60, cols: int = 80, cell: float = 10.0) -> Terrain:
+    """A Gaussian hill on a north-up grid whose north-west corner is at (400000, 3780000)."""
+    r, c = np.mgrid[0:rows, 0:cols]
+    z = 500.0 + 200.0 * np.exp(
+        -(((c - cols / 2) / (cols / 5)) ** 2 + ((r - rows / 2) / (rows / 5)) ** 2)
+    )
+    grid = GridSpec(
+        transform=(cell, 0.0, 400_000.0, 0.0, -cell, 3_780_000.0),
+        shape=(rows, cols),
+        crs=UTM11,
+        cell_size_m=cell,
+    )
+    return Terrain(elevation_m=z, grid=grid, source="synthetic-hill")
+
+
+def drive_fly_plan() -> Plan:
+    """Drive 10 waypoints, take off, fly 10, land, drive 10; irregular times."""
+    n = 30
+    x = 400_105.0 + 13.7 * np.arange(n, dtype=np.float64)
+    y = 3_779_895.0 - 7.3 * np.arange(n, dtype=np.float64)
+    fly = np.zeros(n, dtype=bool)
+    fly[10:20] = True
+    t_s = np.concatenate([[0.0], np.cumsum(np.where(fly[1:], 0.7, 3.1) + 0.013 * np.arange(1, n))])
+    energy = np.concatenate([[0.0], np.cumsum(np.where(fly[1:], 950.3, 120.7))])
+    wp = Waypoints(
+        x=x, y=y, z=520.0 + 40.0 * fly, fly=fly, t_s=t_s, energy_j=energy, soc=1.0 - energy / 3.6e5,
+        row=np.zeros(n, np.int64), col=np.zeros(n, np.int64), level=np.where(fly, 1, -1),
+    )  # fmt: skip
+    switches = (
+        SwitchPoint("takeoff", x[9], y[9], 520.0, x[9], y[9], 520.0),
+        SwitchPoint("landing", x[19], y[19], 520.0, x[19], y[19], 520.0),
+    )
+    return Plan(
+        status=PlanStatus.OK,
+        planner="hybrid",
+        waypoints=wp,
+        switch_points=switches,
+        metadata={"seed": 7},
+    )
+
+
+def chunks_by_entity(path: Path, *, blueprint: bool = False) -> dict[str, list[dict[str, Any]]]:
+    """Record batches of every chunk of the first recording (or blueprint), by entity path."""
+    reader = RrdReader(path)
+    store = reader.blueprints()[0] if blueprint else None
+    out: dict[str, list[dict[str, Any]]] = {}
+    for chunk in reader.stream(store=store).to_chunks():
+        out.setdefault(chunk.entity_path, []).append(chunk.to_record_batch().to_pydict())
+    return out
+
+
+def column(chunks: list[dict[str, Any]], name: str) -> list[Any]:
+    return [v for c in chunks for v in c[name]]
+
+
+class Written(NamedTuple):
+    path: Path
+    plan: Plan
+    wp: Waypoints
+
+
+def waypoints(plan: Plan) -> Waypoints:
+    assert plan.waypoints is not None
+    return plan.waypoints
+
+
+@pytest.fixture(scope="module")
+def rrd_file(tmp_path_factory: pytest.TempPathFactory) -> Written:
+    plan = drive_fly_plan()
+    path = tmp_path_factory.mktemp("rrd") / "rerun" / "s1.rrd"
+    written = rrw.write_plan_rrd(
+        path,
+        scenario_id="s1",
+        plan=plan,
+        terrain=hill_terrain(),
+        metadata={"robot_file": "demo.toml"},
+    )
+    assert written == path
+    return Written(path, plan, waypoints(plan))
+
+
+def test_entities_and_one_recording(rrd_file: Written) -> None:
+    path = rrd_file.path
+    reader = RrdReader(path)
+    assert [r.application_id for r in reader.recordings()] == ["agpipe"]
+    assert len(reader.blueprints()) == 1
+    entities = chunks_by_entity(path)
+    expected = {
+        "/world/terrain",
+        "/world/path",
+        "/world/switch_points",
+        "/world/robot",
+        "/plots/soc",
+        "/plots/energy_j",
+    }
+    assert expected <= set(entities)
+
+
+def test_soc_and_energy_series_equal_waypoints(rrd_file: Written) -> None:
+    path, wp = rrd_file.path, rrd_file.wp
+    entities = chunks_by_entity(path)
+    expected_ns = [round(t * 1e9) for t in wp.t_s.tolist()]
+    for entity, values in (("/plots/soc", wp.soc), ("/plots/energy_j", wp.energy_j)):
+        chunks = entities[entity]
+        rows = sorted(
+            zip(
+                (t.value for t in column(chunks, rrw.TIMELINE)),
+                column(chunks, "Scalars:scalars"),
+                strict=True,
+            )
+        )
+        assert len(rows) == len(wp)
+        assert [t for t, _ in rows] == expected_ns
+        assert [v for _, (v,) in rows] == values.tolist()
+    robot = entities["/world/robot"]
+    assert len(column(robot, "Points3D:positions")) == len(wp)
+
+
+def test_terrain_path_and_switch_points(rrd_file: Written) -> None:
+    path, plan, _ = rrd_file
+    entities = chunks_by_entity(path)
+    (mesh,) = entities["/world/terrain"]
+    assert (
+        len(mesh["Mesh3D:vertex_positions"][0]) == 60 * 80 == len(mesh["Mesh3D:vertex_colors"][0])
+    )
+    assert len(mesh["Mesh3D:triangle_indices"][0]) == 2 * 59 * 79
+    (lines,) = entities["/world/path"]
+    strips = lines["LineStrips3D:strips"][0]
+    assert [len(s) for s in strips] == [10, 11, 11]
+    assert lines["LineStrips3D:labels"][0] == ["drive", "fly", "drive"]
+    to_rgb = [round(255 * c) for c in _scene.FLY_RGBA[:3]]
+    fly_colour = lines["LineStrips3D:colors"][0][1]
+    assert [(fly_colour >> s) & 0xFF for s in (24, 16, 8)] == to_rgb
+    (switch,) = entities["/world/switch_points"]
+    assert switch["Points3D:labels"][0] == ["takeoff 1", "landing 1"]
+    np.testing.assert_allclose(
+        switch["Points3D:positions"][0][0],
+        [plan.switch_points[0].x - 400_000.0, plan.switch_points[0].y - 3_779_400.0, 520.0],
+        atol=1e-3,
+    )
+
+
+def test_metadata_property(rrd_file: Written) -> None:
+    path, plan, _ = rrd_file
+    (props,) = chunks_by_entity(path)["/__properties/agpipe"]
+    record = {k: v[0][0] for k, v in props.items() if k != "rerun.controls.RowId"}
+    assert (record["scenario_id"], record["planner"], record["status"], record["reason"]) == (
+        "s1",
+        "hybrid",
+        "ok",
+        "",
+    )
+    assert json.loads(record["parameters"]) == plan.metadata
+    assert record["robot_file"] == "demo.toml"
+    assert "rerun-sdk" in json.loads(record["versions"])
+
+
+def test_blueprint_puts_3d_view_beside_plots(rrd_file: Written) -> None:
+    path = rrd_file.path
+    bp = chunks_by_entity(path, blueprint=True)
+    views = {
+        e[1:]: (
+            c[0]["ViewBlueprint:class_identifier"][0][0],
+            c[0]["ViewBlueprint:space_origin"][0][0],
+        )
+        for e, c in bp.items()
+        if e.startswith("/view/") and "ViewBlueprint:class_identifier" in c[0]
+    }
+    assert sorted(views.values()) == [
+        ("3D", "/world"),
+        ("TimeSeries", "/plots/energy_j"),
+        ("TimeSeries", "/plots/soc"),
+    ]
+    containers = {e[1:]: c[0] for e, c in bp.items() if e.startswith("/container/")}
+    root = next(c for c in containers.values() if "ContainerBlueprint:col_shares" in c)
+    assert root["ContainerBlueprint:container_kind"] == [[2]]  # horizontal
+    left, right = root["ContainerBlueprint:contents"][0]
+    assert views[left][0] == "3D"
+    assert containers[right]["ContainerBlueprint:container_kind"] == [[3]]  # vertical
+    assert {views[v][0] for v in containers[right]["ContainerBlueprint:contents"][0]} == {
+        "TimeSeries"
+    }
+
+
+def test_large_dem_mesh_is_downsampled(tmp_path: Path) -> None:
+    path = rrw.write_plan_rrd(
+        tmp_path / "big.rrd",
+        scenario_id="b",
+        plan=drive_fly_plan(),
+        terrain=hill_terrain(rows=600, cols=520, cell=2.0),
+    )
+    (mesh,) = chunks_by_entity(path)["/world/terrain"]
+    assert len(mesh["Mesh3D:vertex_positions"][0]) == 200 * 174  # factor 3, at most 256 a side
+
+
+def test_layers_add_a_hidden_slope_mesh(tmp_path: Path) -> None:
+    terrain = hill_terrain()
+    layers = derive_layers(terrain)
+    path = rrw.write_plan_rrd(
+        tmp_path / "l.rrd", scenario_id="l", plan=drive_fly_plan(), terrain=terrain, layers=layers
+    )
+    entities = chunks_by_entity(path)
+    (elevation,), (slope,) = entities["/world/terrain"], entities["/world/terrain_slope"]
+    assert slope["Mesh3D:vertex_positions"] == elevation["Mesh3D:vertex_positions"]
+    assert slope["Mesh3D:vertex_colors"] != elevation["Mesh3D:vertex_colors"]
+    hidden = {
+        e.split("/overrides/")[1]: c[0]["EntityBehavior:visible"]
+        for e, c in chunks_by_entity(path, blueprint=True).items()
+        if "/overrides/" in e
+    }
+    assert hidden == {"world/terrain_slope/visualizers": [[False]]}
+
+
+def test_prefixed_paths_share_plot_views(tmp_path: Path) -> None:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    wp = waypoints(plan)
+    frame = _scene.MapFrame.of_grid(terrain.grid)
+    path = tmp_path / "compare.rrd"
+    with rrw.open_rrd_atomic(path, recording_name="cmp", blueprint=rrw.plan_blueprint()) as rec:
+        rrw.log_terrain_entities(rec, terrain, frame=frame)
+        for prefix, soc in (("plan", wp.soc), ("real", wp.soc - 0.02)):
+            rrw.log_path_entities(
+                rec, prefix, frame=frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z, fly=wp.fly,
+                soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
+            )  # fmt: skip
+    entities = chunks_by_entity(path)
+    assert {"/world/plan/path", "/world/real/path", "/plots/soc/plan", "/plots/soc/real"} <= set(
+        entities
+    )
+    real = sorted(
+        zip(
+            column(entities["/plots/soc/real"], rrw.TIMELINE),
+            column(entities["/plots/soc/real"], "Scalars:scalars"),
+            strict=True,
+        )
+    )
+    assert [v for _, (v,) in real] == (wp.soc - 0.02).tolist()
+
+
+def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    target = tmp_path / "s.rrd"
+    rrw.write_plan_rrd(target, scenario_id="s", plan=plan, terrain=terrain)
+    before = target.read_bytes()
+
+    def failing(*args: Any, **kwargs: Any) -> dict[str, int]:
+        raise RuntimeError("disk full (simulated)")  # after the terrain mesh was logged
+
+    monkeypatch.setattr(rrw, "log_path_entities", failing)
+    with pytest.raises(RuntimeError, match="simulated"):
+        rrw.write_plan_rrd(target, scenario_id="s", plan=plan, terrain=terrain)
+    assert target.read_bytes() == before
+    with pytest.raises(RuntimeError, match="simulated"):
+        rrw.write_plan_rrd(tmp_path / "new.rrd", scenario_id="s", plan=plan, terrain=terrain)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.rrd"]
+
+
+def test_sdk_misuse_raises_instead_of_writing_a_partial_file(tmp_path: Path) -> None:
+    target = tmp_path / "bad.rrd"
+    with (
+        pytest.raises(ValueError),
+        rrw.open_rrd_atomic(target, recording_name="bad", blueprint=rrw.plan_blueprint()) as rec,
+    ):
+        rec.log("world/bad", rrd_points_of_wrong_shape())
+    assert not target.exists()
+
+
+def rrd_points_of_wrong_shape() -> Any:
+    import rerun as rr
+
+    return rr.Points3D(np.zeros((4, 2, 2)))
+
+
+def test_rerun_cli_verifies_the_file(rrd_file: Written) -> None:
+    cli = shutil.which("rerun", path=str(Path(sys.executable).parent))
+    if cli is None:
+        pytest.skip("the rerun CLI is not installed beside this Python")
+    # CI=1 keeps the CLI from setting up usage analytics in the user's config folder.
+    result = subprocess.run(
+        [cli, "rrd", "verify", str(rrd_file.path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=os.environ | {"CI": "1"},
+    )
+    assert result.returncode == 0, result.stderr
