@@ -70,6 +70,12 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
     valid = np.isfinite(z)
     if not valid.any():
         raise DemError(f"{terrain.source or 'DEM'}: the DEM window holds no valid cell")
+    if min(z.shape) < 2:
+        # np.gradient needs two cells per axis; say so instead of numpy's ValueError.
+        raise DemError(
+            f"{terrain.source or 'DEM'}: a {z.shape[0]} x {z.shape[1]} cell grid is too small for "
+            "slopes (at least 2 x 2 cells; widen the bounds or the margin)"
+        )
     filled = fill_nodata_nearest(z)
     d_drow, d_dcol = np.gradient(filled, cell)
     gx = d_dcol
