@@ -429,9 +429,11 @@ def _target(frame: _Frame, ds: Any, resolution_m: float | None, notes: list[str]
         f"{resampling.name} resampling"
     )
     xmin, ymin, xmax, ymax = _footprint(frame, ds.width, ds.height)
+    # Keep a partial cell at the far edges only when its centre lies on the DEM: a cell whose
+    # centre is off the footprint would be NaN anyway.
     shape = (
-        max(1, math.ceil((ymax - ymin) / cell - 1e-9)),
-        max(1, math.ceil((xmax - xmin) / cell - 1e-9)),
+        max(1, math.ceil((ymax - ymin) / cell - 0.5 - 1e-9)),
+        max(1, math.ceil((xmax - xmin) / cell - 0.5 - 1e-9)),
     )
     return _Target(Affine(cell, 0.0, xmin, 0.0, -cell, ymax), shape, cell, True, resampling)
 

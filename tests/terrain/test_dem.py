@@ -554,9 +554,10 @@ def test_shared_bigtujunga(shared_data: Path) -> None:
     assert np.nanmin(terrain.elevation_m) == 315.0 and np.nanmax(terrain.elevation_m) == 2295.0
     fine = _timed(path, resolution_m=12.0)
     assert fine.grid.cell_size_m == 12.0
-    assert fine.grid.rows == math.ceil(643 * 30 / 12) and fine.grid.cols == math.ceil(
-        1197 * 30 / 12
-    )
+    # 1607.5 x 2992.5 cells of 12 m: the half cells at the far edges would be centred on the
+    # edge of the data and are left out, so no cell is NaN.
+    assert fine.grid.shape == (1607, 2992)
+    assert not np.isnan(fine.elevation_m).any()
     assert 315.0 <= np.nanmin(fine.elevation_m) < 330.0
     assert 2280.0 < np.nanmax(fine.elevation_m) <= 2295.0
 
