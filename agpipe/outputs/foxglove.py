@@ -289,9 +289,10 @@ def add_path_channels(
 
     log_ns = (start_ns + np.rint(path.t_s * 1e9).astype(np.int64)).tolist()
     points = path.points().tolist()
+    soc_l, energy_l, fly_l = path.soc.tolist(), path.energy_j.tolist(), path.fly.tolist()
     for i, (tns, p, q, pose) in enumerate(zip(log_ns, points, quats.tolist(), poses, strict=True)):
         stamp = msg.timestamp(tns)
-        fly = bool(path.fly[i])
+        fly = bool(fly_l[i])
         pose_ch.log(
             fm.PoseInFrame(timestamp=stamp, frame_id=frame.frame_id, pose=pose), log_time=tns
         )
@@ -305,8 +306,8 @@ def add_path_channels(
             ),
             log_time=tns,
         )
-        soc_ch.log(_json({"soc": float(path.soc[i])}), log_time=tns)
-        energy_ch.log(_json({"energy_j": float(path.energy_j[i])}), log_time=tns)
+        soc_ch.log(_json({"soc": soc_l[i]}), log_time=tns)
+        energy_ch.log(_json({"energy_j": energy_l[i]}), log_time=tns)
         mode_ch.log(_json({"mode": "fly" if fly else "drive", "fly": int(fly)}), log_time=tns)
         if fix_ch is not None and lonlat is not None:
             fix_ch.log(
