@@ -538,10 +538,11 @@ def _read_warped(
     # fifth of a pixel; fixed scales make bilinear sample at each cell centre (a plane stays a
     # plane). Coarsening uses the average, which needs no such care.
     options = {"XSCALE": 1, "YSCALE": 1} if target.resampling is Resampling.bilinear else {}
+    src_transform = _shift(frame.src_transform, c0, r0)
     reproject(
         source=src,
         destination=z,
-        src_transform=_shift(frame.src_transform, c0, r0),
+        src_transform=src_transform,
         src_crs=frame.src_crs,
         src_nodata=np.nan,
         dst_transform=out_transform,
@@ -550,6 +551,20 @@ def _read_warped(
         resampling=target.resampling,
         **options,
     )
+    if target.resampling is Resampling.average and np.isnan(src).any():
+        # GDAL's average skips nodata, so a coarse cell over a lake shore would be valid as long
+        # as one pixel under it is: keep a cell only when more than half of it has data.
+        has_data = np.zeros(out_shape, dtype=np.float64)
+        reproject(
+            source=np.isfinite(src).astype(np.float64),
+            destination=has_data,
+            src_transform=src_transform,
+            src_crs=frame.src_crs,
+            dst_transform=out_transform,
+            dst_crs=frame.out_crs,
+            resampling=Resampling.average,
+        )
+        z[has_data <= 0.5 + 1e-9] = np.nan
     return z
 
 

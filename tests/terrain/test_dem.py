@@ -324,10 +324,16 @@ def test_resample_coarser_averages(metric_dem: Path) -> None:
     assert coarse.grid.shape == (20, 25)
     assert any("average" in n for n in coarse.notes)
     blocks = full.reshape(20, 2, 25, 2)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-nodata blocks: NaN, as GDAL
-        means = np.nanmean(blocks, axis=(1, 3))  # GDAL's average skips nodata
-    np.testing.assert_allclose(coarse.elevation_m, means, atol=1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # mean of all-nodata blocks
+        means = np.nanmean(blocks, axis=(1, 3))  # the average of the valid pixels
+    # A coarse cell is nodata unless more than half of it has data. The 5 x 5 pixel hole
+    # (rows 10-14, cols 20-24) covers 2 x 2 blocks fully, 4 by half (nodata too) and 1 by a
+    # quarter (kept, the average of its 3 valid pixels).
+    data_fraction = np.isfinite(blocks).mean(axis=(1, 3))
+    means[data_fraction <= 0.5] = np.nan
+    assert np.isnan(means).sum() == 8
+    np.testing.assert_allclose(coarse.elevation_m, means, atol=1e-6, equal_nan=True)
 
 
 def test_resolution_equal_to_source_changes_nothing(metric_dem: Path) -> None:
