@@ -1,0 +1,131 @@
+"""``agpipe simulate``: run a planned path with a "true" robot and write it as a ROS bag."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.progress import Progress
+
+from agpipe.cli.options import handle_errors
+from agpipe.config import load_robot
+from agpipe.logs.simulate import (
+    BagFormat,
+    NoiseParams,
+    TerrainSampler,
+    read_plan,
+    simulate_run,
+    terrain_sampler,
+)
+
+__all__ = ["register", "simulate"]
+
+
+@handle_errors
+def simulate(
+    plan: Annotated[
+        Path, typer.Option("--plan", help="Plan folder (summary.parquet, waypoints/).")
+    ],
+    scenario: Annotated[str, typer.Option("--scenario", help="Scenario id in the plan folder.")],
+    robot: Annotated[
+        Path,
+        typer.Option(
+            "--robot",
+            help="Parameter TOML of the true robot that drives and flies.",
+            dir_okay=False,
+        ),
+    ],
+    fmt: Annotated[
+        BagFormat,
+        typer.Option("--format", help="ros1 (.bag file), ros2-sqlite or ros2-mcap (bag folder)."),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Bag to write (file for ros1, else folder).")],
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of the sensor noise and of the start time.", min=0)
+    ] = 0,
+    noise_scale: Annotated[
+        float,
+        typer.Option("--noise-scale", help="Multiply every sensor noise (0: noise-free).", min=0.0),
+    ] = 1.0,
+    stop_at: Annotated[
+        float,
+        typer.Option(
+            "--stop-at", help="End the run after this fraction of its duration (0-1].", min=0.0
+        ),
+    ] = 1.0,
+    dem: Annotated[
+        Path | None,
+        typer.Option(
+            "--dem", help="DEM under the path: body roll from its cross slope.", dir_okay=False
+        ),
+    ] = None,
+    compress: Annotated[
+        bool, typer.Option("--compress", help="LZ4 (ros1) or zstd (ros2) compression.")
+    ] = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace OUT once the new bag is complete.")
+    ] = False,
+) -> None:
+    """Execute scenario SCENARIO of a plan with the true robot ROBOT (its own speeds, energy
+    model, battery sag and sensor noise) and write /battery (10 Hz), /odom (50 Hz), /imu/data
+    (100 Hz), /fix (5 Hz; only when the plan has a CRS), /mode (on change) and /agpipe/meta,
+    whose metadata marks the run as simulated."""
+    planned = read_plan(plan, scenario)
+    true_robot = load_robot(robot)
+    terrain: TerrainSampler | None = None
+    if dem is not None:
+        from agpipe.terrain import load_dem
+
+        wp = planned.waypoints
+        box = (
+            float(wp["x"].min()),
+            float(wp["y"].min()),
+            float(wp["x"].max()),
+            float(wp["y"].max()),
+        )
+        cell = (
+            planned.cell_size_m
+            if planned.crs_wkt is None and np.isfinite(planned.cell_size_m)
+            else None
+        )
+        loaded = load_dem(
+            dem, cell_size_m=cell, bounds=box, bounds_crs=planned.crs_wkt, margin_m=50.0
+        )
+        terrain = terrain_sampler(loaded, planned.crs_wkt)
+    with Progress(transient=True) as bar, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        task = bar.add_task(f"writing {out.name}", total=None)
+        result = simulate_run(
+            planned.waypoints,
+            true_robot,
+            crs_wkt=planned.crs_wkt,
+            fmt=fmt,
+            out=out,
+            seed=seed,
+            noise=NoiseParams().scaled(noise_scale),
+            stop_fraction=stop_at,
+            scenario_id=scenario,
+            terrain=terrain,
+            compress=compress,
+            overwrite=overwrite,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    counts = ", ".join(f"{topic} {n}" for topic, n in result.message_counts.items())
+    typer.echo(
+        f"wrote {result.path} ({result.format.value}, simulated {result.duration_s:.1f} s, "
+        f"{result.n_messages} messages: {counts})"
+    )
+    typer.echo(
+        f"energy {result.energy_j / 1000:.1f} kJ (true model of the whole path "
+        f"{result.model_energy_j / 1000:.1f} kJ, plan {result.planned_energy_j / 1000:.1f} kJ), "
+        f"final SOC {result.soc_final:.3f}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate)
