@@ -528,3 +528,66 @@ def test_cli_bad_input_is_one_clear_error(
     assert needle in result.output
     assert "Traceback" not in result.output
     assert not (tmp_path / "run.bag").exists()
+
+
+def test_cli_dem_gives_roll_from_the_terrain(tmp_path: Path) -> None:
+    import rasterio
+    from rasterio.transform import Affine
+    from scipy.spatial.transform import Rotation
+
+    # 2 m cells, ground rising 10% to the north across the eastward drive.
+    rows, cols = 100, 100
+    north = Y0 + 100.0
+    ys = north - 2.0 * (np.arange(rows) + 0.5)
+    elevation = np.repeat((Z0 + 0.1 * (ys - Y0))[:, None], cols, axis=1).astype(np.float32)
+    dem = tmp_path / "dem.tif"
+    profile = {
+        "driver": "GTiff",
+        "width": cols,
+        "height": rows,
+        "count": 1,
+        "dtype": "float32",
+        "crs": "EPSG:32611",
+        "transform": Affine(2.0, 0.0, X0 - 50.0, 0.0, -2.0, north),
+    }
+    with rasterio.open(dem, "w", **profile) as ds:
+        ds.write(elevation, 1)
+    plan = write_plan(tmp_path / "plan")
+    out = tmp_path / "run"
+    args = [
+        "simulate",
+        "--plan",
+        str(plan),
+        "--scenario",
+        "S1",
+        "--robot",
+        str(TRUE_ROBOT),
+        "--format",
+        "ros2-mcap",
+        "--out",
+        str(out),
+        "--stop-at",
+        "0.3",
+        "--noise-scale",
+        "0",
+        "--dem",
+        str(dem),
+    ]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    odom = [m for _, m, _ in read_bag(out)["/odom"]]
+    t = np.array([stamp_s(m) for m in odom]) - stamp_s(odom[0])
+    q = np.array(
+        [
+            [
+                m.pose.pose.orientation.x,
+                m.pose.pose.orientation.y,
+                m.pose.pose.orientation.z,
+                m.pose.pose.orientation.w,
+            ]
+            for m in odom
+        ]
+    )
+    roll = Rotation.from_quat(q).as_euler("ZYX", degrees=True)[:, 2]
+    driving = (t > 3.0) & (t < 18.0)
+    assert np.median(roll[driving]) == pytest.approx(math.degrees(math.atan(0.1)), abs=0.1)
