@@ -7,7 +7,9 @@ reused for every scenario on it; parameter vectors depend on the robot and are c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -15,17 +17,47 @@ import numpy.typing as npt
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, fly_coefficients
 from agpipe.planning import kernels as K
+from agpipe.planning.edges import EdgeParams, drive_edge_table
 from agpipe.terrain.layers import TerrainLayers, derive_layers, landable_mask
 from agpipe.types import FloatArray, Terrain
 
 __all__ = [
     "PlanningGrid",
+    "Workspace",
+    "drive_edge_params",
     "drive_heuristic_scale",
     "flight_levels",
     "flight_params",
     "ground_params",
     "prepare",
 ]
+
+
+class Workspace:
+    """Scratch arrays of the search kernels, reused across searches on one grid.
+
+    The kernels mark what they touched with a generation stamp, so nothing is cleared between
+    searches and a search that expands a few nodes costs nothing for the grid's size.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.g = np.empty(size, dtype=np.float64)
+        self.parent = np.empty(size, dtype=np.int64)
+        self.stamp = np.zeros(size, dtype=np.int64)
+        self.gen = 0
+
+    @property
+    def size(self) -> int:
+        return int(self.g.shape[0])
+
+    def next_gen(self) -> int:
+        self.gen += 1
+        return self.gen
+
+    def cost_field(self, n: int) -> FloatArray:
+        """Copy of the costs to come of the last search's first ``n`` nodes (inf: unreached)."""
+        reached = self.stamp[:n] >= 2 * self.gen
+        return np.where(reached, self.g[:n], np.inf)
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +72,45 @@ class PlanningGrid:
     base: FloatArray
     rows: int
     cols: int
+    _tables: dict[str, FloatArray] = field(default_factory=dict, repr=False)
+    _local: threading.local = field(default_factory=threading.local, repr=False)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Caches (edge tables, workspaces) are rebuilt where the grid lands, never shipped.
+        state = dict(self.__dict__)
+        state["_tables"] = {}
+        state.pop("_local", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "_local", threading.local())
+
+    def workspace(self, size: int) -> Workspace:
+        """This thread's search workspace with at least ``size`` entries."""
+        ws: Workspace | None = getattr(self._local, "workspace", None)
+        if ws is None or ws.size < size:
+            ws = Workspace(size)
+            self._local.workspace = ws
+        return ws
+
+    def drive_table(self, robot: RobotParams) -> FloatArray:
+        """The drive-edge table of ``robot`` on this terrain (built once per robot)."""
+        params = drive_edge_params(robot)
+        key = repr(sorted(vars(params).items()))
+        table = self._tables.get(key)
+        if table is None:
+            table = drive_edge_table(
+                self.terrain.elevation_m,
+                self.gx.reshape(self.rows, self.cols),
+                self.gy.reshape(self.rows, self.cols),
+                self.cell_size_m,
+                params,
+            )
+            table.flags.writeable = False
+            self._tables[key] = table
+        return table
 
     @property
     def n(self) -> int:
@@ -61,13 +132,19 @@ def prepare(terrain: Terrain, layers: TerrainLayers | None = None) -> PlanningGr
     """Derive the layers (unless given) and the flat arrays of ``terrain``."""
     lay = layers if layers is not None else derive_layers(terrain)
     rows, cols = terrain.grid.shape
+
+    def flat(a: FloatArray) -> FloatArray:
+        out = np.array(a, dtype=np.float64, order="C").ravel()
+        out.flags.writeable = False  # shared by every scenario on this DEM
+        return out
+
     return PlanningGrid(
         terrain=terrain,
         layers=lay,
-        elev=np.ascontiguousarray(terrain.elevation_m, dtype=np.float64).ravel(),
-        gx=np.ascontiguousarray(np.nan_to_num(lay.gx), dtype=np.float64).ravel(),
-        gy=np.ascontiguousarray(np.nan_to_num(lay.gy), dtype=np.float64).ravel(),
-        base=np.ascontiguousarray(lay.flight_base_m, dtype=np.float64).ravel(),
+        elev=flat(terrain.elevation_m),
+        gx=flat(np.nan_to_num(lay.gx)),
+        gy=flat(np.nan_to_num(lay.gy)),
+        base=flat(lay.flight_base_m),
         rows=rows,
         cols=cols,
     )
@@ -97,20 +174,28 @@ def drive_heuristic_scale(robot: RobotParams, cell_size_m: float) -> float:
     return max(bound, 0.0)
 
 
+def drive_edge_params(robot: RobotParams) -> EdgeParams:
+    """Energy coefficients and M-index limits of the drive-edge table for ``robot``."""
+    c = drive_coefficients(robot.energy)
+    lim = robot.limits
+    return EdgeParams(
+        step_j=c.step_j,
+        per_m_j=c.per_m_j,
+        up_per_m_j=c.up_per_m_j,
+        down_per_m_j=c.down_per_m_j,
+        tan_pitch=math.tan(math.radians(lim.max_pitch_deg)),
+        tan_roll=math.tan(math.radians(lim.max_roll_deg)),
+        max_step_m=lim.max_step_m,
+        distance_weight_j_per_m=robot.planner.distance_weight_j_per_m,
+    )
+
+
 def ground_params(
     robot: RobotParams, cell_size_m: float, *, takeoff_decision: bool, heuristic: bool = True
 ) -> FloatArray:
     """Parameter vector of :func:`kernels.ground_search` for ``robot``."""
-    c = drive_coefficients(robot.energy)
     lim = robot.limits
     gp = np.zeros(K.G_SIZE, dtype=np.float64)
-    gp[K.G_STEP] = c.step_j
-    gp[K.G_PER_M] = c.per_m_j
-    gp[K.G_UP] = c.up_per_m_j
-    gp[K.G_DOWN] = c.down_per_m_j
-    gp[K.G_TAN_PITCH] = math.tan(math.radians(lim.max_pitch_deg))
-    gp[K.G_TAN_ROLL] = math.tan(math.radians(lim.max_roll_deg))
-    gp[K.G_MAX_STEP] = lim.max_step_m
     gp[K.G_COS_TURN] = (
         -1.0 if lim.max_turn_deg >= 180.0 else math.cos(math.radians(lim.max_turn_deg))
     )
@@ -118,7 +203,6 @@ def ground_params(
     gp[K.G_HKIND] = _heuristic_kind(robot) if heuristic else K.H_ZERO
     gp[K.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
     gp[K.G_CELL] = cell_size_m
-    gp[K.G_DIST_W] = robot.planner.distance_weight_j_per_m
     return gp
 
 
@@ -155,5 +239,4 @@ def flight_params(
     fp[K.F_SOC_REF_J] = soc_ref_j
     fp[K.F_ALLOW_DRIVE] = 1.0 if allow_drive else 0.0
     fp[K.F_H2D_TAKEOFF] = h2d_takeoff_m
-    fp[K.F_CEILING_LEVELS] = flight_levels(robot)
     return fp

@@ -29,7 +29,6 @@ from numba import njit
 
 __all__ = [
     "F_ALLOW_DRIVE",
-    "F_CEILING_LEVELS",
     "F_CLEARANCE",
     "F_C_ESCAPE",
     "F_C_LANDING",
@@ -50,20 +49,10 @@ __all__ = [
     "GROUND_TAKEOFF",
     "G_CELL",
     "G_COS_TURN",
-    "G_DIST_W",
-    "G_DOWN",
-    "G_ENTER_W",
     "G_HKIND",
     "G_H_SCALE",
-    "G_MAX_STEP",
-    "G_NODE_W",
-    "G_PER_M",
     "G_SIZE",
-    "G_STEP",
-    "G_TAN_PITCH",
-    "G_TAN_ROLL",
     "G_THRESHOLD",
-    "G_UP",
     "HMODE_ADMISSIBLE",
     "HMODE_TRAP",
     "H_CHEBYSHEV",
@@ -74,28 +63,20 @@ __all__ = [
     "LAYER_FOUND",
     "LAYER_NONE",
     "ground_search",
+    "ground_search_ws",
     "h2d_cells",
     "layered_search",
+    "layered_search_ws",
     "reconstruct_path",
 ]
 
-# Ground parameter vector.
-G_STEP = 0  # J per edge (standby per step)
-G_PER_M = 1  # J per metre of 3D edge length
-G_UP = 2  # J per metre climbed
-G_DOWN = 3  # J per metre descended (negative: regeneration); edge energy clamped at 0
-G_NODE_W = 4  # weight of mean node cost x horizontal length (MCP_Geometric semantics)
-G_ENTER_W = 5  # weight of the entered node's cost (pyastar2d semantics)
-G_TAN_PITCH = 6  # tan(max pitch)
-G_TAN_ROLL = 7  # tan(max roll)
-G_MAX_STEP = 8  # metres
-G_COS_TURN = 9  # cos(max turn); -1 disables the turn check
-G_H_SCALE = 10  # heuristic J per metre
-G_HKIND = 11  # H_OCTILE | H_MANHATTAN | H_CHEBYSHEV | H_ZERO
-G_THRESHOLD = 12  # take-off decision threshold (0 disables)
-G_CELL = 13  # cell size in metres
-G_DIST_W = 14  # extra J per horizontal metre
-G_SIZE = 15
+# Ground parameter vector (the edge energies themselves come from the drive-edge table).
+G_H_SCALE = 0  # heuristic J per metre
+G_HKIND = 1  # H_OCTILE | H_MANHATTAN | H_CHEBYSHEV | H_ZERO
+G_THRESHOLD = 2  # take-off decision threshold (0 disables)
+G_CELL = 3  # cell size in metres
+G_COS_TURN = 4  # cos(max turn); -1 disables the turn check
+G_SIZE = 5
 
 # Flight parameter vector (layered search).
 F_PER_M = 0  # J per metre of 3D flight
@@ -112,8 +93,7 @@ F_SOC_REF_J = 10  # flight energy that forces the landing stage (inf disables)
 F_ALLOW_DRIVE = 11  # 1: ground edges allowed
 F_H2D_TAKEOFF = 12  # H2D at the take-off node (trap mode progress guard), metres
 F_NODE_W = 13  # weight of mean flight-node cost x 3D length (benchmarks)
-F_CEILING_LEVELS = 14  # number of levels K (informational; K is passed explicitly)
-F_SIZE = 15
+F_SIZE = 14
 
 H_OCTILE = 0
 H_MANHATTAN = 1
@@ -133,6 +113,7 @@ LAYER_NONE = 1
 LAYER_BUDGET = 2
 
 _SQRT2 = np.sqrt(2.0)
+_TIE = 1e-12  # tie-break towards larger g
 _DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 _DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
@@ -202,47 +183,8 @@ def h2d_cells(dr: float, dc: float, kind: int) -> float:
 
 
 @njit(cache=True)
-def _drive_edge(
-    elev: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
-    u: int,
-    v: int,
-    dr: int,
-    dc: int,
-    gp: np.ndarray,
-) -> float:
-    """Energy of the drive edge u->v, or -1.0 when the M-index rejects it (pitch, roll, step)."""
-    zu = elev[u]
-    zv = elev[v]
-    norm = _SQRT2 if (dr != 0 and dc != 0) else 1.0
-    lxy = gp[G_CELL] * norm
-    dh = zv - zu
-    adh = abs(dh)
-    if adh > gp[G_MAX_STEP] or adh > gp[G_TAN_PITCH] * lxy:
-        return -1.0
-    ux = dc / norm
-    uy = -dr / norm
-    gxm = 0.5 * (gx[u] + gx[v])
-    gym = 0.5 * (gy[u] + gy[v])
-    if abs(gxm * uy - gym * ux) > gp[G_TAN_ROLL]:
-        return -1.0
-    e = gp[G_STEP] + gp[G_PER_M] * np.sqrt(lxy * lxy + dh * dh)
-    if dh > 0.0:
-        e += gp[G_UP] * dh
-    else:
-        e -= gp[G_DOWN] * dh
-    if e < 0.0:
-        e = 0.0
-    return e + gp[G_DIST_W] * lxy
-
-
-@njit(cache=True)
-def ground_search(
-    elev: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
-    node_cost: np.ndarray,
+def ground_search_ws(
+    table: np.ndarray,
     landable: np.ndarray,
     rows: int,
     cols: int,
@@ -252,45 +194,59 @@ def ground_search(
     excl_center: int,
     excl_radius_cells: float,
     max_expansions: int,
-) -> tuple[int, int, int, np.ndarray, np.ndarray, int]:
-    """8-connected A* from ``start`` to ``goal`` with the take-off decision function.
+    g: np.ndarray,
+    parent: np.ndarray,
+    stamp: np.ndarray,
+    gen: int,
+) -> tuple[int, int, int, int]:
+    """8-connected A* from ``start`` to ``goal`` on the drive-edge ``table`` (see
+    :mod:`agpipe.planning.edges`) with the take-off decision function.
 
-    Returns ``(status, end_node, best_landable, g, parent, expansions)``. ``status`` is
+    Works in the caller's workspace ``g``/``parent``/``stamp`` (at least ``rows*cols`` long):
+    a node was reached in this search when ``stamp >= 2*gen`` (closed when ``== 2*gen + 1``);
+    ``g`` and ``parent`` are meaningful only there, so no array is cleared between searches.
+    ``gen`` must grow from search to search on the same workspace.
+
+    Returns ``(status, end_node, best_landable, expansions)``. ``status`` is
     ``GROUND_GOAL`` (end_node is the goal), ``GROUND_TAKEOFF`` (the counter of consecutive
     M-index rejections exceeded the threshold while expanding end_node), ``GROUND_OPEN_EMPTY``
-    or ``GROUND_BUDGET``. ``best_landable`` is the closed landable node nearest the goal by the
-    heuristic distance (-1 if none). ``g`` holds costs to come (inf where unreached), ``parent``
-    the predecessor of each reached node (-1 for the start).
+    or ``GROUND_BUDGET``. ``best_landable`` is the closed landable node nearest the goal by
+    octile distance (-1 if none). ``parent`` is the predecessor of each reached node (-1 for
+    the start). ``goal = -1`` searches everything (a cost-to-come field).
 
     The counter is kept across expansions: +1 for each neighbour evaluation the M-index rejects
-    (pitch, roll, step or turn; nodata and off-grid neighbours are not evaluations), reset to 0
-    whenever a neighbour is recorded (pushed with a better cost). It is not armed while
-    expanding nodes within ``excl_radius_cells`` of ``excl_center`` (the last landing point).
+    (table entry -1, or the turn limit; nodata and off-grid neighbours are not evaluations, nor
+    are closed ones), reset to 0 whenever a neighbour is recorded (pushed with a better cost).
+    It is not armed while expanding nodes within ``excl_radius_cells`` of ``excl_center``.
+    Ties in f are broken towards larger g (deeper nodes), which changes no cost by more than a
+    relative 1e-12.
     """
-    n = rows * cols
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.uint8)
-    keys = np.empty(1024, dtype=np.float64)
-    vals = np.empty(1024, dtype=np.int64)
+    seen = 2 * gen
+    done = seen + 1
+    keys = np.empty(4096, dtype=np.float64)
+    vals = np.empty(4096, dtype=np.int64)
     size = 0
-    grow = goal // cols
-    gcol = goal % cols
+    off = np.empty(8, dtype=np.int64)
+    for k in range(8):
+        off[k] = _DR8[k] * cols + _DC8[k]
+    grow = goal // cols if goal >= 0 else 0
+    gcol = goal % cols if goal >= 0 else 0
     er = excl_center // cols if excl_center >= 0 else -1
     ec = excl_center % cols if excl_center >= 0 else -1
     ex2 = excl_radius_cells * excl_radius_cells
-    hkind = int(gp[G_HKIND])
+    hkind = int(gp[G_HKIND]) if goal >= 0 else H_ZERO
     hscale = gp[G_H_SCALE] * gp[G_CELL]
-    node_w = gp[G_NODE_W]
-    enter_w = gp[G_ENTER_W]
     cos_turn = gp[G_COS_TURN]
     threshold = int(gp[G_THRESHOLD])
-    cell = gp[G_CELL]
     g[start] = 0.0
-    sr = start // cols
-    sc = start % cols
+    parent[start] = -1
+    stamp[start] = seen
     keys, vals, size = _heap_push(
-        keys, vals, size, hscale * h2d_cells(sr - grow, sc - gcol, hkind), start
+        keys,
+        vals,
+        size,
+        hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind),
+        start,
     )
     count = 0
     expansions = 0
@@ -300,9 +256,9 @@ def ground_search(
     end = -1
     while size > 0:
         _, u, size = _heap_pop(keys, vals, size)
-        if closed[u]:
+        if stamp[u] == done:
             continue
-        closed[u] = 1
+        stamp[u] = done
         expansions += 1
         if u == goal:
             status = GROUND_GOAL
@@ -314,30 +270,33 @@ def ground_search(
             break
         ur = u // cols
         uc = u % cols
-        hu = h2d_cells(ur - grow, uc - gcol, H_OCTILE)
-        if landable[u] and hu < best_h:
-            best_h = hu
-            best_landable = u
+        if landable[u]:
+            hu = h2d_cells(ur - grow, uc - gcol, H_OCTILE)
+            if hu < best_h:
+                best_h = hu
+                best_landable = u
         armed = threshold > 0 and (er < 0 or (ur - er) ** 2 + (uc - ec) ** 2 > ex2)
         pu = parent[u]
+        check_turn = cos_turn > -1.0 and pu >= 0
         pdr = 0
         pdc = 0
-        if pu >= 0:
+        if check_turn:
             pdr = ur - pu // cols
             pdc = uc - pu % cols
+        gu = g[u]
+        row = u * 8
         triggered = False
         for k in range(8):
-            dr = _DR8[k]
-            dc = _DC8[k]
-            vr = ur + dr
-            vc = uc + dc
-            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
+            e = table[row + k]
+            if not e >= -1.0:  # NaN: no edge
                 continue
-            v = vr * cols + vc
-            if closed[v] or np.isnan(elev[v]):
+            v = u + off[k]
+            sv = stamp[v]
+            if sv == done:
                 continue
-            e = _drive_edge(elev, gx, gy, u, v, dr, dc, gp)
-            if e >= 0.0 and pu >= 0 and cos_turn > -1.0:
+            if e >= 0.0 and check_turn:
+                dr = _DR8[k]
+                dc = _DC8[k]
                 dot = pdr * dr + pdc * dc
                 lens = np.sqrt(float(pdr * pdr + pdc * pdc) * float(dr * dr + dc * dc))
                 if dot < cos_turn * lens - 1e-9:
@@ -348,36 +307,70 @@ def ground_search(
                     triggered = True
                     break
                 continue
-            norm = _SQRT2 if (dr != 0 and dc != 0) else 1.0
-            if node_w != 0.0:
-                e += node_w * 0.5 * (node_cost[u] + node_cost[v]) * cell * norm
-            if enter_w != 0.0:
-                e += enter_w * node_cost[v]
-            ng = g[u] + e
-            if ng < g[v]:
+            ng = gu + e
+            if sv != seen or ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                keys, vals, size = _heap_push(
-                    keys, vals, size, ng + hscale * h2d_cells(vr - grow, vc - gcol, hkind), v
-                )
+                stamp[v] = seen
+                hv = 0.0
+                if hkind != H_ZERO:
+                    hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
+                keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
                 count = 0
         if triggered:
             status = GROUND_TAKEOFF
             end = u
             break
-    return status, end, best_landable, g, parent, expansions
+    return status, end, best_landable, expansions
 
 
 @njit(cache=True)
-def _flight_z(base: np.ndarray, i: int, k: int, fp: np.ndarray) -> float:
-    return base[i] + fp[F_CLEARANCE] + k * fp[F_DZ]
+def ground_search(
+    table: np.ndarray,
+    landable: np.ndarray,
+    rows: int,
+    cols: int,
+    start: int,
+    goal: int,
+    gp: np.ndarray,
+    excl_center: int,
+    excl_radius_cells: float,
+    max_expansions: int,
+) -> tuple[int, int, int, np.ndarray, np.ndarray, int]:
+    """:func:`ground_search_ws` in a fresh workspace; returns
+    ``(status, end_node, best_landable, g, parent, expansions)`` with ``g`` the cost to come
+    (inf where unreached)."""
+    n = rows * cols
+    g = np.empty(n)
+    parent = np.empty(n, dtype=np.int64)
+    stamp = np.zeros(n, dtype=np.int64)
+    status, end, best, expansions = ground_search_ws(
+        table,
+        landable,
+        rows,
+        cols,
+        start,
+        goal,
+        gp,
+        excl_center,
+        excl_radius_cells,
+        max_expansions,
+        g,
+        parent,
+        stamp,
+        1,
+    )
+    for i in range(n):
+        if stamp[i] < 2:
+            g[i] = np.inf
+            parent[i] = -1
+    return status, end, best, g, parent, expansions
 
 
 @njit(cache=True)
-def layered_search(
+def layered_search_ws(
+    table: np.ndarray,
     elev: np.ndarray,
-    gx: np.ndarray,
-    gy: np.ndarray,
     base: np.ndarray,
     takeoff_mask: np.ndarray,
     landing_mask: np.ndarray,
@@ -390,8 +383,17 @@ def layered_search(
     gp: np.ndarray,
     fp: np.ndarray,
     max_expansions: int,
-) -> tuple[int, int, np.ndarray, np.ndarray, int]:
+    g: np.ndarray,
+    parent: np.ndarray,
+    stamp: np.ndarray,
+    gen: int,
+) -> tuple[int, int, int]:
     """Search the layered ground + flight graph from node ``start``.
+
+    Ground edges come from the drive-edge ``table`` (M-index-rejected edges are simply absent
+    here); take-off edges rise from a ground cell in ``takeoff_mask`` to its level 0, landing
+    edges descend from level 0 to a cell in ``landing_mask``, each with ``F_TRANSFORM`` joules
+    plus the vertical flight energy; flight edges join the 26 neighbours of a flight node.
 
     With ``fp[F_HMODE] == HMODE_ADMISSIBLE`` it is A* to node ``goal`` with the admissible
     heuristic ``octile distance x F_H_SCALE`` (exact minimum energy). With ``HMODE_TRAP`` it is
@@ -401,23 +403,25 @@ def layered_search(
     stage the ground under ``v``), ``H2D0`` the largest H2D popped so far; landing edges are open
     only in the landing stage and only where H2D is below its value at take-off; when the flight
     energy exceeds ``F_SOC_REF_J`` the landing stage is forced and any landable cell may be used.
-    The search ends at the first ground node popped other than the start (the landing point) or
-    at ``goal``.
+    The trap search ends at the first ground node popped other than the start (the landing
+    point) or at ``goal``.
 
-    Returns ``(status, end_node, g, parent, expansions)``; ``g`` and ``parent`` cover all
-    ``N*(K+1)`` nodes.
+    Works in the caller's workspace of at least ``N*(K+1)`` entries, with the stamps of
+    :func:`ground_search_ws`. Returns ``(status, end_node, expansions)``.
     """
     n = rows * cols
-    total = n + n * levels
-    g = np.full(total, np.inf)
-    parent = np.full(total, -1, dtype=np.int64)
-    closed = np.zeros(total, dtype=np.uint8)
+    seen = 2 * gen
+    done = seen + 1
     keys = np.empty(4096, dtype=np.float64)
     vals = np.empty(4096, dtype=np.int64)
     size = 0
+    off = np.empty(8, dtype=np.int64)
+    for k in range(8):
+        off[k] = _DR8[k] * cols + _DC8[k]
     cell = gp[G_CELL]
     hkind = int(gp[G_HKIND])
-    if hkind == H_ZERO:
+    h_zero = hkind == H_ZERO
+    if h_zero:
         hkind = H_OCTILE
     hscale = fp[F_H_SCALE]
     trap = int(fp[F_HMODE]) == HMODE_TRAP
@@ -426,22 +430,25 @@ def layered_search(
     per_m = fp[F_PER_M]
     up = fp[F_UP]
     transform = fp[F_TRANSFORM]
+    clearance = fp[F_CLEARANCE]
+    dzl = fp[F_DZ]
     goal_i = goal if goal < n else (goal - n) // levels
     grow = goal_i // cols
     gcol = goal_i % cols
-    h_zero = int(gp[G_HKIND]) == H_ZERO
     start_i = start if start < n else (start - n) // levels
     h2d0 = cell * h2d_cells(start_i // cols - grow, start_i % cols - gcol, hkind)
     g[start] = 0.0
+    parent[start] = -1
+    stamp[start] = seen
     keys, vals, size = _heap_push(keys, vals, size, 0.0, start)
     expansions = 0
     status = LAYER_NONE
     end = -1
     while size > 0:
         _, u, size = _heap_pop(keys, vals, size)
-        if closed[u]:
+        if stamp[u] == done:
             continue
-        closed[u] = 1
+        stamp[u] = done
         expansions += 1
         if u == goal or (trap and u < n and u != start):
             status = LAYER_FOUND
@@ -458,55 +465,59 @@ def layered_search(
         else:
             ui = (u - n) // levels
             uk = (u - n) % levels
-            zu = _flight_z(base, ui, uk, fp)
+            zu = base[ui] + clearance + uk * dzl
         ur = ui // cols
         uc = ui % cols
         h2u = cell * h2d_cells(ur - grow, uc - gcol, hkind)
         if h2u > h2d0:
             h2d0 = h2u
         gu = g[u]
-        # Enumerate successors: (v, cost, horizontal offset) with v's column vi.
         if uk < 0:
             # Ground node: drive edges, then the take-off edge.
             if allow_drive:
-                for k8 in range(8):
-                    dr = _DR8[k8]
-                    dc = _DC8[k8]
-                    vr = ur + dr
-                    vc = uc + dc
-                    if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
+                row = ui * 8
+                for k in range(8):
+                    e = table[row + k]
+                    if not e >= 0.0:  # no edge, or rejected by the M-index
                         continue
-                    v = vr * cols + vc
-                    if closed[v] or np.isnan(elev[v]):
-                        continue
-                    e = _drive_edge(elev, gx, gy, ui, v, dr, dc, gp)
-                    if e < 0.0:
+                    v = ui + off[k]
+                    sv = stamp[v]
+                    if sv == done:
                         continue
                     ng = gu + e
-                    if ng < g[v]:
+                    if sv != seen or ng < g[v]:
                         g[v] = ng
                         parent[v] = u
+                        stamp[v] = seen
                         hv = 0.0
                         if not h_zero:
-                            hv = hscale * cell * h2d_cells(vr - grow, vc - gcol, hkind)
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv, v)
+                            hv = (
+                                hscale
+                                * cell
+                                * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
+                            )
+                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
             if takeoff_mask[ui]:
                 v = n + ui * levels
-                if not closed[v]:
-                    zv = _flight_z(base, ui, 0, fp)
+                sv = stamp[v]
+                if sv != done:
+                    zv = base[ui] + clearance
                     lift = zv - zu
                     ng = gu + transform + per_m * lift + up * lift
-                    if ng < g[v]:
+                    if sv != seen or ng < g[v]:
                         g[v] = ng
                         parent[v] = u
+                        stamp[v] = seen
                         hv = 0.0
                         if trap:
                             hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2u
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv, v)
+                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
             continue
         # Flight node: 26 neighbours, then the landing edge from level 0.
+        k_lo = uk - 1 if uk > 0 else 0
+        k_hi = uk + 1 if uk + 1 < levels else levels - 1
         for dr in range(-1, 2):
             vr = ur + dr
             if vr < 0 or vr >= rows:
@@ -517,17 +528,15 @@ def layered_search(
                     continue
                 vi = vr * cols + vc
                 lxy2 = (dr * dr + dc * dc) * cell * cell
+                zbase = base[vi] + clearance
+                vrow = n + vi * levels
                 h2v = -1.0
-                for dk in range(-1, 2):
-                    if dr == 0 and dc == 0 and dk == 0:
+                for vk in range(k_lo, k_hi + 1):
+                    v = vrow + vk
+                    sv = stamp[v]
+                    if v == u or sv == done:
                         continue
-                    vk = uk + dk
-                    if vk < 0 or vk >= levels:
-                        continue
-                    v = n + vi * levels + vk
-                    if closed[v]:
-                        continue
-                    zv = _flight_z(base, vi, vk, fp)
+                    zv = zbase + vk * dzl
                     dz = zv - zu
                     length = np.sqrt(lxy2 + dz * dz)
                     e = per_m * length
@@ -541,9 +550,10 @@ def layered_search(
                             * length
                         )
                     ng = gu + e
-                    if ng < g[v]:
+                    if sv != seen or ng < g[v]:
                         g[v] = ng
                         parent[v] = u
+                        stamp[v] = seen
                         if h2v < 0.0:
                             h2v = cell * h2d_cells(vr - grow, vc - gcol, hkind)
                         hv = 0.0
@@ -551,8 +561,8 @@ def layered_search(
                             hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2v
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv, v)
-        if uk == 0 and landing_mask[ui] and not closed[ui]:
+                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
+        if uk == 0 and landing_mask[ui] and stamp[ui] != done:
             allowed = True
             if trap:
                 forced = gu > fp[F_SOC_REF_J]
@@ -562,13 +572,64 @@ def layered_search(
             if allowed:
                 drop = zu - elev[ui]
                 ng = gu + transform + per_m * drop
-                if ng < g[ui]:
+                if stamp[ui] != seen or ng < g[ui]:
                     g[ui] = ng
                     parent[ui] = u
+                    stamp[ui] = seen
                     hv = 0.0
                     if not h_zero:
                         hv = hscale * h2u
-                    keys, vals, size = _heap_push(keys, vals, size, ng + hv, ui)
+                    keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, ui)
+    return status, end, expansions
+
+
+@njit(cache=True)
+def layered_search(
+    table: np.ndarray,
+    elev: np.ndarray,
+    base: np.ndarray,
+    takeoff_mask: np.ndarray,
+    landing_mask: np.ndarray,
+    flight_node_cost: np.ndarray,
+    rows: int,
+    cols: int,
+    levels: int,
+    start: int,
+    goal: int,
+    gp: np.ndarray,
+    fp: np.ndarray,
+    max_expansions: int,
+) -> tuple[int, int, np.ndarray, np.ndarray, int]:
+    """:func:`layered_search_ws` in a fresh workspace; returns
+    ``(status, end_node, g, parent, expansions)`` with ``g`` inf where unreached."""
+    total = rows * cols * (levels + 1)
+    g = np.empty(total)
+    parent = np.empty(total, dtype=np.int64)
+    stamp = np.zeros(total, dtype=np.int64)
+    status, end, expansions = layered_search_ws(
+        table,
+        elev,
+        base,
+        takeoff_mask,
+        landing_mask,
+        flight_node_cost,
+        rows,
+        cols,
+        levels,
+        start,
+        goal,
+        gp,
+        fp,
+        max_expansions,
+        g,
+        parent,
+        stamp,
+        1,
+    )
+    for i in range(total):
+        if stamp[i] < 2:
+            g[i] = np.inf
+            parent[i] = -1
     return status, end, g, parent, expansions
 
 

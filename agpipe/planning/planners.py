@@ -18,6 +18,7 @@ from agpipe.config import RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
+from agpipe.planning.edges import DC8, DR8
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
 from agpipe.planning.paths import assemble_plan, failed_plan
 from agpipe.types import Plan, PlanStats
@@ -36,27 +37,17 @@ Cell = tuple[int, int]
 IntArray = npt.NDArray[np.int64]
 
 
-def _drivable_edges(
-    grid: PlanningGrid, gp: npt.NDArray[np.float64], node: int, outgoing: bool
-) -> int:
+def _drivable_edges(table: npt.NDArray[np.float64], node: int, cols: int, outgoing: bool) -> int:
     """How many drive edges out of (or into) ``node`` the M-index allows."""
-    r, c = divmod(node, grid.cols)
+    if outgoing:
+        return int(np.sum(table[node * 8 : node * 8 + 8] >= 0.0))
     count = 0
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            if dr == 0 and dc == 0:
-                continue
-            vr, vc = r + dr, c + dc
-            if not (0 <= vr < grid.rows and 0 <= vc < grid.cols):
-                continue
-            v = vr * grid.cols + vc
-            if math.isnan(grid.elev[v]):
-                continue
-            if outgoing:
-                e = K._drive_edge(grid.elev, grid.gx, grid.gy, node, v, dr, dc, gp)
-            else:
-                e = K._drive_edge(grid.elev, grid.gx, grid.gy, v, node, -dr, -dc, gp)
-            count += e >= 0.0
+    for k in range(8):
+        if np.isnan(table[node * 8 + k]):  # off the grid or nodata: no neighbour there
+            continue
+        # The edge into ``node`` from its neighbour in direction k runs in direction 7 - k.
+        v = node + int(DR8[k]) * cols + int(DC8[k])
+        count += bool(table[v * 8 + (7 - k)] >= 0.0)
     return count
 
 
@@ -71,15 +62,15 @@ def check_endpoints(
             )
         if math.isnan(grid.elev[r * grid.cols + c]):
             return f"{name} is on a nodata cell (row {r}, col {c})"
-    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
+    table = grid.drive_table(robot)
     landable = grid.landable(robot)
     s = grid.node(*start)
     g = grid.node(*goal)
     slope_s = float(grid.layers.slope_deg[start])
     slope_g = float(grid.layers.slope_deg[goal])
     limit = robot.limits.landing_max_slope_deg
-    can_drive_out = _drivable_edges(grid, gp, s, outgoing=True) > 0
-    can_drive_in = _drivable_edges(grid, gp, g, outgoing=False) > 0
+    can_drive_out = _drivable_edges(table, s, grid.cols, outgoing=True) > 0
+    can_drive_in = _drivable_edges(table, g, grid.cols, outgoing=False) > 0
     if planner == "air":
         if not landable[s]:
             return (
@@ -126,21 +117,7 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     s, g = grid.node(*start), grid.node(*goal)
     gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
     landable = grid.landable(robot)
-    status, end, _, _, parent, exp = K.ground_search(
-        grid.elev,
-        grid.gx,
-        grid.gy,
-        np.zeros(1),
-        landable,
-        grid.rows,
-        grid.cols,
-        s,
-        g,
-        gp,
-        -1,
-        0.0,
-        robot.planner.max_expansions,
-    )
+    status, end, _, parent, exp = _ground(grid, robot, s, g, gp, landable, -1, 0.0)
     stats = _stats(exp, [("ground", time.perf_counter() - t0)])
     if status != K.GROUND_GOAL:
         what = (
@@ -168,24 +145,61 @@ def _layered(
     landing: npt.NDArray[np.uint8],
 ) -> tuple[int, int, IntArray, int]:
     gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
-    status, end, _, parent, exp = K.layered_search(
+    levels = flight_levels(robot)
+    ws = grid.workspace(grid.n * (levels + 1))
+    status, end, exp = K.layered_search_ws(
+        grid.drive_table(robot),
         grid.elev,
-        grid.gx,
-        grid.gy,
         grid.base,
         takeoff,
         landing,
         np.zeros(1),
         grid.rows,
         grid.cols,
-        flight_levels(robot),
+        levels,
         start,
         goal,
         gp,
         fp,
         robot.planner.max_expansions,
+        ws.g,
+        ws.parent,
+        ws.stamp,
+        ws.next_gen(),
     )
-    return status, end, parent, exp
+    return status, end, ws.parent, exp
+
+
+def _ground(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    start: int,
+    goal: int,
+    gp: npt.NDArray[np.float64],
+    landable: npt.NDArray[np.uint8],
+    exclusion: int,
+    exclusion_cells: float,
+) -> tuple[int, int, int, IntArray, int]:
+    """Ground A* in the grid's workspace: ``(status, end, best_landable, parent, expansions)``.
+    ``parent`` is the workspace's: read the path before the next search."""
+    ws = grid.workspace(grid.n * (flight_levels(robot) + 1))
+    status, end, best, exp = K.ground_search_ws(
+        grid.drive_table(robot),
+        landable,
+        grid.rows,
+        grid.cols,
+        start,
+        goal,
+        gp,
+        exclusion,
+        exclusion_cells,
+        robot.planner.max_expansions,
+        ws.g,
+        ws.parent,
+        ws.stamp,
+        ws.next_gen(),
+    )
+    return status, end, best, ws.parent, exp
 
 
 def plan_optimal(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
@@ -262,20 +276,8 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     gr, gc = goal
     while True:
         tp = time.perf_counter()
-        status, end, best, _, parent, exp = K.ground_search(
-            grid.elev,
-            grid.gx,
-            grid.gy,
-            np.zeros(1),
-            landable,
-            grid.rows,
-            grid.cols,
-            current,
-            g,
-            gp,
-            exclusion,
-            p.takeoff_exclusion_m / cell,
-            p.max_expansions,
+        status, end, best, parent, exp = _ground(
+            grid, robot, current, g, gp, landable, exclusion, p.takeoff_exclusion_m / cell
         )
         expansions += exp
         phases.append(("ground", time.perf_counter() - tp))

@@ -1,8 +1,8 @@
-"""A plain-numpy statement of the drive graph, independent of the numba kernels.
+"""Second statements of the drive graph, for tests and for benchmarks against other libraries.
 
-It builds every drive edge of the 8-connected grid with its M-index verdict and energy, so tests
-can check the kernels against a second implementation (and scipy's Dijkstra), and benchmarks can
-hand the very same costs to other libraries.
+:func:`edge_list` unpacks a drive-edge table into explicit ``src -> dst`` edges with the
+geometry (pitch, roll, step) recomputed independently from cell coordinates, and
+:func:`table_to_csr` turns a table into a CSR matrix for :func:`scipy.sparse.csgraph.dijkstra`.
 """
 
 from __future__ import annotations
@@ -13,102 +13,65 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
-from agpipe.planning import kernels as K
+from agpipe.planning.edges import DC8, DR8
 from agpipe.planning.graph import PlanningGrid
 from agpipe.types import FloatArray
 
-__all__ = ["DriveEdges", "drive_edges", "drive_matrix", "edge_pitch_roll_deg"]
+__all__ = ["EdgeList", "edge_list", "table_to_csr"]
 
 IntArray = npt.NDArray[np.int64]
 
 
-class DriveEdges(NamedTuple):
-    """All directed drive edges ``src -> dst`` with their energy (J) and M-index verdict."""
+class EdgeList(NamedTuple):
+    """Directed drive edges that exist (both cells valid), with the table's cost."""
 
     src: IntArray
     dst: IntArray
-    energy_j: FloatArray
-    feasible: npt.NDArray[np.bool_]
+    cost: FloatArray  # table entry: energy (J) or -1.0 when the M-index rejects the edge
+    length_m: FloatArray  # 3D length
+    dh_m: FloatArray
     pitch_deg: FloatArray
     roll_deg: FloatArray
-    step_m: FloatArray
 
 
-def edge_pitch_roll_deg(
-    z_u: FloatArray,
-    z_v: FloatArray,
-    gx_mean: FloatArray,
-    gy_mean: FloatArray,
-    dr: FloatArray,
-    dc: FloatArray,
-    cell: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Pitch (along the move) and roll (across it) of drive edges, degrees."""
-    norm = np.hypot(dr, dc)
-    lxy = cell * norm
-    pitch = np.degrees(np.arctan(np.abs(z_v - z_u) / lxy))
-    ux, uy = dc / norm, -dr / norm
-    roll = np.degrees(np.arctan(np.abs(gx_mean * uy - gy_mean * ux)))
-    return pitch, roll
-
-
-def drive_edges(
-    grid: PlanningGrid, gp: FloatArray, node_cost: FloatArray | None = None
-) -> DriveEdges:
-    """Every drive edge between valid cells, costed with the parameter vector ``gp``."""
+def edge_list(grid: PlanningGrid, table: FloatArray) -> EdgeList:
     rows, cols = grid.rows, grid.cols
-    r, c = np.divmod(np.arange(grid.n, dtype=np.int64), cols)
-    srcs, dsts, es, fs, ps, rs, ss = [], [], [], [], [], [], []
-    cell = gp[K.G_CELL]
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            if dr == 0 and dc == 0:
-                continue
-            vr, vc = r + dr, c + dc
-            inside = (vr >= 0) & (vr < rows) & (vc >= 0) & (vc < cols)
-            u = np.flatnonzero(inside)
-            v = vr[inside] * cols + vc[inside]
-            ok = np.isfinite(grid.elev[u]) & np.isfinite(grid.elev[v])
-            u, v = u[ok], v[ok]
-            zu, zv = grid.elev[u], grid.elev[v]
-            dh = zv - zu
-            norm = np.sqrt(float(dr * dr + dc * dc))
-            lxy = cell * norm
-            gxm = 0.5 * (grid.gx[u] + grid.gx[v])
-            gym = 0.5 * (grid.gy[u] + grid.gy[v])
-            cross = np.abs(gxm * (-dr / norm) - gym * (dc / norm))
-            feasible = (
-                (np.abs(dh) <= gp[K.G_MAX_STEP])
-                & (np.abs(dh) <= gp[K.G_TAN_PITCH] * lxy)
-                & (cross <= gp[K.G_TAN_ROLL])
-            )
-            e = gp[K.G_STEP] + gp[K.G_PER_M] * np.sqrt(lxy * lxy + dh * dh)
-            e = e + gp[K.G_UP] * np.maximum(dh, 0.0) - gp[K.G_DOWN] * np.minimum(dh, 0.0)
-            e = np.maximum(e, 0.0) + gp[K.G_DIST_W] * lxy
-            if node_cost is not None:
-                e = e + gp[K.G_NODE_W] * 0.5 * (node_cost[u] + node_cost[v]) * lxy
-                e = e + gp[K.G_ENTER_W] * node_cost[v]
-            pitch, roll = edge_pitch_roll_deg(
-                zu, zv, gxm, gym, np.full(u.shape, float(dr)), np.full(u.shape, float(dc)), cell
-            )
-            srcs.append(u)
-            dsts.append(v)
-            es.append(e)
-            fs.append(feasible)
-            ps.append(pitch)
-            rs.append(roll)
-            ss.append(np.abs(dh))
-    return DriveEdges(*(np.concatenate(a) for a in (srcs, dsts, es, fs, ps, rs, ss)))
+    u = np.repeat(np.arange(grid.n, dtype=np.int64), 8)
+    k = np.tile(np.arange(8), grid.n)
+    keep = ~np.isnan(table)
+    u, k = u[keep], k[keep]
+    ur, uc = np.divmod(u, cols)
+    vr, vc = ur + DR8[k], uc + DC8[k]
+    assert np.all((vr >= 0) & (vr < rows) & (vc >= 0) & (vc < cols))
+    v = vr * cols + vc
+    cell = grid.cell_size_m
+    # World coordinates: x grows with col, y shrinks with row.
+    dx = (vc - uc) * cell
+    dy = -(vr - ur) * cell
+    lxy = np.hypot(dx, dy)
+    dh = grid.elev[v] - grid.elev[u]
+    gx = 0.5 * (grid.gx[u] + grid.gx[v])
+    gy = 0.5 * (grid.gy[u] + grid.gy[v])
+    # Cross slope: the gradient component perpendicular to the move.
+    cross = np.abs(gx * (-dy / lxy) + gy * (dx / lxy))
+    return EdgeList(
+        src=u,
+        dst=v,
+        cost=table[keep],
+        length_m=np.hypot(lxy, dh),
+        dh_m=dh,
+        pitch_deg=np.degrees(np.arctan(np.abs(dh) / lxy)),
+        roll_deg=np.degrees(np.arctan(cross)),
+    )
 
 
-def drive_matrix(
-    grid: PlanningGrid, gp: FloatArray, node_cost: FloatArray | None = None
-) -> sparse.csr_matrix:
-    """The feasible drive edges as a CSR matrix for :func:`scipy.sparse.csgraph.dijkstra`.
-
-    Zero-energy edges are stored as a tiny positive value, since csgraph drops explicit zeros.
-    """
-    edges = drive_edges(grid, gp, node_cost)
-    f = edges.feasible
-    w = np.where(edges.energy_j[f] > 0.0, edges.energy_j[f], 1e-12)
-    return sparse.csr_matrix((w, (edges.src[f], edges.dst[f])), shape=(grid.n, grid.n))
+def table_to_csr(table: FloatArray, n: int, cols: int) -> sparse.csr_matrix:
+    """The allowed edges of a drive-edge table as a CSR matrix (zero costs stored as 1e-12,
+    since csgraph drops explicit zeros)."""
+    u = np.repeat(np.arange(n, dtype=np.int64), 8)
+    k = np.tile(np.arange(8), n)
+    ok = table >= 0.0
+    u, k = u[ok], k[ok]
+    v = u + DR8[k] * cols + DC8[k]
+    w = np.where(table[ok] > 0.0, table[ok], 1e-12)
+    return sparse.csr_matrix((w, (u, v)), shape=(n, n))

@@ -9,11 +9,12 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from agpipe.config import RobotParams
+from agpipe.energy.model import drive_edge_energy
 from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
 from agpipe.planning.graph import PlanningGrid, flight_levels, ground_params, prepare
 from agpipe.planning.planners import PLANNERS, plan_path
-from agpipe.planning.reference import drive_edges, drive_matrix
+from agpipe.planning.reference import edge_list, table_to_csr
 from agpipe.types import Plan, PlanStatus
 from tests.planning.terrains import flat, lake, make_terrain, plateau, rough_hills
 
@@ -61,22 +62,13 @@ def check_plan_invariants(grid: PlanningGrid, plan: Plan, robot: RobotParams = R
     assert plan.soc_final == pytest.approx(wp.soc[-1])
     assert plan.soc_min == pytest.approx(wp.soc.min())
     # Driven edges respect the M-index.
-    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
-    drive = (~wp.fly[1:]) & (wp.level[:-1] < 0) & (wp.level[1:] < 0)
+    table = grid.drive_table(robot)
+    drive = (wp.level[:-1] < 0) & (wp.level[1:] < 0)
     for i in np.flatnonzero(drive):
         u = grid.node(int(wp.row[i]), int(wp.col[i]))
-        v = grid.node(int(wp.row[i + 1]), int(wp.col[i + 1]))
-        e = K._drive_edge(
-            grid.elev,
-            grid.gx,
-            grid.gy,
-            u,
-            v,
-            v // grid.cols - u // grid.cols,
-            v % grid.cols - u % grid.cols,
-            gp,
-        )
-        assert e >= 0.0, f"drive edge {i} violates the M-index"
+        dr, dc = int(wp.row[i + 1] - wp.row[i]), int(wp.col[i + 1] - wp.col[i])
+        k = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)].index((dr, dc))
+        assert table[u * 8 + k] >= 0.0, f"drive edge {i} violates the M-index"
     # Switch points alternate take-off / landing on landable cells.
     kinds = [sp.kind for sp in plan.switch_points]
     assert kinds == ["takeoff", "landing"] * (len(kinds) // 2)
@@ -201,46 +193,32 @@ def test_optimal_is_a_lower_bound_of_every_planner(
     assert compared >= 2
 
 
+def _ground(grid: PlanningGrid, s: int, g: int, gp: np.ndarray, robot: RobotParams = ROBOT):  # type: ignore[no-untyped-def]
+    return K.ground_search(
+        grid.drive_table(robot),
+        grid.landable(robot),
+        grid.rows,
+        grid.cols,
+        s,
+        g,
+        gp,
+        -1,
+        0.0,
+        10**9,
+    )
+
+
 def test_astar_cost_equals_dijkstra_and_scipy(hills: PlanningGrid) -> None:
     gp = ground_params(ROBOT, hills.cell_size_m, takeoff_decision=False)
     gp_dij = gp.copy()
     gp_dij[K.G_HKIND] = K.H_ZERO
-    matrix = drive_matrix(hills, gp)
-    landable = hills.landable(ROBOT)
+    matrix = table_to_csr(hills.drive_table(ROBOT), hills.n, hills.cols)
     rng = np.random.default_rng(7)
     checked = 0
     for _ in range(12):
         s, g = (int(v) for v in rng.integers(0, hills.n, 2))
-        a = K.ground_search(
-            hills.elev,
-            hills.gx,
-            hills.gy,
-            np.zeros(1),
-            landable,
-            hills.rows,
-            hills.cols,
-            s,
-            g,
-            gp,
-            -1,
-            0.0,
-            10**9,
-        )
-        d = K.ground_search(
-            hills.elev,
-            hills.gx,
-            hills.gy,
-            np.zeros(1),
-            landable,
-            hills.rows,
-            hills.cols,
-            s,
-            g,
-            gp_dij,
-            -1,
-            0.0,
-            10**9,
-        )
+        a = _ground(hills, s, g, gp)
+        d = _ground(hills, s, g, gp_dij)
         ref = dijkstra(matrix, indices=s)[g]
         if not np.isfinite(ref):
             assert a[0] == K.GROUND_OPEN_EMPTY and d[0] == K.GROUND_OPEN_EMPTY
@@ -253,71 +231,34 @@ def test_astar_cost_equals_dijkstra_and_scipy(hills: PlanningGrid) -> None:
     assert checked >= 6
 
 
-def test_reference_edges_agree_with_the_kernel_edge_function(hills: PlanningGrid) -> None:
-    gp = ground_params(ROBOT, hills.cell_size_m, takeoff_decision=False)
-    edges = drive_edges(hills, gp)
-    rng = np.random.default_rng(3)
-    for i in rng.integers(0, len(edges.src), 300):
-        u, v = int(edges.src[i]), int(edges.dst[i])
-        e = K._drive_edge(
-            hills.elev,
-            hills.gx,
-            hills.gy,
-            u,
-            v,
-            v // hills.cols - u // hills.cols,
-            v % hills.cols - u % hills.cols,
-            gp,
-        )
-        if edges.feasible[i]:
-            assert e == pytest.approx(edges.energy_j[i], rel=1e-12)
-            assert edges.pitch_deg[i] <= ROBOT.limits.max_pitch_deg + 1e-9
-            assert edges.roll_deg[i] <= ROBOT.limits.max_roll_deg + 1e-9
-        else:
-            assert e == -1.0
+def test_edge_table_matches_energy_model_and_m_index(hills: PlanningGrid) -> None:
+    """The table's costs are the energy model's drive energy; its verdicts are the M-index."""
+    edges = edge_list(hills, hills.drive_table(ROBOT))
+    lim = ROBOT.limits
+    allowed = edges.cost >= 0.0
+    expected = (
+        (edges.pitch_deg <= lim.max_pitch_deg + 1e-9)
+        & (edges.roll_deg <= lim.max_roll_deg + 1e-9)
+        & (np.abs(edges.dh_m) <= lim.max_step_m)
+    )
+    assert 0.05 < allowed.mean() < 0.98, "the test terrain exercises both verdicts"
+    np.testing.assert_array_equal(allowed, expected)
+    energy = drive_edge_energy(ROBOT.energy, edges.length_m[allowed], edges.dh_m[allowed])
+    np.testing.assert_allclose(edges.cost[allowed], energy, rtol=1e-12)
 
 
 def test_takeoff_decision_fires_at_the_cliff(plateau_grid: PlanningGrid) -> None:
     """The paper's counter: the ground phase stops next to the cliff ring, not at the start."""
     gp = ground_params(ROBOT, plateau_grid.cell_size_m, takeoff_decision=True)
-    landable = plateau_grid.landable(ROBOT)
     s, g = plateau_grid.node(30, 2), plateau_grid.node(30, 30)
-    status, end, _, _, _, _ = K.ground_search(
-        plateau_grid.elev,
-        plateau_grid.gx,
-        plateau_grid.gy,
-        np.zeros(1),
-        landable,
-        plateau_grid.rows,
-        plateau_grid.cols,
-        s,
-        g,
-        gp,
-        -1,
-        0.0,
-        10**9,
-    )
+    status, end, *_ = _ground(plateau_grid, s, g, gp)
     assert status == K.GROUND_TAKEOFF
     r, c = divmod(end, plateau_grid.cols)
     dist_to_ring = abs(math.hypot(r - 30, c - 30) - 10)
     assert dist_to_ring <= 2.5
     # With the decision disabled the same search exhausts the open list instead.
     gp[K.G_THRESHOLD] = 0
-    status, *_ = K.ground_search(
-        plateau_grid.elev,
-        plateau_grid.gx,
-        plateau_grid.gy,
-        np.zeros(1),
-        landable,
-        plateau_grid.rows,
-        plateau_grid.cols,
-        s,
-        g,
-        gp,
-        -1,
-        0.0,
-        10**9,
-    )
+    status, *_ = _ground(plateau_grid, s, g, gp)
     assert status == K.GROUND_OPEN_EMPTY
 
 
