@@ -1,1 +1,56 @@
-"""agpipe.logs."""
+"""Robot log ingest: ROS1, ROS2 (sqlite3, mcap), MCAP and PX4 ULog into canonical Parquet."""
+
+from agpipe.logs.formats import Discovered, LogFormat, LogPath, detect_format, discover_logs
+from agpipe.logs.ingest import (
+    IngestFailure,
+    IngestResult,
+    RunRecord,
+    ingest_log,
+    ingest_paths,
+    resolve_profile,
+)
+from agpipe.logs.modes import ModeInference
+from agpipe.logs.profile_file import load_profile, profile_from_dict
+from agpipe.logs.profiles import (
+    BUILTIN_PROFILES,
+    STREAMS,
+    Profile,
+    SlotOptions,
+    SlotSpec,
+    builtin_profile,
+)
+from agpipe.logs.records import FieldSource, RawTopic, ReadResult, TopicInfo, TopicRequest
+from agpipe.logs.sources import LogSource, open_log
+from agpipe.logs.store import read_run, read_runs
+
+__all__ = [
+    "BUILTIN_PROFILES",
+    "STREAMS",
+    "Discovered",
+    "FieldSource",
+    "IngestFailure",
+    "IngestResult",
+    "LogFormat",
+    "LogPath",
+    "LogSource",
+    "ModeInference",
+    "Profile",
+    "RawTopic",
+    "ReadResult",
+    "RunRecord",
+    "SlotOptions",
+    "SlotSpec",
+    "TopicInfo",
+    "TopicRequest",
+    "builtin_profile",
+    "detect_format",
+    "discover_logs",
+    "ingest_log",
+    "ingest_paths",
+    "load_profile",
+    "open_log",
+    "profile_from_dict",
+    "read_run",
+    "read_runs",
+    "resolve_profile",
+]

@@ -1,0 +1,192 @@
+"""Which files are robot logs, what format each one is, and the content hash of a log.
+
+A log is one ROS1 ``.bag`` file, one ROS2 bag folder (``metadata.yaml`` beside its sqlite3 or
+mcap storage files), one bare ``.mcap`` file or one PX4 ``.ulg`` file. Folders given on the
+command line are searched recursively; a ROS2 bag folder is one log and is not searched further.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from enum import StrEnum
+from pathlib import Path
+from typing import NamedTuple
+
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
+
+from agpipe.errors import LogError
+
+__all__ = [
+    "Discovered",
+    "LogFormat",
+    "LogPath",
+    "content_hash",
+    "detect_format",
+    "discover_logs",
+    "log_files",
+]
+
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_ULOG_MAGIC = b"ULog\x01\x12\x35"
+_SUFFIXES = (".bag", ".mcap", ".ulg")
+_EXPECTED = "a ROS1 .bag, a ROS2 bag folder (metadata.yaml), a .mcap or a PX4 .ulg"
+
+
+class LogFormat(StrEnum):
+    """Container format of a log, as written to ``runs.parquet``."""
+
+    ROS1 = "ros1"
+    ROS2_SQLITE3 = "ros2-sqlite3"
+    ROS2_MCAP = "ros2-mcap"
+    MCAP = "mcap"
+    ULOG = "ulog"
+
+    @property
+    def is_bag(self) -> bool:
+        """True for the formats read with rosbags (everything but ULog)."""
+        return self is not LogFormat.ULOG
+
+
+class LogPath(NamedTuple):
+    """One log: its path (a file, or the folder of a ROS2 bag) and its format."""
+
+    path: Path
+    format: LogFormat
+
+
+def _magic(path: Path, size: int) -> bytes:
+    try:
+        with path.open("rb") as fh:
+            return fh.read(size)
+    except OSError as err:
+        raise LogError(f"could not read {path}: {err.strerror or err}") from err
+
+
+def _ros2_storage(folder: Path) -> LogFormat:
+    meta = folder / "metadata.yaml"
+    try:
+        data = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
+        storage = data["rosbag2_bagfile_information"]["storage_identifier"]
+    except (OSError, YAMLError, KeyError, TypeError) as err:
+        raise LogError(f"{meta}: not a readable ROS2 bag metadata file ({err})") from err
+    if storage == "sqlite3":
+        return LogFormat.ROS2_SQLITE3
+    if storage == "mcap":
+        return LogFormat.ROS2_MCAP
+    raise LogError(
+        f"{folder}: ROS2 storage {storage!r} is not supported (expected sqlite3 or mcap)"
+    )
+
+
+def detect_format(path: Path) -> LogFormat:
+    """The format of the log at ``path``, checked against the file's magic bytes.
+
+    Raises :class:`LogError` naming the file when it is not one of the supported formats.
+    """
+    if path.is_dir():
+        if (path / "metadata.yaml").exists():
+            return _ros2_storage(path)
+        raise LogError(f"{path}: a folder without metadata.yaml is not a ROS2 bag")
+    if not path.exists():
+        raise LogError(f"{path}: no such file or folder")
+    suffix = path.suffix.lower()
+    checks = {
+        ".bag": (_ROS1_MAGIC, LogFormat.ROS1, "ROS1 bag"),
+        ".mcap": (_MCAP_MAGIC, LogFormat.MCAP, "MCAP file"),
+        ".ulg": (_ULOG_MAGIC, LogFormat.ULOG, "PX4 ULog"),
+    }
+    if suffix not in checks:
+        kind = suffix or "(no suffix)"
+        raise LogError(f"{path}: unknown log format {kind!r}; expected {_EXPECTED}")
+    magic, fmt, what = checks[suffix]
+    head = _magic(path, len(magic))
+    if not head:
+        raise LogError(f"{path}: the file is empty, not a {what}")
+    if head != magic:
+        raise LogError(f"{path}: not a {what} (its first bytes are {head[:8]!r})")
+    return fmt
+
+
+def _walk(folder: Path, found: list[Path]) -> None:
+    if (folder / "metadata.yaml").exists():
+        found.append(folder)
+        return
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as err:
+        raise LogError(f"could not list {folder}: {err.strerror or err}") from err
+    for entry in entries:
+        if entry.name.startswith("."):
+            continue
+        if entry.is_dir():
+            _walk(entry, found)
+        elif entry.suffix.lower() in _SUFFIXES:
+            found.append(entry)
+
+
+class Discovered(NamedTuple):
+    """The logs found, and the files inside searched folders that looked like logs but are not."""
+
+    logs: list[LogPath]
+    rejected: list[tuple[Path, LogError]]
+
+
+def discover_logs(paths: list[Path]) -> Discovered:
+    """Every log named by ``paths`` (files, ROS2 bag folders, or folders searched recursively).
+
+    A file or bag folder named explicitly must be a supported log, else :class:`LogError`.
+    Inside searched folders only files with a log suffix and folders with ``metadata.yaml`` are
+    considered; one of those that is not a readable log (empty, bad magic) is listed in
+    ``rejected`` so that the other logs can still be ingested. A path that does not exist, or a
+    folder with no log at all, is a :class:`LogError`.
+    """
+    if not paths:
+        raise LogError(f"no input paths given; expected {_EXPECTED}")
+    found = Discovered([], [])
+    seen: set[Path] = set()
+    for path in paths:
+        if not path.exists():
+            raise LogError(f"{path}: no such file or folder")
+        explicit = not path.is_dir() or (path / "metadata.yaml").exists()
+        candidates = [path]
+        if not explicit:
+            candidates = []
+            _walk(path, candidates)
+            if not candidates:
+                raise LogError(f"{path}: no robot logs found in this folder; expected {_EXPECTED}")
+        for candidate in candidates:
+            key = candidate.resolve()
+            if key in seen:
+                continue
+            seen.add(key)
+            try:
+                found.logs.append(LogPath(candidate, detect_format(candidate)))
+            except LogError as err:
+                if explicit:
+                    raise
+                found.rejected.append((candidate, err))
+    return found
+
+
+def log_files(log: LogPath) -> list[Path]:
+    """The files that make up ``log`` (for a ROS2 bag: metadata.yaml and its storage files)."""
+    if log.path.is_dir():
+        return sorted(p for p in log.path.iterdir() if p.is_file() and not p.name.startswith("."))
+    return [log.path]
+
+
+def content_hash(log: LogPath) -> str:
+    """SHA-256 (hex) over the bytes of the log's files, each prefixed by its name."""
+    digest = hashlib.sha256()
+    for file in log_files(log):
+        if log.path.is_dir():
+            digest.update(file.name.encode() + b"\0")
+        try:
+            with file.open("rb") as fh:
+                while block := fh.read(1 << 20):
+                    digest.update(block)
+        except OSError as err:
+            raise LogError(f"could not read {file}: {err.strerror or err}") from err
+    return digest.hexdigest()

@@ -1,0 +1,302 @@
+"""Ingest robot logs into canonical Parquet tables: the entry points of :mod:`agpipe.logs`.
+
+``ingest_paths([Path("logs/")], Path("ingested"))`` finds every log under the paths, reads each
+with the profile that fits it (or the one given), writes ``ingested/<run_id>/<stream>.parquet``
+and updates ``ingested/runs.parquet`` after each run, so an interrupted ingest keeps the runs it
+finished. Read the results back with :func:`~agpipe.logs.store.read_runs` and
+:func:`~agpipe.logs.store.read_run`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import agpipe
+from agpipe.errors import AgpipeError, LogError
+from agpipe.logs.formats import LogFormat, LogPath, content_hash, discover_logs
+from agpipe.logs.modes import ModeInference
+from agpipe.logs.profile_file import load_profile
+from agpipe.logs.profiles import (
+    BUILTIN_PROFILES,
+    STREAMS,
+    Profile,
+    builtin_profile,
+    detect_profile,
+    select_topics,
+)
+from agpipe.logs.sources import open_log
+from agpipe.logs.store import read_runs, safe_run_id, stage_run, write_index, write_table
+from agpipe.logs.streams import StreamTable, build_streams
+
+__all__ = [
+    "IngestFailure",
+    "IngestResult",
+    "RunRecord",
+    "ingest_log",
+    "ingest_paths",
+    "resolve_profile",
+]
+
+_LISTED_UNUSED = 12
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One ingested run, as indexed in ``runs.parquet`` (see ``schemas/runs.json``).
+
+    Times in ns since the Unix epoch (UTC unless ``time_is_utc`` is False), ``counts`` the rows
+    written per stream, ``topics`` the log topics each stream came from.
+    """
+
+    run_id: str
+    source: Path
+    format: LogFormat
+    profile: str
+    content_sha256: str
+    start_ns: int
+    end_ns: int
+    counts: dict[str, int]
+    streams_missing: tuple[str, ...]
+    topics: dict[str, tuple[str, ...]]
+    time_sources: dict[str, str]
+    time_is_utc: bool
+    mode_inferred: bool
+    simulated: bool
+    notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9
+
+    @property
+    def streams(self) -> tuple[str, ...]:
+        """The streams that have a table, in canonical order."""
+        return tuple(s for s in STREAMS if self.counts.get(s, 0))
+
+    def row(self) -> dict[str, Any]:
+        """This record as a ``runs.parquet`` row."""
+        return {
+            "run_id": self.run_id,
+            "source": str(self.source),
+            "format": str(self.format),
+            "profile": self.profile,
+            "content_sha256": self.content_sha256,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": self.duration_s,
+            **{f"n_{s}": self.counts.get(s, 0) for s in STREAMS},
+            "streams_written": ",".join(self.streams),
+            "streams_missing": ",".join(self.streams_missing),
+            "topics": json.dumps({k: list(v) for k, v in self.topics.items()}),
+            "time_sources": json.dumps(self.time_sources),
+            "time_is_utc": self.time_is_utc,
+            "mode_inferred": self.mode_inferred,
+            "simulated": self.simulated,
+            "notes": json.dumps(list(self.notes)),
+            "warnings": json.dumps(list(self.warnings)),
+            "agpipe_version": agpipe.__version__,
+        }
+
+
+@dataclass(frozen=True)
+class IngestFailure:
+    """A log that could not be ingested, and why (one line naming the file)."""
+
+    path: Path
+    reason: str
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """The runs ingested and the logs that failed (the other logs were still ingested)."""
+
+    out_dir: Path
+    runs: tuple[RunRecord, ...] = ()
+    failures: tuple[IngestFailure, ...] = field(default_factory=tuple)
+
+    def raise_for_failures(self) -> None:
+        """Raise one :class:`LogError` listing every failed log, if any failed."""
+        if self.failures:
+            total = len(self.failures) + len(self.runs)
+            lines = "; ".join(f.reason for f in self.failures)
+            raise LogError(f"{len(self.failures)} of {total} logs failed: {lines}")
+
+
+def resolve_profile(spec: str | Path) -> Profile | None:
+    """``auto`` -> ``None`` (detect per log); a built-in name; otherwise a profile TOML path."""
+    if isinstance(spec, str):
+        if spec == "auto":
+            return None
+        if spec in BUILTIN_PROFILES or not (spec.endswith(".toml") or Path(spec).is_file()):
+            return builtin_profile(spec)
+        spec = Path(spec)
+    return load_profile(spec)
+
+
+def _interest(profile: Profile | None) -> set[str] | None:
+    chosen = profile or builtin_profile("ulog")
+    return {t for s in chosen.slots for t in s.topics}
+
+
+def _unused_note(unused: Sequence[Any], profile: str) -> str:
+    listed = ", ".join(f"{t.topic} ({t.msgtype})" for t in unused[:_LISTED_UNUSED])
+    more = f" and {len(unused) - _LISTED_UNUSED} more" if len(unused) > _LISTED_UNUSED else ""
+    return f"topics not used by profile {profile}: {listed}{more}"
+
+
+def _none_found(log: LogPath, profile: Profile, topics: Sequence[Any]) -> LogError:
+    wanted = sorted({m for s in profile.slots for m in (s.msgtypes or s.topics)})
+    have = ", ".join(f"{t.topic} ({t.msgtype})" for t in topics[:_LISTED_UNUSED]) or "no topics"
+    return LogError(
+        f"{log.path}: none of the topics of profile {profile.name} found "
+        f"(looked for {', '.join(wanted)}); the log has {have}"
+    )
+
+
+def _run_id(log: LogPath, out_dir: Path, digest: str, taken: set[str]) -> str:
+    index = read_runs(out_dir)
+    source = str(log.path.resolve())
+    same = index[index["source"] == source]
+    if len(same):
+        return str(same["run_id"].iloc[0])
+    base = safe_run_id(log.path.stem if log.path.is_file() else log.path.name)
+    in_use = taken | set(index["run_id"])
+    if out_dir.exists():
+        in_use |= {p.name for p in out_dir.iterdir()}
+    return base if base not in in_use else f"{base}-{digest[:8]}"
+
+
+def ingest_log(
+    log: LogPath,
+    out_dir: Path,
+    profile: Profile | None = None,
+    *,
+    inference: ModeInference | None = None,
+    taken: set[str] | None = None,
+) -> RunRecord:
+    """Ingest one log into ``out_dir/<run_id>/`` and add it to ``out_dir/runs.parquet``.
+
+    ``profile`` ``None`` detects the profile from the log. ``taken`` holds run ids already
+    assigned in this batch. Raises :class:`LogError` naming the file when the log cannot be
+    read or has none of the profile's topics; nothing is written then.
+    """
+    inference = inference or ModeInference()
+    ulog = log.format is LogFormat.ULOG
+    if profile is not None and profile.ulog != ulog:
+        kind = "ULog files" if profile.ulog else "bags and MCAP files"
+        raise LogError(f"{log.path}: profile {profile.name} reads {kind}, not {log.format} logs")
+    source = open_log(log, _interest(profile) if ulog else None)
+    try:
+        topics = source.topics()
+        chosen_profile = profile or detect_profile(ulog, topics)
+        selection = select_topics(chosen_profile, topics)
+        if not selection.chosen:
+            raise _none_found(log, chosen_profile, topics)
+        requests = [
+            slot.request(selection.chosen[slot.name])
+            for slot in chosen_profile.slots
+            if slot.name in selection.chosen
+        ]
+        result = source.read(requests)
+        simulated = source.simulated()
+    finally:
+        source.close()
+    tables = build_streams(chosen_profile, result.topics, inference)
+    if not any(len(t) for t in tables.values()):
+        raise LogError(
+            f"{log.path}: the topics of profile {chosen_profile.name} hold no readable message"
+        )
+    digest = content_hash(log)
+    run_id = _run_id(log, out_dir, digest, taken or set())
+    with stage_run(out_dir, run_id) as staging:
+        for name, table in tables.items():
+            write_table(staging / f"{name}.parquet", table.columns, name)
+    record = _record(log, run_id, digest, chosen_profile, selection, result, tables, simulated)
+    write_index(out_dir, [record.row()])
+    return record
+
+
+def _record(
+    log: LogPath,
+    run_id: str,
+    digest: str,
+    profile: Profile,
+    selection: Any,
+    result: Any,
+    tables: dict[str, StreamTable],
+    simulated: bool,
+) -> RunRecord:
+    missing = tuple(s for s in STREAMS if s not in tables or (s == "mode" and tables[s].inferred))
+    notes = [*selection.notes, *result.notes]
+    warnings = list(result.warnings)
+    for table in tables.values():
+        notes += table.notes
+        warnings += table.warnings
+    if selection.unused:
+        notes.append(_unused_note(selection.unused, profile.name))
+    starts = [int(t.columns["t_ns"][0]) for t in tables.values() if len(t)]
+    ends = [int(t.columns["t_ns"][-1]) for t in tables.values() if len(t)]
+    return RunRecord(
+        run_id=run_id,
+        source=log.path.resolve(),
+        format=log.format,
+        profile=profile.name,
+        content_sha256=digest,
+        start_ns=min(starts),
+        end_ns=max(ends),
+        counts={s: len(t) for s, t in tables.items()},
+        streams_missing=missing,
+        topics={s: t.topics for s, t in tables.items()},
+        time_sources={s: t.time_source for s, t in tables.items()},
+        time_is_utc=bool(result.utc),
+        mode_inferred=bool("mode" in tables and tables["mode"].inferred),
+        simulated=simulated,
+        notes=tuple(notes),
+        warnings=tuple(warnings),
+    )
+
+
+def ingest_paths(
+    paths: Sequence[Path],
+    out_dir: Path,
+    profile: str | Path | Profile = "auto",
+    *,
+    inference: ModeInference | None = None,
+    on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
+    logs: Sequence[LogPath] | None = None,
+) -> IngestResult:
+    """Ingest every log under ``paths`` into ``out_dir``; one bad log does not stop the others.
+
+    ``profile``: ``"auto"``, a built-in name (``ros``, ``px4-ros2``, ``ulog``), a profile TOML
+    path, or a :class:`Profile`. ``on_log`` is called after each log (for progress bars).
+    ``logs`` skips discovery (the caller already ran :func:`discover_logs`). Raises
+    :class:`LogError` when the paths hold no log at all or the profile file is bad
+    (:class:`~agpipe.errors.ConfigError`).
+    """
+    chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
+    rejected: list[IngestFailure] = []
+    if logs is None:
+        found = discover_logs(list(paths))
+        logs = found.logs
+        rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
+    runs: list[RunRecord] = []
+    failures = list(rejected)
+    taken: set[str] = set()
+    for log in logs:
+        outcome: RunRecord | IngestFailure
+        try:
+            outcome = ingest_log(log, out_dir, chosen, inference=inference, taken=taken)
+            runs.append(outcome)
+            taken.add(outcome.run_id)
+        except AgpipeError as err:
+            message = str(err) if str(log.path) in str(err) else f"{log.path}: {err}"
+            outcome = IngestFailure(log.path, message)
+            failures.append(outcome)
+        if on_log is not None:
+            on_log(log, outcome)
+    return IngestResult(out_dir, tuple(runs), tuple(failures))

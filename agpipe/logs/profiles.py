@@ -1,0 +1,390 @@
+"""Topic profiles: what a log calls its topics, and where each canonical value lives in them.
+
+A :class:`Profile` is a set of slots. A slot names one kind of topic (``battery``, ``pose``, the
+PX4 ``attitude``...), the message types it accepts, its preferred topic names, the field paths
+of each input value and the conventions the values follow. Three profiles are built in:
+
+- ``ros``: ``sensor_msgs/msg/BatteryState``, ``nav_msgs/msg/Odometry``, ``sensor_msgs/msg/Imu``,
+  ``sensor_msgs/msg/NavSatFix`` and a ``std_msgs/msg/String`` mode topic (drive/fly/transition);
+- ``px4-ros2``: ``px4_msgs`` under ``/fmu/out`` (NED local frame, FRD body, log-time stamps);
+- ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog.
+
+User profiles (TOML, see :mod:`agpipe.logs.profile_file` and ``docs/ingest.md``) start from one of
+these and override topics, types, field paths and conventions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from typing import NamedTuple
+
+from agpipe.errors import ConfigError
+from agpipe.logs.records import FieldSource, TopicInfo, TopicRequest
+
+__all__ = [
+    "BUILTIN_PROFILES",
+    "STREAMS",
+    "Family",
+    "Profile",
+    "Selection",
+    "SlotOptions",
+    "SlotSpec",
+    "builtin_profile",
+    "detect_profile",
+    "select_topics",
+]
+
+STREAMS = ("battery", "pose", "imu", "gnss", "mode")
+"""The canonical streams, in the order tables are written and reported."""
+
+
+class Family(StrEnum):
+    """How a profile's slots are combined into streams (ROS messages or PX4 uORB topics)."""
+
+    ROS = "ros"
+    PX4 = "px4"
+
+
+@dataclass(frozen=True)
+class SlotOptions:
+    """Conventions of one slot's values.
+
+    ``current_sign``: ``auto`` (decide from the data), ``discharge_positive`` or
+    ``discharge_negative`` (the sign the topic uses while discharging). ``soc_scale``: ``auto``,
+    ``fraction`` (0-1) or ``percent`` (0-100). ``unmeasured``: a value the driver sends for "not
+    measured" in current and SOC (PX4: -1), or ``None``. ``frame``: ``enu`` or ``ned`` for
+    positions and velocities, ``flu`` or ``frd`` for IMU axes. ``velocity_frame``: ``body``
+    (ROS Odometry twist, in the child frame) or ``world`` (in the pose frame). ``modes``: extra
+    labels of a mode topic, label -> drive | fly | transition.
+    """
+
+    current_sign: str = "auto"
+    soc_scale: str = "auto"
+    unmeasured: float | None = None
+    frame: str = "enu"
+    velocity_frame: str = "world"
+    modes: Mapping[str, str] = field(default_factory=dict)
+
+
+OPTION_CHOICES: dict[str, tuple[str, ...]] = {
+    "current_sign": ("auto", "discharge_positive", "discharge_negative"),
+    "soc_scale": ("auto", "fraction", "percent"),
+    "frame": ("enu", "ned", "flu", "frd"),
+    "velocity_frame": ("body", "world"),
+}
+
+MODE_LABELS = ("drive", "fly", "transition")
+
+
+@dataclass(frozen=True)
+class SlotSpec:
+    """One kind of topic a profile reads.
+
+    ``msgtypes`` are the accepted message types, best first (empty: any type, for a slot whose
+    topic the user named); ``topics`` the preferred topic names, best first; ``exact`` makes
+    only those names match; ``by_name`` makes a topic match only when its name is one of
+    ``topics`` or ends in ``/<slot name>`` (for generic types such as ``std_msgs/msg/String``).
+    ``values``/``texts`` map input names to field paths (see :class:`TopicRequest`), ``stamp``
+    is the header stamp path (``None``: log time only).
+    """
+
+    name: str
+    stream: str
+    msgtypes: tuple[str, ...]
+    topics: tuple[str, ...]
+    values: Mapping[str, tuple[FieldSource, ...]]
+    texts: Mapping[str, tuple[FieldSource, ...]] = field(default_factory=dict)
+    stamp: str | None = None
+    exact: bool = False
+    by_name: bool = False
+    options: SlotOptions = SlotOptions()
+
+    def request(self, topic: TopicInfo) -> TopicRequest:
+        """The read request of this slot for ``topic``."""
+        return TopicRequest(
+            self.name, topic.topic, topic.msgtype, self.values, self.texts, self.stamp
+        )
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A named set of slots. ``ulog`` profiles read ``.ulg`` files, the others bags.
+
+    ``time`` is the time-stamp policy: ``auto`` (header stamps where set and within
+    ``max_stamp_skew_s`` of the log time, else log time), ``header`` (header stamps only; a
+    message without one is dropped) or ``log``.
+    """
+
+    name: str
+    family: Family
+    ulog: bool
+    slots: tuple[SlotSpec, ...]
+    time: str = "auto"
+    max_stamp_skew_s: float = 3600.0
+    source: str = ""
+
+    def slot(self, name: str) -> SlotSpec | None:
+        """The slot called ``name``, if the profile has it."""
+        return next((s for s in self.slots if s.name == name), None)
+
+
+def _f(*paths: str | tuple[str, float]) -> tuple[FieldSource, ...]:
+    return tuple(FieldSource(p) if isinstance(p, str) else FieldSource(*p) for p in paths)
+
+
+def _xyz(
+    prefix: str, names: Sequence[str], alt: str | None = None
+) -> dict[str, tuple[FieldSource, ...]]:
+    out: dict[str, tuple[FieldSource, ...]] = {}
+    for axis, name in zip("xyz", names, strict=True):
+        out[name] = _f(f"{prefix}.{axis}", *([f"{alt}.{axis}"] if alt else []))
+    return out
+
+
+def _ros_profile() -> Profile:
+    quat = {f"q{a}": _f(f"pose.pose.orientation.{a}", f"pose.orientation.{a}") for a in "xyzw"}
+    slots = (
+        SlotSpec(
+            "battery",
+            "battery",
+            ("sensor_msgs/msg/BatteryState",),
+            ("/battery", "/battery_state", "/battery/state", "/bms/state"),
+            {
+                "voltage_v": _f("voltage"),
+                "current_a": _f("current"),
+                "soc": _f("percentage"),
+                "status": _f("power_supply_status"),
+                "temperature_c": _f("temperature"),
+            },
+            stamp="header.stamp",
+        ),
+        SlotSpec(
+            "pose",
+            "pose",
+            (
+                "nav_msgs/msg/Odometry",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                "geometry_msgs/msg/PoseStamped",
+            ),
+            ("/odom", "/odometry/filtered", "/odometry", "/pose"),
+            {
+                **_xyz("pose.pose.position", ("x_m", "y_m", "z_m"), "pose.position"),
+                **quat,
+                **_xyz("twist.twist.linear", ("vx_mps", "vy_mps", "vz_mps")),
+            },
+            texts={"frame_id": _f("header.frame_id")},
+            stamp="header.stamp",
+            options=SlotOptions(velocity_frame="body"),
+        ),
+        SlotSpec(
+            "imu",
+            "imu",
+            ("sensor_msgs/msg/Imu",),
+            ("/imu/data", "/imu", "/imu/data_raw"),
+            {
+                **_xyz("angular_velocity", ("wx_radps", "wy_radps", "wz_radps")),
+                **_xyz("linear_acceleration", ("ax_mps2", "ay_mps2", "az_mps2")),
+                **{f"q{a}": _f(f"orientation.{a}") for a in "xyzw"},
+                "orientation_cov0": _f("orientation_covariance[0]"),
+            },
+            texts={"frame_id": _f("header.frame_id")},
+            stamp="header.stamp",
+            options=SlotOptions(frame="flu"),
+        ),
+        SlotSpec(
+            "gnss",
+            "gnss",
+            ("sensor_msgs/msg/NavSatFix",),
+            ("/fix", "/gps/fix", "/gnss/fix", "/navsat/fix", "/gps"),
+            {
+                "lat_deg": _f("latitude"),
+                "lon_deg": _f("longitude"),
+                "alt_m": _f("altitude"),
+                "status": _f("status.status"),
+            },
+            stamp="header.stamp",
+        ),
+        SlotSpec(
+            "mode",
+            "mode",
+            ("std_msgs/msg/String",),
+            ("/mode", "/robot/mode", "/agpipe/mode"),
+            {},
+            texts={"mode": _f("data")},
+            by_name=True,
+        ),
+    )
+    return Profile("ros", Family.ROS, False, slots)
+
+
+def _px4_profile(ulog: bool) -> Profile:
+    def names(uorb: str, *more: str) -> tuple[str, ...]:
+        return (uorb, *more) if ulog else tuple(f"/fmu/out/{x}" for x in (uorb, *more))
+
+    def types(*msgs: str) -> tuple[str, ...]:
+        return () if ulog else tuple(f"px4_msgs/msg/{m}" for m in msgs)
+
+    slots = (
+        SlotSpec(
+            "battery",
+            "battery",
+            types("BatteryStatus"),
+            names("battery_status"),
+            {
+                "voltage_v": _f("voltage_v"),
+                "current_a": _f("current_a"),
+                "soc": _f("remaining"),
+                "temperature_c": _f("temperature"),
+            },
+            options=SlotOptions(
+                current_sign="discharge_positive", soc_scale="fraction", unmeasured=-1.0
+            ),
+        ),
+        SlotSpec(
+            "pose",
+            "pose",
+            types("VehicleLocalPosition"),
+            names("vehicle_local_position", "vehicle_local_position_v1"),
+            {
+                "x_m": _f("x"),
+                "y_m": _f("y"),
+                "z_m": _f("z"),
+                "vx_mps": _f("vx"),
+                "vy_mps": _f("vy"),
+                "vz_mps": _f("vz"),
+                "yaw_rad": _f("heading"),
+            },
+            options=SlotOptions(frame="ned"),
+        ),
+        SlotSpec(
+            "attitude",
+            "pose",
+            types("VehicleAttitude"),
+            names("vehicle_attitude"),
+            {"qw": _f("q[0]"), "qx": _f("q[1]"), "qy": _f("q[2]"), "qz": _f("q[3]")},
+            options=SlotOptions(frame="ned"),
+        ),
+        SlotSpec(
+            "imu",
+            "imu",
+            types("SensorCombined"),
+            names("sensor_combined"),
+            {
+                **{f"w{a}_radps": _f(f"gyro_rad[{i}]") for i, a in enumerate("xyz")},
+                **{f"a{a}_mps2": _f(f"accelerometer_m_s2[{i}]") for i, a in enumerate("xyz")},
+            },
+            options=SlotOptions(frame="frd"),
+        ),
+        SlotSpec(
+            "gnss",
+            "gnss",
+            types("SensorGps", "VehicleGpsPosition"),
+            names("vehicle_gps_position", "sensor_gps"),
+            {
+                "lat_deg": _f("latitude_deg", ("lat", 1e-7)),
+                "lon_deg": _f("longitude_deg", ("lon", 1e-7)),
+                "alt_m": _f(
+                    "altitude_ellipsoid_m", ("alt_ellipsoid", 1e-3), "altitude_msl_m", ("alt", 1e-3)
+                ),
+                "fix_type": _f("fix_type"),
+            },
+        ),
+        SlotSpec(
+            "land_detected",
+            "mode",
+            types("VehicleLandDetected"),
+            names("vehicle_land_detected"),
+            {"landed": _f("landed")},
+        ),
+        SlotSpec(
+            "vehicle_status",
+            "mode",
+            types("VehicleStatus"),
+            names("vehicle_status", "vehicle_status_v1"),
+            {"arming_state": _f("arming_state"), "nav_state": _f("nav_state")},
+        ),
+    )
+    return Profile("ulog" if ulog else "px4-ros2", Family.PX4, ulog, slots)
+
+
+BUILTIN_PROFILES: Mapping[str, Profile] = {
+    p.name: p for p in (_ros_profile(), _px4_profile(False), _px4_profile(True))
+}
+
+
+def builtin_profile(name: str) -> Profile:
+    """The built-in profile ``name`` (``ros``, ``px4-ros2`` or ``ulog``)."""
+    try:
+        return BUILTIN_PROFILES[name]
+    except KeyError:
+        valid = ", ".join(BUILTIN_PROFILES)
+        raise ConfigError(f"unknown profile {name!r} (built in: {valid}, or a TOML file)") from None
+
+
+class Selection(NamedTuple):
+    """The topic chosen for each slot, and what the choice was based on."""
+
+    chosen: dict[str, TopicInfo]
+    notes: list[str]
+    unused: list[TopicInfo]
+
+
+def _matches(slot: SlotSpec, topic: TopicInfo) -> bool:
+    if slot.msgtypes and topic.msgtype not in slot.msgtypes:
+        return False
+    if slot.exact or not slot.msgtypes:
+        return topic.topic in slot.topics
+    if slot.by_name:
+        return topic.topic in slot.topics or topic.topic.endswith(f"/{slot.name}")
+    return True
+
+
+def select_topics(profile: Profile, topics: Sequence[TopicInfo]) -> Selection:
+    """Pick one topic per slot of ``profile`` among ``topics``.
+
+    Ranking: a preferred name first (in the profile's order), then the preferred message
+    type, then the topic with most messages. When several topics match, a note names them and
+    says which was chosen and why.
+    """
+    chosen: dict[str, TopicInfo] = {}
+    notes: list[str] = []
+    for slot in profile.slots:
+        candidates = [t for t in topics if _matches(slot, t) and t not in chosen.values()]
+        if not candidates:
+            continue
+
+        def rank(t: TopicInfo, slot: SlotSpec = slot) -> tuple[int, int, int, str]:
+            name = slot.topics.index(t.topic) if t.topic in slot.topics else len(slot.topics)
+            kind = slot.msgtypes.index(t.msgtype) if t.msgtype in slot.msgtypes else 0
+            return (name, kind, -t.messages, t.topic)
+
+        candidates.sort(key=rank)
+        best = candidates[0]
+        chosen[slot.name] = best
+        if len(candidates) > 1:
+            why = "preferred name" if best.topic in slot.topics else "most messages"
+            others = ", ".join(t.topic for t in candidates[1:])
+            notes.append(f"{slot.name}: chose {best.topic} ({why}) over {others}")
+    used = {t.topic for t in chosen.values()}
+    unused = [t for t in topics if t.topic not in used]
+    return Selection(chosen, notes, unused)
+
+
+def detect_profile(ulog: bool, topics: Sequence[TopicInfo]) -> Profile:
+    """The built-in profile that fits a log: ``ulog`` for ULog, else ``ros`` or ``px4-ros2``.
+
+    For bags, the profile whose slots match more topics wins (``ros`` on a tie).
+    """
+    if ulog:
+        return BUILTIN_PROFILES["ulog"]
+    ros, px4 = BUILTIN_PROFILES["ros"], BUILTIN_PROFILES["px4-ros2"]
+    n_ros = len(select_topics(ros, topics).chosen)
+    n_px4 = len(select_topics(px4, topics).chosen)
+    return px4 if n_px4 > n_ros else ros
+
+
+def with_slots(profile: Profile, slots: Sequence[SlotSpec], **changes: object) -> Profile:
+    """A copy of ``profile`` with other slots (and other top-level fields)."""
+    return replace(profile, slots=tuple(slots), **changes)  # type: ignore[arg-type]

@@ -1,0 +1,225 @@
+"""ROS1 bags, ROS2 bags (sqlite3, mcap) and bare MCAP files, read with rosbags.
+
+Message definitions come from the log itself (no ROS install). Only the requested topics are
+read; per message the loop deserialises with rosbags and calls one compiled getter
+(:mod:`agpipe.logs.extract`). A log rosbags refuses (index gone, file cut short) is scanned
+instead by :class:`~agpipe.logs.salvage.SalvagedLog`, which reports what was lost.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Collection, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+from rosbags.typesys.store import Typestore
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
+
+from agpipe.errors import LogError
+from agpipe.logs.extract import CompiledRequest, assemble, compile_request
+from agpipe.logs.formats import LogFormat, LogPath
+from agpipe.logs.records import RawTopic, ReadResult, TopicInfo, TopicRequest
+from agpipe.logs.salvage import SalvagedLog
+
+__all__ = ["META_TOPIC", "BagSource"]
+
+META_TOPIC = "/agpipe/meta"
+"""ROS1 bags written by agpipe's simulator hold a std_msgs/String JSON document here."""
+
+_READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, AssertionError, KeyError)
+
+
+def _ros2_metadata(folder: Path) -> dict[str, Any]:
+    try:
+        data = YAML(typ="safe").load((folder / "metadata.yaml").read_text(encoding="utf-8"))
+        info: dict[str, Any] = data["rosbag2_bagfile_information"]
+    except (OSError, YAMLError, KeyError, TypeError) as err:
+        raise LogError(f"{folder}/metadata.yaml is unreadable: {err}") from err
+    return info
+
+
+def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
+    found: dict[str, dict[str, str]] = {}
+    try:
+        with path.open("rb") as fh:
+            for record in make_reader(fh).iter_metadata():
+                found[record.name] = dict(record.metadata)
+    except (McapError, OSError, ValueError, EOFError):
+        pass  # a damaged file keeps the metadata read before the damage
+    return found
+
+
+class BagSource:
+    """A bag or MCAP file opened with rosbags (or scanned, when rosbags cannot open it)."""
+
+    def __init__(self, log: LogPath) -> None:
+        self._log = log
+        self._reader: AnyReader | None = None
+        self._salvage: SalvagedLog | None = None
+        self._ros2: dict[str, Any] = {}
+        if log.path.is_dir():
+            self._ros2 = _ros2_metadata(log.path)
+        try:
+            reader = AnyReader([log.path])
+            reader.open()
+            self._reader = reader
+        except FileNotFoundError as err:
+            raise LogError(f"{log.path}: {err}") from err
+        except _READ_ERRORS as err:
+            self._salvage = self._scan(str(err) or type(err).__name__)
+
+    @property
+    def log(self) -> LogPath:
+        return self._log
+
+    def _storage_file(self) -> Path:
+        if not self._log.path.is_dir():
+            return self._log.path
+        files = [Path(p).name for p in self._ros2.get("relative_file_paths", [])]
+        if len(files) != 1:
+            raise LogError(
+                f"{self._log.path}: rosbags cannot open the bag and a bag of {len(files)} "
+                "storage files cannot be scanned"
+            )
+        return self._log.path / files[0]
+
+    def _scan(self, reason: str) -> SalvagedLog:
+        expected = None
+        if self._ros2:
+            expected = {
+                t["topic_metadata"]["name"]: int(t["message_count"])
+                for t in self._ros2.get("topics_with_message_count", [])
+            }
+        fmt = LogFormat.MCAP if self._log.format is LogFormat.ROS2_MCAP else self._log.format
+        return SalvagedLog(self._storage_file(), fmt, f"unreadable by rosbags ({reason})", expected)
+
+    def topics(self) -> list[TopicInfo]:
+        if self._salvage is not None:
+            return self._salvage.topics()
+        assert self._reader is not None
+        return [
+            TopicInfo(name, info.msgtype or "", info.msgcount)
+            for name, info in sorted(self._reader.topics.items())
+        ]
+
+    def simulated(self) -> bool:
+        custom = self._ros2.get("custom_data") or {}
+        if str(custom.get("agpipe.simulated", "")).lower() == "true":
+            return True
+        if self._log.format in (LogFormat.MCAP, LogFormat.ROS2_MCAP):
+            meta = self._salvage.metadata if self._salvage else _mcap_metadata(self._storage_file())
+            if str(meta.get("agpipe", {}).get("simulated", "")).lower() == "true":
+                return True
+        return self._meta_topic_simulated()
+
+    def _meta_topic_simulated(self) -> bool:
+        meta = next((t for t in self.topics() if t.topic == META_TOPIC), None)
+        if meta is None:
+            return False
+        store, ros1 = self._typestore()
+        if meta.msgtype not in store.fielddefs:
+            return False
+        deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
+        for _, _, raw in self._messages({META_TOPIC}):
+            try:
+                doc = json.loads(str(getattr(deserialize(raw, meta.msgtype), "data", "")))
+            except Exception:  # a damaged metadata message says nothing
+                continue
+            if isinstance(doc, dict) and doc.get("simulated") in (True, "true"):
+                return True
+        return False
+
+    def _typestore(self) -> tuple[Typestore, bool]:
+        if self._salvage is not None:
+            return self._salvage.typestore, self._salvage.ros1
+        assert self._reader is not None
+        return self._reader.typestore, not self._reader.is2
+
+    def _messages(self, topics: Collection[str]) -> Iterator[tuple[str, int, bytes]]:
+        """Topic, log time (ns) and raw bytes of the messages of ``topics``, in log order."""
+        if self._salvage is not None:
+            for topic, _, log_ns, raw in self._salvage.messages(topics):
+                yield topic, log_ns, raw
+            return
+        assert self._reader is not None
+        conns = [c for c in self._reader.connections if c.topic in topics]
+        for conn, log_ns, raw in self._reader.messages(connections=conns):
+            yield conn.topic, log_ns, raw
+
+    def read(self, requests: Sequence[TopicRequest]) -> ReadResult:
+        """One pass over the requested topics; problems become warnings, never exceptions."""
+        store, ros1 = self._typestore()
+        warnings: list[str] = []
+        compiled: dict[str, CompiledRequest] = {}
+        for request in requests:
+            if request.msgtype not in store.fielddefs:
+                warnings.append(
+                    f"{request.topic}: no message definition for {request.msgtype}; skipped"
+                )
+                continue
+            compiled[request.topic] = compile_request(request, store.fielddefs)
+        times: dict[str, list[int]] = {t: [] for t in compiled}
+        rows: dict[str, list[tuple[Any, ...]]] = {t: [] for t in compiled}
+        failed: dict[str, int] = {}
+        try:
+            self._loop(compiled, times, rows, failed, store, ros1)
+        except _READ_ERRORS as err:
+            got = sum(len(v) for v in times.values())
+            warnings.append(f"{self._log.path.name}: reading stopped after {got} messages: {err}")
+        for topic, n in failed.items():
+            warnings.append(f"{topic}: {n} messages could not be deserialised; dropped")
+        if self._salvage is not None:
+            warnings.append(self._salvage.loss_warning({t: len(v) for t, v in times.items()}))
+        topics: dict[str, RawTopic] = {}
+        for topic, comp in compiled.items():
+            values, texts, stamp = assemble(comp, rows[topic])
+            topics[comp.request.slot] = RawTopic(
+                comp.request.slot,
+                topic,
+                comp.request.msgtype,
+                np.asarray(times[topic], dtype=np.int64),
+                stamp,
+                values,
+                texts,
+                comp.resolved,
+                "log time" if stamp is not None else "log time (the messages have no header stamp)",
+            )
+        return ReadResult(topics, tuple(warnings))
+
+    def _loop(
+        self,
+        compiled: dict[str, CompiledRequest],
+        times: dict[str, list[int]],
+        rows: dict[str, list[tuple[Any, ...]]],
+        failed: dict[str, int],
+        store: Typestore,
+        ros1: bool,
+    ) -> None:
+        """The hot loop: deserialise, call the compiled getter, append. Nothing else."""
+        deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
+        sinks = {
+            t: (c.request.msgtype, c.getter, times[t].append, rows[t].append)
+            for t, c in compiled.items()
+        }
+        for topic, log_ns, raw in self._messages(sinks):
+            msgtype, getter, add_time, add_row = sinks[topic]
+            try:
+                row = getter(deserialize(raw, msgtype))
+            except Exception:  # a corrupt message must not end the read
+                failed[topic] = failed.get(topic, 0) + 1
+                continue
+            add_time(log_ns)
+            add_row(row)
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None

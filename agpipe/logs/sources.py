@@ -1,0 +1,50 @@
+"""The log source protocol, and :func:`open_log`, which picks the reader for a log's format."""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from typing import Protocol
+
+from agpipe.logs.formats import LogPath
+from agpipe.logs.records import ReadResult, TopicInfo, TopicRequest
+from agpipe.logs.rosbag import BagSource
+from agpipe.logs.ulog import ULogSource
+
+__all__ = ["LogSource", "open_log"]
+
+
+class LogSource(Protocol):
+    """An open robot log: its topics, its metadata, and a columnar read of some topics."""
+
+    @property
+    def log(self) -> LogPath:
+        """The log this source reads."""
+        ...
+
+    def topics(self) -> list[TopicInfo]:
+        """The topics of the log (for ULog: the logged messages of interest, instance 0)."""
+        ...
+
+    def simulated(self) -> bool:
+        """True when the log's metadata says it was written by a simulator."""
+        ...
+
+    def read(self, requests: Sequence[TopicRequest]) -> ReadResult:
+        """Read the requested topics only, in one pass over the log."""
+        ...
+
+    def close(self) -> None:
+        """Release the files."""
+        ...
+
+
+def open_log(log: LogPath, interest: Collection[str] | None = None) -> LogSource:
+    """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog).
+
+    ``interest`` names the ULog messages worth parsing (``None``: all); bags list every topic
+    from their index, so it does not apply to them. Raises :class:`~agpipe.errors.LogError`
+    naming the file when it cannot be read at all.
+    """
+    if log.format.is_bag:
+        return BagSource(log)
+    return ULogSource(log, interest)

@@ -1,0 +1,133 @@
+"""PX4 ULog files, read with pyulog.
+
+ULog time stamps are microseconds since the autopilot booted. They are moved to UTC with the
+offset between the GPS receiver's UTC time and its ULog time stamp (median over the samples with
+a fix); a log that already counts in Unix time (SITL) is kept; a log with neither says that its
+times are not UTC. Multi-instance messages use instance 0, and the others are listed in notes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from typing import Any
+
+import numpy as np
+from pyulog import ULog
+from pyulog.core import ULogException
+
+from agpipe.errors import LogError
+from agpipe.logs.formats import LogPath
+from agpipe.logs.records import (
+    FloatArray,
+    Int64Array,
+    RawTopic,
+    ReadResult,
+    TopicInfo,
+    TopicRequest,
+)
+
+__all__ = ["ULogSource"]
+
+_GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
+_UNIX_2001_US = 978_307_200_000_000  # a boot clock never counts this far; a Unix clock does
+
+
+class ULogSource:
+    """A ``.ulg`` file parsed once (only the messages of interest) with pyulog."""
+
+    def __init__(self, log: LogPath, interest: Collection[str] | None = None) -> None:
+        self._log = log
+        names = None if interest is None else sorted({*interest, *_GPS_TOPICS})
+        try:
+            self._ulog = ULog(str(log.path), names)
+        except (ULogException, OSError, ValueError, IndexError) as err:
+            raise LogError(f"{log.path}: not a readable PX4 ULog ({err})") from err
+        self._data: dict[str, Any] = {}
+        self._instances: dict[str, int] = {}
+        for data in self._ulog.data_list:
+            self._instances[data.name] = self._instances.get(data.name, 0) + 1
+            if data.multi_id == 0 or data.name not in self._data:
+                self._data[data.name] = data
+        self._offset_us, self._utc, self._time_note, self._clock = self._utc_offset()
+
+    @property
+    def log(self) -> LogPath:
+        return self._log
+
+    def topics(self) -> list[TopicInfo]:
+        return [
+            TopicInfo(name, name, len(d.data["timestamp"]))
+            for name, d in sorted(self._data.items())
+        ]
+
+    def simulated(self) -> bool:
+        """PX4 SITL logs name their hardware ``PX4_SITL``."""
+        return "SITL" in str(self._ulog.msg_info_dict.get("ver_hw", "")).upper()
+
+    def _utc_offset(self) -> tuple[int, bool, str, str]:
+        for name in _GPS_TOPICS:
+            gps = self._data.get(name)
+            if gps is None or "time_utc_usec" not in gps.data:
+                continue
+            utc = gps.data["time_utc_usec"].astype(np.int64)
+            good = utc > 0
+            if "fix_type" in gps.data:
+                good &= gps.data["fix_type"] >= 2
+            if good.any():
+                offset = int(np.median(utc[good] - gps.data["timestamp"][good].astype(np.int64)))
+                note = f"ULog times moved to UTC by the {name}.time_utc_usec offset"
+                return offset, True, note, "UTC via GPS time"
+        if self._ulog.start_timestamp > _UNIX_2001_US:
+            note = "ULog times are already Unix time (simulator clock)"
+            return 0, True, note, "Unix time"
+        note = "no GPS UTC time in the ULog: times count from the autopilot boot, not UTC"
+        return 0, False, note, "since boot, not UTC"
+
+    def read(self, requests: Sequence[TopicRequest]) -> ReadResult:
+        warnings: list[str] = []
+        notes = [self._time_note]
+        if not self._utc:
+            warnings.append(self._time_note)
+        if self._ulog.dropouts:
+            lost_ms = sum(d.duration for d in self._ulog.dropouts)
+            warnings.append(
+                f"{self._log.path.name}: the logger dropped data {len(self._ulog.dropouts)} "
+                f"times ({lost_ms} ms in all)"
+            )
+        if self._ulog.file_corruption:
+            warnings.append(f"{self._log.path.name}: pyulog found corrupt data and skipped it")
+        topics: dict[str, RawTopic] = {}
+        for request in requests:
+            data = self._data.get(request.topic)
+            if data is None:
+                continue
+            if self._instances.get(request.topic, 1) > 1:
+                n = self._instances[request.topic]
+                notes.append(f"{request.topic}: {n} instances logged; used instance 0")
+            columns: dict[str, Any] = data.data
+            log_ns: Int64Array = (columns["timestamp"].astype(np.int64) + self._offset_us) * 1000
+            values: dict[str, FloatArray] = {}
+            resolved: dict[str, str] = {}
+            for name, sources in request.values.items():
+                values[name] = np.full(log_ns.shape, np.nan)
+                resolved[name] = ""
+                for source in sources:
+                    if source.path in columns:
+                        values[name] = columns[source.path].astype(np.float64) * source.scale
+                        resolved[name] = source.path
+                        break
+            topics[request.slot] = RawTopic(
+                request.slot,
+                request.topic,
+                request.msgtype,
+                log_ns,
+                None,
+                values,
+                {},
+                resolved,
+                f"ULog timestamp ({self._clock})",
+            )
+        return ReadResult(topics, tuple(warnings), tuple(notes), self._utc)
+
+    def close(self) -> None:
+        self._data.clear()
