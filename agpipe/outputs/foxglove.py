@@ -13,24 +13,22 @@ file under a topic prefix, so one file can hold ``/plan/*`` and ``/real/*``.
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import foxglove
 import numpy as np
 import numpy.typing as npt
 import rasterio.warp
 from foxglove import channels as fch
 from foxglove import messages as fm
-from foxglove.mcap import MCAPWriteOptions, MCAPWriter
 
 from agpipe.outputs import _fox_messages as msg
 from agpipe.outputs import _scene
-from agpipe.outputs._files import atomic_path, json_safe, run_metadata
+from agpipe.outputs._files import json_safe, run_metadata
+from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
 from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import Plan, SwitchPoint, Terrain
@@ -77,38 +75,6 @@ MODE_SCHEMA: dict[str, Any] = {
     },
     "required": ["mode", "fly"],
 }
-
-
-@dataclass(frozen=True)
-class McapTarget:
-    """An MCAP file being written: create channels on ``context``; ``writer`` takes metadata."""
-
-    context: foxglove.Context
-    writer: MCAPWriter
-
-
-@contextlib.contextmanager
-def open_mcap_atomic(path: Path) -> Iterator[McapTarget]:
-    """Open an MCAP writer on a fresh ``foxglove.Context``, writing a temporary file that
-    replaces ``path`` only when the body finishes. If the body raises, nothing is left at
-    ``path`` beyond what was there before."""
-    with atomic_path(path) as tmp:
-        ctx = foxglove.Context()
-        # One compression thread per file: batch workers already run in parallel.
-        options = MCAPWriteOptions(compression_threads=0)
-        try:
-            writer = foxglove.open_mcap(tmp, context=ctx, writer_options=options)
-        except Exception as err:
-            raise OSError(f"Could not open MCAP {path} for writing: {err}.") from err
-        try:
-            yield McapTarget(context=ctx, writer=writer)
-        except BaseException:
-            writer.close()
-            raise
-        try:
-            writer.close()
-        except Exception as err:
-            raise OSError(f"Could not finish MCAP {path}: {err}.") from err
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,7 +170,7 @@ def child_frame_id(prefix: str) -> str:
 
 
 def add_terrain_channels(
-    ctx: foxglove.Context, scene: TerrainScene, *, start_ns: int, prefix: str = ""
+    target: McapTarget, scene: TerrainScene, *, start_ns: int, prefix: str = ""
 ) -> dict[str, int]:
     """Log the terrain Grid (``{prefix}/terrain/grid``) and mesh (``{prefix}/terrain/mesh``)
     once, at ``start_ns`` (ns). Returns the number of messages written per topic."""
@@ -214,7 +180,7 @@ def add_terrain_channels(
         ("terrain/mesh", fm.SceneUpdate.get_schema(), scene.mesh_message),
     ):
         topic = topic_name(prefix, name)
-        channel = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=ctx)
+        channel = target.channel(topic, schema=schema, message_encoding="protobuf")
         channel.log(payload, log_time=start_ns)
         counts[topic] = 1
     return counts
@@ -234,7 +200,7 @@ def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[list[float], list[float
 
 
 def add_path_channels(
-    ctx: foxglove.Context,
+    target: McapTarget,
     prefix: str,
     *,
     frame: MapFrame,
@@ -249,7 +215,7 @@ def add_path_channels(
     switch_points: Sequence[SwitchPoint] = (),
     start_ns: int = PLAN_EPOCH_NS,
 ) -> dict[str, int]:
-    """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``ctx``.
+    """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``target``.
 
     ``x``/``y`` are metres in the terrain CRS (shifted into ``frame`` here), ``z`` absolute
     metres, ``t_s`` seconds from the start, ``fly`` the mode of each sample, ``soc`` in [0, 1]
@@ -259,6 +225,7 @@ def add_path_channels(
     ``frame.crs`` is set. Returns the number of messages written per topic.
     """
     path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
+    ctx = target.context
     base = child_frame_id(prefix)
     stamp0 = msg.timestamp(start_ns)
     poses, quats = msg.path_poses(path)
@@ -281,9 +248,9 @@ def add_path_channels(
     )
     pose_ch = fch.PoseInFrameChannel(topic("robot/pose"), context=ctx)
     tf_ch = fch.FrameTransformChannel(topic("tf"), context=ctx)
-    soc_ch = foxglove.Channel(topic("soc"), schema=SOC_SCHEMA, context=ctx)
-    energy_ch = foxglove.Channel(topic("energy"), schema=ENERGY_SCHEMA, context=ctx)
-    mode_ch = foxglove.Channel(topic("mode"), schema=MODE_SCHEMA, context=ctx)
+    soc_ch = target.channel(topic("soc"), schema=SOC_SCHEMA)
+    energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
+    mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
     lonlat = _lon_lat(path, frame)
     fix_ch = fch.LocationFixChannel(topic("location"), context=ctx) if lonlat else None
 
@@ -373,10 +340,10 @@ def write_plan_mcap(
         scenario_id=scenario_id, plan=plan, terrain=terrain, extra=metadata, facts=facts
     )
     with open_mcap_atomic(path) as target:
-        add_terrain_channels(target.context, scene, start_ns=start_ns)
+        add_terrain_channels(target, scene, start_ns=start_ns)
         if wp is not None and has_path:
             add_path_channels(
-                target.context,
+                target,
                 topic_prefix,
                 frame=scene.frame,
                 t_s=wp.t_s,

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 from rerun.blueprint.api import VisualizerLike
 from rerun.encodings import EntityPathLike
 from rerun.error_utils import catch_and_log_exceptions
@@ -40,6 +41,7 @@ from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import Plan, SwitchPoint, Terrain
 
 __all__ = [
+    "APPLICATION_ID",
     "TIMELINE",
     "entity_path",
     "log_path_entities",
@@ -51,6 +53,9 @@ __all__ = [
 
 TIMELINE = "time"
 """The duration timeline (seconds from the start) every series is logged on."""
+
+APPLICATION_ID = "agpipe"
+"""Rerun application id of every agpipe recording (the viewer keys blueprints by it)."""
 
 _LINE_UI_POINTS = 2.5  # path half-width in UI points, independent of zoom
 
@@ -84,6 +89,23 @@ def plan_blueprint(
     )
 
 
+def _blueprint_stream(blueprint: rrb.Blueprint) -> rr.RecordingStream:
+    """A blueprint stream holding ``blueprint``: what ``RecordingStream.save(default_blueprint=)``
+    builds internally, made here so that it can be disconnected, since the SDK never releases
+    it (nor its threads) otherwise."""
+    stream = rr.RecordingStream._from_native(
+        rerun_bindings.new_blueprint(
+            application_id=APPLICATION_ID,
+            make_default=False,
+            make_thread_default=False,
+            default_enabled=True,
+        )
+    )
+    stream.set_time("blueprint", sequence=0)
+    blueprint._log_to_stream(stream)
+    return stream
+
+
 @contextlib.contextmanager
 def open_rrd_atomic(
     path: Path, *, recording_name: str, blueprint: rrb.Blueprint
@@ -94,19 +116,30 @@ def open_rrd_atomic(
     Inside the body the Rerun SDK runs in strict mode (on this thread), so a bad call raises
     instead of logging a warning and writing an incomplete file.
     """
+    # The SDK keeps every dropped recording with its threads and buffers until swept
+    # (rerun-io/rerun#2116); sweeping the earlier files' recordings here, and disconnecting the
+    # blueprint stream below, keeps a batch worker that writes many files bounded.
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream("agpipe", recording_id=uuid.uuid4())
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        bp_stream = _blueprint_stream(blueprint)
         try:
-            rec.save(tmp, default_blueprint=blueprint)
-        except Exception as err:
-            raise OSError(f"Could not open {path} for writing: {err}.") from err
-        try:
+            try:
+                rerun_bindings.save(
+                    path=str(tmp),
+                    default_blueprint=bp_stream.memory_recording().storage,
+                    recording=rec.to_native(),
+                    write_footer=True,
+                )
+            except Exception as err:
+                raise OSError(f"Could not open {path} for writing: {err}.") from err
             with catch_and_log_exceptions(context="agpipe rrd writer", strict=True):
                 rec.send_recording_name(recording_name)
                 yield rec
             rec.flush()
         finally:
             rec.disconnect()  # closes (and on success finalises) the file sink
+            bp_stream.disconnect()
 
 
 def log_terrain_entities(

@@ -396,10 +396,10 @@ def test_prefixed_plan_and_real_in_one_file(tmp_path: Path) -> None:
     scene = fx.build_terrain_scene(terrain)
     path = tmp_path / "compare.mcap"
     with fx.open_mcap_atomic(path) as target:
-        fx.add_terrain_channels(target.context, scene, start_ns=fx.PLAN_EPOCH_NS)
+        fx.add_terrain_channels(target, scene, start_ns=fx.PLAN_EPOCH_NS)
         for prefix, soc in (("/plan", wp.soc), ("/real", wp.soc - 0.01)):
             counts = fx.add_path_channels(
-                target.context, prefix, frame=scene.frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z,
+                target, prefix, frame=scene.frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z,
                 fly=wp.fly, soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
             )  # fmt: skip
             assert counts[f"{prefix}/soc"] == len(wp)
@@ -467,6 +467,24 @@ def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.Mo
     with pytest.raises(RuntimeError, match="simulated"):
         fx.write_plan_mcap(fresh, scenario_id="s", plan=plan, terrain=terrain)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.mcap"]
+
+
+def test_files_do_not_accumulate_sdk_channels(tmp_path: Path) -> None:
+    # The SDK keeps every generic channel in a process-wide registry; a batch worker writing
+    # hundreds of files must not grow it.
+    import foxglove.channel
+
+    terrain, plan = hill_terrain(), drive_fly_plan()
+    scene = fx.build_terrain_scene(terrain)
+    fx.write_plan_mcap(
+        tmp_path / "0.mcap", scenario_id="0", plan=plan, terrain=terrain, scene=scene
+    )
+    before = len(foxglove.channel._channels_by_id)
+    for i in range(1, 4):
+        fx.write_plan_mcap(
+            tmp_path / f"{i}.mcap", scenario_id=str(i), plan=plan, terrain=terrain, scene=scene
+        )
+    assert len(foxglove.channel._channels_by_id) == before
 
 
 def test_layout_refers_to_written_topics(plan_file: Written) -> None:

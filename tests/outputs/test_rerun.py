@@ -280,6 +280,21 @@ def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.Mo
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.rrd"]
 
 
+def test_files_do_not_accumulate_sdk_threads(tmp_path: Path) -> None:
+    # The SDK never frees a recording's threads unless told to; a batch worker writing hundreds
+    # of files must not grow.
+    tasks = Path("/proc/self/task")
+    if not tasks.is_dir():
+        pytest.skip("needs /proc to count threads")
+    terrain, plan = hill_terrain(rows=20, cols=20), drive_fly_plan()
+    for i in range(2):
+        rrw.write_plan_rrd(tmp_path / f"{i}.rrd", scenario_id=str(i), plan=plan, terrain=terrain)
+    before = len(list(tasks.iterdir()))
+    for i in range(2, 8):
+        rrw.write_plan_rrd(tmp_path / f"{i}.rrd", scenario_id=str(i), plan=plan, terrain=terrain)
+    assert len(list(tasks.iterdir())) <= before
+
+
 def test_sdk_misuse_raises_instead_of_writing_a_partial_file(tmp_path: Path) -> None:
     target = tmp_path / "bad.rrd"
     with (
