@@ -280,6 +280,18 @@ def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.Mo
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.rrd"]
 
 
+def test_plan_without_waypoints_writes_terrain_and_reason(tmp_path: Path) -> None:
+    plan = Plan(status=PlanStatus.INFEASIBLE, planner="hybrid", reason="SOC below reserve")
+    path = rrw.write_plan_rrd(
+        tmp_path / "i.rrd", scenario_id="i", plan=plan, terrain=hill_terrain()
+    )
+    entities = chunks_by_entity(path)
+    assert "/world/terrain" in entities
+    assert not {"/world/path", "/plots/soc"} & set(entities)
+    (props,) = entities["/__properties/agpipe"]
+    assert (props["status"][0][0], props["reason"][0][0]) == ("infeasible", "SOC below reserve")
+
+
 def test_files_do_not_accumulate_sdk_threads(tmp_path: Path) -> None:
     # The SDK never frees a recording's threads unless told to; a batch worker writing hundreds
     # of files must not grow.
