@@ -96,6 +96,7 @@ def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
                 ws.g,
                 ws.parent,
                 ws.stamp,
+                ws.pos,
                 ws.next_gen(),
             )
             return out[0], out[1], out[2], ws.g, ws.parent, out[3]
@@ -164,6 +165,7 @@ def bench_unit(n: int, repeat: int) -> dict[str, Any]:
             ws.g,
             ws.parent,
             ws.stamp,
+            ws.pos,
             ws.next_gen(),
         )
         return out[0], out[1], out[2], ws.g, ws.parent, out[3]
@@ -230,6 +232,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
             ws.g,
             ws.parent,
             ws.stamp,
+            ws.pos,
             ws.next_gen(),
         )
         return out[0], out[1], ws.g, ws.parent, out[2]

@@ -44,6 +44,7 @@ class Workspace:
         self.g = np.empty(size, dtype=np.float64)
         self.parent = np.empty(size, dtype=np.int64)
         self.stamp = np.zeros(size, dtype=np.int64)
+        self.pos = np.empty(size, dtype=np.int64)
         self.gen = 0
 
     @property

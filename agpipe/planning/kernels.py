@@ -119,37 +119,54 @@ _DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 @njit(cache=True)
-def _heap_push(
-    keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int
+def _heap_update(
+    keys: np.ndarray,
+    nodes: np.ndarray,
+    pos: np.ndarray,
+    size: int,
+    node: int,
+    key: float,
+    fresh: bool,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    if size >= keys.shape[0]:
-        nk = np.empty(keys.shape[0] * 2, dtype=np.float64)
-        nv = np.empty(vals.shape[0] * 2, dtype=np.int64)
-        nk[:size] = keys[:size]
-        nv[:size] = vals[:size]
-        keys = nk
-        vals = nv
-    i = size
+    """Insert ``node`` (``fresh``) or lower its key, in a binary heap indexed by ``pos``.
+
+    The heap holds each open node once (decrease-key instead of duplicates), so it stays as
+    small as the search frontier. Returns the (possibly grown) arrays and the new size.
+    """
+    if fresh:
+        if size >= keys.shape[0]:
+            nk = np.empty(keys.shape[0] * 2, dtype=np.float64)
+            nn = np.empty(nodes.shape[0] * 2, dtype=np.int64)
+            nk[:size] = keys[:size]
+            nn[:size] = nodes[:size]
+            keys = nk
+            nodes = nn
+        i = size
+        size += 1
+    else:
+        i = pos[node]
     while i > 0:
         p = (i - 1) >> 1
         if keys[p] <= key:
             break
         keys[i] = keys[p]
-        vals[i] = vals[p]
+        nodes[i] = nodes[p]
+        pos[nodes[i]] = i
         i = p
     keys[i] = key
-    vals[i] = val
-    return keys, vals, size + 1
+    nodes[i] = node
+    pos[node] = i
+    return keys, nodes, size
 
 
 @njit(cache=True)
-def _heap_pop(keys: np.ndarray, vals: np.ndarray, size: int) -> tuple[float, int, int]:
-    top_key = keys[0]
-    top_val = vals[0]
+def _heap_pop(keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int) -> tuple[int, int]:
+    """Remove the node with the smallest key; returns ``(node, new_size)``."""
+    top = nodes[0]
     size -= 1
     if size > 0:
         key = keys[size]
-        val = vals[size]
+        node = nodes[size]
         i = 0
         while True:
             child = 2 * i + 1
@@ -160,11 +177,13 @@ def _heap_pop(keys: np.ndarray, vals: np.ndarray, size: int) -> tuple[float, int
             if keys[child] >= key:
                 break
             keys[i] = keys[child]
-            vals[i] = vals[child]
+            nodes[i] = nodes[child]
+            pos[nodes[i]] = i
             i = child
         keys[i] = key
-        vals[i] = val
-    return top_key, top_val, size
+        nodes[i] = node
+        pos[node] = i
+    return top, size
 
 
 @njit(cache=True)
@@ -197,13 +216,15 @@ def ground_search_ws(
     g: np.ndarray,
     parent: np.ndarray,
     stamp: np.ndarray,
+    pos: np.ndarray,
     gen: int,
 ) -> tuple[int, int, int, int]:
     """8-connected A* from ``start`` to ``goal`` on the drive-edge ``table`` (see
     :mod:`agpipe.planning.edges`) with the take-off decision function.
 
     Works in the caller's workspace ``g``/``parent``/``stamp`` (at least ``rows*cols`` long):
-    a node was reached in this search when ``stamp >= 2*gen`` (closed when ``== 2*gen + 1``);
+    a node was reached in this search when ``stamp >= 2*gen`` (closed when ``== 2*gen + 1``),
+    ``pos`` is the heap index of each open node;
     ``g`` and ``parent`` are meaningful only there, so no array is cleared between searches.
     ``gen`` must grow from search to search on the same workspace.
 
@@ -241,13 +262,8 @@ def ground_search_ws(
     g[start] = 0.0
     parent[start] = -1
     stamp[start] = seen
-    keys, vals, size = _heap_push(
-        keys,
-        vals,
-        size,
-        hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind),
-        start,
-    )
+    h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
+    keys, vals, size = _heap_update(keys, vals, pos, size, start, h0, True)
     count = 0
     expansions = 0
     best_landable = -1
@@ -255,7 +271,7 @@ def ground_search_ws(
     status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
-        _, u, size = _heap_pop(keys, vals, size)
+        u, size = _heap_pop(keys, vals, pos, size)
         if stamp[u] == done:
             continue
         stamp[u] = done
@@ -315,7 +331,9 @@ def ground_search_ws(
                 hv = 0.0
                 if hkind != H_ZERO:
                     hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-                keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
+                keys, vals, size = _heap_update(
+                    keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
+                )
                 count = 0
         if triggered:
             status = GROUND_TAKEOFF
@@ -344,6 +362,7 @@ def ground_search(
     g = np.empty(n)
     parent = np.empty(n, dtype=np.int64)
     stamp = np.zeros(n, dtype=np.int64)
+    pos = np.empty(n, dtype=np.int64)
     status, end, best, expansions = ground_search_ws(
         table,
         landable,
@@ -358,6 +377,7 @@ def ground_search(
         g,
         parent,
         stamp,
+        pos,
         1,
     )
     for i in range(n):
@@ -386,6 +406,7 @@ def layered_search_ws(
     g: np.ndarray,
     parent: np.ndarray,
     stamp: np.ndarray,
+    pos: np.ndarray,
     gen: int,
 ) -> tuple[int, int, int]:
     """Search the layered ground + flight graph from node ``start``.
@@ -440,12 +461,12 @@ def layered_search_ws(
     g[start] = 0.0
     parent[start] = -1
     stamp[start] = seen
-    keys, vals, size = _heap_push(keys, vals, size, 0.0, start)
+    keys, vals, size = _heap_update(keys, vals, pos, size, start, 0.0, True)
     expansions = 0
     status = LAYER_NONE
     end = -1
     while size > 0:
-        _, u, size = _heap_pop(keys, vals, size)
+        u, size = _heap_pop(keys, vals, pos, size)
         if stamp[u] == done:
             continue
         stamp[u] = done
@@ -496,7 +517,9 @@ def layered_search_ws(
                                 * cell
                                 * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
                             )
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
+                        keys, vals, size = _heap_update(
+                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
+                        )
             if takeoff_mask[ui]:
                 v = n + ui * levels
                 sv = stamp[v]
@@ -513,7 +536,9 @@ def layered_search_ws(
                             hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2u
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
+                        keys, vals, size = _heap_update(
+                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
+                        )
             continue
         # Flight node: 26 neighbours, then the landing edge from level 0.
         k_lo = uk - 1 if uk > 0 else 0
@@ -561,7 +586,9 @@ def layered_search_ws(
                             hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2v
-                        keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, v)
+                        keys, vals, size = _heap_update(
+                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
+                        )
         if uk == 0 and landing_mask[ui] and stamp[ui] != done:
             allowed = True
             if trap:
@@ -572,14 +599,17 @@ def layered_search_ws(
             if allowed:
                 drop = zu - elev[ui]
                 ng = gu + transform + per_m * drop
-                if stamp[ui] != seen or ng < g[ui]:
+                sl = stamp[ui]
+                if sl != seen or ng < g[ui]:
                     g[ui] = ng
                     parent[ui] = u
                     stamp[ui] = seen
                     hv = 0.0
                     if not h_zero:
                         hv = hscale * h2u
-                    keys, vals, size = _heap_push(keys, vals, size, ng + hv - _TIE * ng, ui)
+                    keys, vals, size = _heap_update(
+                        keys, vals, pos, size, ui, ng + hv - _TIE * ng, sl != seen
+                    )
     return status, end, expansions
 
 
@@ -606,6 +636,7 @@ def layered_search(
     g = np.empty(total)
     parent = np.empty(total, dtype=np.int64)
     stamp = np.zeros(total, dtype=np.int64)
+    pos = np.empty(total, dtype=np.int64)
     status, end, expansions = layered_search_ws(
         table,
         elev,
@@ -624,6 +655,7 @@ def layered_search(
         g,
         parent,
         stamp,
+        pos,
         1,
     )
     for i in range(total):

@@ -165,6 +165,7 @@ def _layered(
         ws.g,
         ws.parent,
         ws.stamp,
+        ws.pos,
         ws.next_gen(),
     )
     return status, end, ws.parent, exp
@@ -197,6 +198,7 @@ def _ground(
         ws.g,
         ws.parent,
         ws.stamp,
+        ws.pos,
         ws.next_gen(),
     )
     return status, end, best, ws.parent, exp
