@@ -1,0 +1,180 @@
+"""Where batch tasks run: a local process pool or a dask.distributed cluster, behind one protocol.
+
+Both back-ends hand out :class:`concurrent.futures.Future` objects for the same task function
+(:func:`~agpipe.batch.tasks.run_scenario_task`), so the batch loop in :mod:`agpipe.batch.runner`
+is one code path: submit, ``concurrent.futures.wait``, record. What differs is only how a dead
+worker shows up (``BrokenProcessPool`` for every task of a broken pool, which this pool replaces
+with a fresh one on the next submit; ``KilledWorker`` from Dask after its own retries) and how
+many tasks to keep in flight.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Protocol
+
+from agpipe.batch.errors import SchedulerError
+from agpipe.batch.tasks import ScenarioTask, TaskOutcome, init_worker, run_scenario_task
+
+__all__ = ["DaskPool", "ProcessPool", "TaskFunction", "WorkerPool", "local_cores"]
+
+TaskFunction = Callable[[ScenarioTask], TaskOutcome]
+
+
+def local_cores() -> int:
+    """Cores this process may run on (its CPU affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class WorkerPool(Protocol):
+    """Something that runs tasks on workers and returns concurrent futures."""
+
+    @property
+    def description(self) -> str:
+        """Where tasks run, for the progress display (``4 local worker processes``)."""
+        ...
+
+    @property
+    def capacity(self) -> int:
+        """How many tasks to keep in flight: enough to keep every worker busy."""
+        ...
+
+    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
+        """Start ``task`` on some worker."""
+        ...
+
+    def worker_lost(self, err: BaseException) -> bool:
+        """True when ``err`` (a future's exception) means a worker died while holding the task,
+        as opposed to the task itself raising."""
+        ...
+
+    def close(self, *, cancel: bool) -> None:
+        """Release the workers; with ``cancel`` do not wait for running tasks."""
+        ...
+
+
+class ProcessPool:
+    """``workers`` local processes (:class:`~concurrent.futures.ProcessPoolExecutor`).
+
+    Workers start from a fork server that has already imported agpipe (``start_method``
+    ``"forkserver"``, the default on Linux), so a fresh pool after a crash is ready in
+    milliseconds, without forking the batch process and its threads. Each worker runs
+    :func:`~agpipe.batch.tasks.init_worker` once.
+    """
+
+    def __init__(
+        self,
+        workers: int,
+        *,
+        task: TaskFunction = run_scenario_task,
+        start_method: str | None = None,
+    ) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        methods = multiprocessing.get_all_start_methods()
+        method = start_method or ("forkserver" if "forkserver" in methods else "spawn")
+        self._ctx = multiprocessing.get_context(method)
+        if method == "forkserver":
+            # pandas: pyarrow imports it on the first Parquet write, ~0.2 s per worker otherwise.
+            self._ctx.set_forkserver_preload(["agpipe.batch.tasks", "pandas", task.__module__])
+        self._workers = workers
+        self._task = task
+        self._pool = self._new_pool()
+        self.restarts = 0
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(
+            max_workers=self._workers, mp_context=self._ctx, initializer=init_worker
+        )
+
+    @property
+    def description(self) -> str:
+        return f"{self._workers} local worker process{'es' if self._workers > 1 else ''}"
+
+    @property
+    def capacity(self) -> int:
+        # One queued task per worker hides the submit latency; more would only delay Ctrl-C.
+        return 2 * self._workers
+
+    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
+        try:
+            return self._pool.submit(self._task, task)
+        except BrokenProcessPool:
+            # A worker died; every task the old pool held has already failed with this error.
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            self.restarts += 1
+            return self._pool.submit(self._task, task)
+
+    def worker_lost(self, err: BaseException) -> bool:
+        return isinstance(err, BrokenProcessPool)
+
+    def close(self, *, cancel: bool) -> None:
+        self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+
+
+class DaskPool:
+    """The workers of a running dask.distributed cluster, reached at ``address``
+    (``tcp://HOST:PORT``) or through an existing ``client``.
+
+    Tasks are submitted with ``pure=False``, so a retried scenario is a new task. Each Dask
+    worker process keeps its own :class:`~agpipe.batch.tasks.WorkerState` across tasks.
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        client: Any = None,
+        task: TaskFunction = run_scenario_task,
+        timeout_s: float = 10.0,
+    ) -> None:
+        from distributed import Client
+
+        if client is None:
+            if not address:
+                raise ValueError("DaskPool needs a scheduler address or a client")
+            try:
+                client = Client(  # type: ignore[no-untyped-call]
+                    address, timeout=timeout_s, set_as_default=False
+                )
+            except (OSError, TimeoutError) as err:
+                raise SchedulerError(
+                    f"Could not connect to the Dask scheduler at {address}: {err}."
+                ) from err
+            self._own_client = True
+        else:
+            self._own_client = False
+        self._client = client
+        self._executor = client.get_executor(pure=False)
+        self._task = task
+        self._threads = max(1, int(sum(client.nthreads().values())))
+
+    @property
+    def description(self) -> str:
+        return f"Dask cluster at {self._client.scheduler.address} ({self._threads} threads)"
+
+    @property
+    def capacity(self) -> int:
+        return 2 * self._threads
+
+    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
+        future: cf.Future[TaskOutcome] = self._executor.submit(self._task, task)
+        return future
+
+    def worker_lost(self, err: BaseException) -> bool:
+        from distributed.scheduler import KilledWorker
+
+        return isinstance(err, KilledWorker)
+
+    def close(self, *, cancel: bool) -> None:
+        self._executor.shutdown(wait=not cancel)
+        if self._own_client:
+            self._client.close()

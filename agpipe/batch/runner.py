@@ -1,0 +1,308 @@
+"""The batch loop: read the CSV, skip what is finished, run the rest on a worker pool, record.
+
+:func:`run_batch` is what ``agpipe plan-batch`` calls. It keeps one entry per CSV row (a bad
+row's entry is its error); each finished scenario's record is written as soon as its future
+completes, and ``summary.parquet``/``switch_points.parquet`` are rebuilt from the entries at most
+every ``summary_interval_s`` and at the end, so an interrupted batch keeps everything finished.
+
+Worker deaths: a task whose worker died is *suspect* (a broken process pool fails every task it
+held, the guilty one among them). Suspects are retried one at a time with nothing else in
+flight; a suspect whose worker dies again, alone, is the culprit and becomes an ``error`` row.
+
+Ctrl-C (SIGINT) stops submitting and lets running scenarios finish and be recorded; a second
+Ctrl-C stops at once. Either way the tables are rebuilt before :func:`run_batch` returns or
+raises.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import signal
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any, Protocol
+
+from agpipe.batch.executor import WorkerPool
+from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scenarios
+from agpipe.batch.store import InputHasher, ResultStore, StoredResult
+from agpipe.batch.tasks import ScenarioTask, TaskOutcome, TaskTiming
+from agpipe.outputs.parquet import summary_row
+from agpipe.scenario import error_result
+
+__all__ = ["BatchObserver", "BatchOptions", "BatchReport", "RowOutcome", "run_batch"]
+
+
+@dataclass(frozen=True)
+class BatchOptions:
+    """How to run a batch. ``summary_interval_s``: least time between two rebuilds of the
+    summary tables while scenarios finish (0 rebuilds after every scenario)."""
+
+    resume: bool = False
+    write_mcap: bool = True
+    write_rrd: bool = False
+    summary_interval_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class RowOutcome:
+    """What became of one CSV row. ``source``: ``planned`` (run now), ``resumed`` (unchanged
+    since an earlier run, skipped), ``invalid`` (a bad row) or ``crashed`` (its worker died or
+    the task raised)."""
+
+    line: int
+    scenario_id: str
+    status: str
+    reason: str
+    source: str
+    timing: TaskTiming | None = None
+
+
+@dataclass(frozen=True)
+class BatchReport:
+    """The rows of a batch in CSV order (only rows with an outcome when ``interrupted``)."""
+
+    rows: tuple[RowOutcome, ...]
+    total: int
+    interrupted: bool
+    pool_restarts: int = 0
+    elapsed_s: float = 0.0
+
+    def counts(self) -> dict[str, int]:
+        """Rows per status (``ok``, ``infeasible``, ``error``), in that order."""
+        c = Counter(r.status for r in self.rows)
+        return {s: c[s] for s in ("ok", "infeasible", "error")}
+
+    def sources(self) -> dict[str, int]:
+        return dict(Counter(r.source for r in self.rows))
+
+    @property
+    def all_ok(self) -> bool:
+        return not self.interrupted and all(r.status == "ok" for r in self.rows)
+
+
+class BatchObserver(Protocol):
+    """Receives progress: :meth:`started` once, :meth:`row_done` per row with an outcome."""
+
+    def started(self, total: int, to_plan: int, where: str) -> None: ...
+
+    def row_done(self, row: RowOutcome) -> None: ...
+
+    def interrupted(self, running: int) -> None: ...
+
+
+@dataclass
+class _Entries:
+    """Per CSV row: its stored result once it has one."""
+
+    rows: list[ScenarioRow]
+    results: dict[int, StoredResult] = field(default_factory=dict)
+    outcomes: dict[int, RowOutcome] = field(default_factory=dict)
+
+    def put(self, index: int, result: StoredResult, outcome: RowOutcome) -> None:
+        self.results[index] = result
+        self.outcomes[index] = outcome
+
+    def tables(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        done = [self.results[i] for i in range(len(self.rows)) if i in self.results]
+        return [r.summary for r in done], [sp for r in done for sp in r.switch_points]
+
+
+def run_batch(
+    csv_path: Path,
+    out_dir: Path,
+    pool_factory: Callable[[], WorkerPool],
+    options: BatchOptions = BatchOptions(),
+    observer: BatchObserver | None = None,
+) -> BatchReport:
+    """Plan every row of ``csv_path`` into ``out_dir``; the pool is created only if some
+    scenario needs planning. Raises ScenarioError for a bad CSV file (nothing is written)."""
+    t0 = time.perf_counter()
+    out_dir = out_dir.absolute()
+    rows = read_scenarios(csv_path, out_dir)
+    store = ResultStore(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with store.locked():
+        store.sweep_temporaries()
+        entries = _Entries(rows)
+        pending = _prepare(entries, store, out_dir, options)
+        store.write_tables(*entries.tables())
+        where = "nothing to plan"
+        restarts = 0
+        interrupted = False
+        try:
+            if pending:
+                pool = pool_factory()
+                where = pool.description
+                if observer:
+                    observer.started(len(rows), len(pending), where)
+                    _replay(entries, observer)
+                finished = False
+                try:
+                    interrupted = _execute(pool, pending, entries, store, options, observer)
+                    finished = True
+                finally:
+                    # After a second Ctrl-C, do not wait for the running scenarios.
+                    pool.close(cancel=not finished)
+                    restarts = int(getattr(pool, "restarts", 0))
+            elif observer:
+                observer.started(len(rows), 0, where)
+                _replay(entries, observer)
+        finally:
+            store.write_tables(*entries.tables())
+        if not interrupted:
+            keep = {row.scenario_id for row in rows if row.scenario is not None}
+            store.prune(keep)
+    outcomes = tuple(entries.outcomes[i] for i in sorted(entries.outcomes))
+    return BatchReport(outcomes, len(rows), interrupted, restarts, time.perf_counter() - t0)
+
+
+def _prepare(
+    entries: _Entries, store: ResultStore, out_dir: Path, options: BatchOptions
+) -> list[tuple[int, ScenarioTask]]:
+    """Record bad rows and unchanged results; return the tasks still to run, in CSV order."""
+    hasher = InputHasher()
+    pending: list[tuple[int, ScenarioTask]] = []
+    for index, row in enumerate(entries.rows):
+        if row.scenario is None:
+            result = error_result(placeholder_scenario(row), row.error)
+            stored = StoredResult(row.scenario_id, "", summary_row(result), (), False, False, False)
+            entries.put(index, stored, _outcome(row, stored, "invalid"))
+            continue
+        input_hash = hasher(row.scenario)
+        previous = store.load(row.scenario_id) if options.resume else None
+        if previous is not None and store.is_current(
+            previous, input_hash, mcap=options.write_mcap, rrd=options.write_rrd
+        ):
+            entries.put(index, previous, _outcome(row, previous, "resumed"))
+            continue
+        task = ScenarioTask(
+            row.scenario, input_hash, out_dir, options.write_mcap, options.write_rrd
+        )
+        pending.append((index, task))
+    return pending
+
+
+def _outcome(
+    row: ScenarioRow, stored: StoredResult, source: str, timing: TaskTiming | None = None
+) -> RowOutcome:
+    s = stored.summary
+    return RowOutcome(row.line, row.scenario_id, str(s["status"]), str(s["reason"]), source, timing)
+
+
+def _replay(entries: _Entries, observer: BatchObserver) -> None:
+    for index in sorted(entries.outcomes):
+        observer.row_done(entries.outcomes[index])
+
+
+def _execute(
+    pool: WorkerPool,
+    pending: list[tuple[int, ScenarioTask]],
+    entries: _Entries,
+    store: ResultStore,
+    options: BatchOptions,
+    observer: BatchObserver | None,
+) -> bool:
+    """Run ``pending`` on ``pool``; True when stopped by Ctrl-C before the end."""
+    queue = deque(pending)
+    suspects: deque[tuple[int, ScenarioTask]] = deque()
+    inflight: dict[cf.Future[TaskOutcome], tuple[int, ScenarioTask, bool]] = {}
+    last_write = time.monotonic()
+    with _sigint_flag() as stop:
+        while inflight or ((queue or suspects) and not stop.is_set()):
+            if not stop.is_set():
+                if suspects:
+                    if not inflight:
+                        index, task = suspects.popleft()
+                        inflight[pool.submit(task)] = (index, task, True)
+                else:
+                    while queue and len(inflight) < pool.capacity:
+                        index, task = queue.popleft()
+                        inflight[pool.submit(task)] = (index, task, False)
+            done, _ = cf.wait(inflight, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+            for future in done:
+                index, task, alone = inflight.pop(future)
+                if future.cancelled():
+                    continue
+                outcome = _record(pool, future, index, task, alone, entries, store)
+                if outcome is None:
+                    suspects.append((index, task))
+                elif observer:
+                    observer.row_done(outcome)
+            if stop.is_set() and not stop.announced:
+                for future in [f for f in inflight if f.cancel()]:
+                    del inflight[future]
+                stop.announced = True
+                if observer:
+                    observer.interrupted(len(inflight))
+            if done and time.monotonic() - last_write >= options.summary_interval_s:
+                store.write_tables(*entries.tables())
+                last_write = time.monotonic()
+    return len(entries.results) < len(entries.rows)
+
+
+def _record(
+    pool: WorkerPool,
+    future: cf.Future[TaskOutcome],
+    index: int,
+    task: ScenarioTask,
+    alone: bool,
+    entries: _Entries,
+    store: ResultStore,
+) -> RowOutcome | None:
+    """Store a finished future's result; None when the task must be retried as a suspect."""
+    row = entries.rows[index]
+    err = future.exception()
+    if err is None:
+        outcome = future.result()
+        store.save(outcome.result)
+        rec = _outcome(row, outcome.result, "planned", outcome.timing)
+        entries.put(index, outcome.result, rec)
+        return rec
+    if pool.worker_lost(err) and not alone:
+        return None
+    if pool.worker_lost(err):
+        reason = f"the worker process died while planning this scenario ({err})"
+    else:
+        reason = f"planning raised {type(err).__name__}: {err}"
+    result = error_result(task.scenario, reason)
+    result.metadata["input_hash"] = task.input_hash
+    stored = StoredResult(
+        row.scenario_id, task.input_hash, summary_row(result), (), False, False, False, final=False
+    )
+    # Files of an earlier run of this scenario would contradict its error row.
+    store.remove_outputs(row.scenario_id)
+    store.save(stored)
+    rec = _outcome(row, stored, "crashed")
+    entries.put(index, stored, rec)
+    return rec
+
+
+class _StopFlag(threading.Event):
+    announced: bool = False
+
+
+@contextlib.contextmanager
+def _sigint_flag() -> Iterator[_StopFlag]:
+    """While the body runs, the first SIGINT sets the flag and the second raises
+    KeyboardInterrupt. Outside the main thread signals cannot be caught; the flag stays unset."""
+    stop = _StopFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)

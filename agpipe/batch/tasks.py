@@ -1,0 +1,228 @@
+"""The worker side of a batch: one task plans one scenario and writes its files.
+
+:func:`run_scenario_task` is the single function every executor runs (process pool or Dask). It
+plans with the worker's :class:`WorkerState` (one :class:`~agpipe.scenario.TerrainCache` and one
+Foxglove terrain scene per DEM, kept for the life of the worker process, so a DEM is read and its
+layers derived once per worker), writes the waypoints partition and the viewer files atomically,
+and returns a small picklable :class:`TaskOutcome`; the batch's process records it.
+
+Workers write into the output folder directly, so with a Dask cluster the DEMs, robot files and
+the output folder must be reachable by the workers at the same paths as on the client.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from agpipe.batch.store import StoredResult, mcap_path, rrd_path
+from agpipe.config import RobotParams
+from agpipe.errors import AgpipeError
+from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene, write_plan_mcap
+from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
+from agpipe.outputs.rerun import write_plan_rrd
+from agpipe.planning.graph import PlanningGrid
+from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
+
+__all__ = [
+    "ScenarioTask",
+    "TaskOutcome",
+    "TaskTiming",
+    "WorkerState",
+    "init_worker",
+    "run_scenario_task",
+    "worker_state",
+]
+
+
+@dataclass(frozen=True)
+class ScenarioTask:
+    """One scenario to plan into ``out_dir`` (an absolute path), with its input hash and which
+    viewer files to write."""
+
+    scenario: Scenario
+    input_hash: str
+    out_dir: Path
+    write_mcap: bool = True
+    write_rrd: bool = False
+
+
+@dataclass(frozen=True)
+class TaskTiming:
+    """Where a task's time went, in seconds. ``worker`` is ``host:pid``; ``loaded_terrain`` is
+    True when this task read a DEM and derived its layers (the worker had not seen it);
+    ``task_index`` counts the tasks this worker ran before this one."""
+
+    worker: str
+    task_index: int
+    loaded_terrain: bool
+    task_s: float
+    plan_s: float
+    waypoints_s: float
+    mcap_s: float
+    rrd_s: float
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """A finished task: the record to store and the timing."""
+
+    result: StoredResult
+    timing: TaskTiming
+
+
+class _LockedTerrainCache(TerrainCache):
+    """A TerrainCache safe to share between the threads of one Dask worker."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._lock = threading.Lock()
+
+    def grid(self, dem: Path, cell_size: float | None, resolution: float | None) -> PlanningGrid:
+        with self._lock:
+            return super().grid(dem, cell_size, resolution)
+
+    def robot(self, path: Path | None) -> RobotParams:
+        with self._lock:
+            return super().robot(path)
+
+
+@dataclass
+class WorkerState:
+    """What a worker process keeps between tasks."""
+
+    cache: TerrainCache = field(default_factory=_LockedTerrainCache)
+    scenes: dict[int, TerrainScene] = field(default_factory=dict)
+    tasks_run: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def scene(self, grid: PlanningGrid) -> TerrainScene:
+        """The Foxglove terrain messages of ``grid``, encoded once per DEM."""
+        # The cache keeps every grid alive, so its id() is stable for the worker's life.
+        key = id(grid)
+        with self.lock:
+            if key not in self.scenes:
+                self.scenes[key] = build_terrain_scene(grid.terrain, grid.layers)
+            return self.scenes[key]
+
+    def next_index(self) -> int:
+        with self.lock:
+            self.tasks_run += 1
+            return self.tasks_run - 1
+
+
+# One state per worker process: a process pool's initializer can only reach workers through
+# module state, and a Dask worker creates it on its first task.
+_state: WorkerState | None = None
+_state_lock = threading.Lock()
+
+
+def init_worker() -> None:
+    """Process-pool initializer: create the worker's state, and leave Ctrl-C to the batch's
+    process (it stops submitting and lets running scenarios finish)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    worker_state()
+
+
+def worker_state() -> WorkerState:
+    """This process's :class:`WorkerState`, created on first use."""
+    global _state
+    with _state_lock:
+        if _state is None:
+            _state = WorkerState()
+        return _state
+
+
+def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
+    """Plan ``task.scenario`` and write its waypoints partition and viewer files (stale ones
+    from an earlier run are removed). A domain error becomes an ``error`` result."""
+    t0 = time.perf_counter()
+    state = worker_state()
+    index = state.next_index()
+    n_grids = len(state.cache.grids)
+    try:
+        result = plan_scenario(task.scenario, state.cache)
+    except AgpipeError as err:
+        result = error_result(task.scenario, err)
+    result.metadata["input_hash"] = task.input_hash
+    loaded = len(state.cache.grids) > n_grids
+    t1 = time.perf_counter()
+    has_waypoints = write_waypoints(task.out_dir, result) is not None
+    t2 = time.perf_counter()
+    has_mcap = _viewer_file(task, result, "mcap", state)
+    t3 = time.perf_counter()
+    has_rrd = _viewer_file(task, result, "rrd", state)
+    t4 = time.perf_counter()
+    sid = task.scenario.scenario_id
+    stored = StoredResult(
+        scenario_id=sid,
+        input_hash=task.input_hash,
+        summary=summary_row(result),
+        switch_points=tuple(switch_point_rows(result)),
+        has_waypoints=has_waypoints,
+        has_mcap=has_mcap,
+        has_rrd=has_rrd,
+    )
+    timing = TaskTiming(
+        worker=f"{socket.gethostname()}:{os.getpid()}",
+        task_index=index,
+        loaded_terrain=loaded,
+        task_s=t4 - t0,
+        plan_s=t1 - t0,
+        waypoints_s=t2 - t1,
+        mcap_s=t3 - t2,
+        rrd_s=t4 - t3,
+    )
+    return TaskOutcome(stored, timing)
+
+
+def viewer_metadata(result: ScenarioResult) -> dict[str, str]:
+    """The scenario facts added to the viewer files' ``agpipe`` metadata record."""
+    sc = result.scenario
+    return {
+        "input_hash": str(result.metadata.get("input_hash", "")),
+        "param_hash": str(result.metadata.get("param_hash", "")),
+        "robot": str(result.metadata.get("robot", "")),
+        "optimizer": sc.optimizer,
+        "seed": str(sc.seed),
+        "evaluations": str(sc.evaluations),
+        "dem_path": str(sc.dem),
+    }
+
+
+def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: WorkerState) -> bool:
+    """Write (or remove a stale) MCAP or rrd file; True when one was written."""
+    sid = task.scenario.scenario_id
+    wanted = task.write_mcap if kind == "mcap" else task.write_rrd
+    path = mcap_path(task.out_dir, sid) if kind == "mcap" else rrd_path(task.out_dir, sid)
+    grid = result.grid
+    if not wanted or grid is None:
+        # No terrain (the scenario failed before loading it) means nothing to show.
+        path.unlink(missing_ok=True)
+        return False
+    meta = viewer_metadata(result)
+    if kind == "mcap":
+        write_plan_mcap(
+            path,
+            scenario_id=sid,
+            plan=result.plan,
+            terrain=grid.terrain,
+            layers=grid.layers,
+            metadata=meta,
+            scene=state.scene(grid),
+        )
+    else:
+        write_plan_rrd(
+            path,
+            scenario_id=sid,
+            plan=result.plan,
+            terrain=grid.terrain,
+            layers=grid.layers,
+            metadata=meta,
+        )
+    return True

@@ -1,0 +1,64 @@
+"""``agpipe export-rerun``: Rerun recordings for a finished batch (or ``agpipe plan`` output)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from agpipe.batch.export import ExportOutcome, export_rerun
+from agpipe.cli.options import handle_errors
+
+__all__ = ["export_rerun_command", "register"]
+
+
+@handle_errors
+def export_rerun_command(
+    out: Annotated[
+        Path,
+        typer.Argument(
+            help="Output folder of agpipe plan-batch or agpipe plan.", exists=True, file_okay=False
+        ),
+    ],
+) -> None:
+    """Write DIR/rerun/<scenario_id>.rrd for every ok or infeasible scenario of DIR, from
+    DIR/summary.parquet, the waypoints dataset and DIR/switch_points.parquet; each DEM is read
+    again from the summary's dem column.
+
+    Exit status 0 when every such scenario was written, 1 when some could not be (each is
+    named on stderr), 2 when DIR holds no summary.
+    """
+    console = Console(stderr=True, soft_wrap=True)
+    progress = Progress(
+        TextColumn("export-rerun"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not console.is_terminal,
+    )
+    task = progress.add_task("export", total=None)
+
+    def on_row(outcome: ExportOutcome) -> None:
+        progress.advance(task)
+        if outcome.error:
+            console.print(f"{outcome.scenario_id}: error: {outcome.error}", markup=False)
+
+    with progress:
+        outcomes = export_rerun(out, on_row)
+    written = sum(o.path is not None for o in outcomes)
+    skipped = sum(bool(o.skipped) for o in outcomes)
+    failed = sum(bool(o.error) for o in outcomes)
+    typer.echo(
+        f"wrote {written} .rrd files to {out / 'rerun'} ({skipped} skipped: error rows or "
+        f"repeated ids, {failed} failed)"
+    )
+    if failed:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("export-rerun")(export_rerun_command)

@@ -1,0 +1,176 @@
+"""``agpipe plan-batch``: plan every scenario of a CSV on local cores or a Dask cluster."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from agpipe.batch import (
+    BatchOptions,
+    BatchReport,
+    DaskPool,
+    ProcessPool,
+    RowOutcome,
+    WorkerPool,
+    local_cores,
+    run_batch,
+)
+from agpipe.cli.options import OutDirOpt, fail, handle_errors
+
+__all__ = ["ProgressDisplay", "plan_batch", "register", "report_line"]
+
+
+class ProgressDisplay:
+    """A rich progress bar on stderr with counts per status and an ETA, and one stderr line per
+    row that is not ok. The bar is drawn only on a terminal; the lines are always printed."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[counts]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=console,
+            disable=not console.is_terminal,
+        )
+        self._task = self.progress.add_task("planning", total=None, counts="")
+        self._counts = {"ok": 0, "infeasible": 0, "error": 0}
+
+    def __enter__(self) -> ProgressDisplay:
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.stop()
+
+    def started(self, total: int, to_plan: int, where: str) -> None:
+        self.console.print(f"planning {to_plan} of {total} scenarios on {where}")
+        self.progress.update(self._task, total=total)
+
+    def row_done(self, row: RowOutcome) -> None:
+        self._counts[row.status] = self._counts.get(row.status, 0) + 1
+        counts = " ".join(f"{k} {v}" for k, v in self._counts.items())
+        self.progress.update(self._task, advance=1, counts=counts)
+        if row.status != "ok":
+            reason = row.reason
+            if not reason.startswith(f"line {row.line}:"):
+                reason = f"line {row.line}: {reason}"
+            self.console.print(f"{row.scenario_id}: {row.status}: {reason}", markup=False)
+
+    def interrupted(self, running: int) -> None:
+        self.console.print(
+            f"interrupted: letting {running} running scenarios finish (Ctrl-C again to stop now)"
+        )
+
+
+def report_line(report: BatchReport) -> str:
+    """The last line of the command: how many rows of each status, and what was planned."""
+    counts = ", ".join(f"{v} {k}" for k, v in report.counts().items())
+    sources = report.sources()
+    how = ", ".join(
+        f"{sources[k]} {label}"
+        for k, label in (
+            ("planned", "planned"),
+            ("resumed", "unchanged"),
+            ("invalid", "bad rows"),
+            ("crashed", "crashed"),
+        )
+        if sources.get(k)
+    )
+    if report.interrupted:
+        return (
+            f"interrupted: {len(report.rows)} of {report.total} scenarios finished: {counts} "
+            f"({how}); run again with --resume to finish"
+        )
+    return f"{report.total} scenarios: {counts} ({how}) in {report.elapsed_s:.1f} s"
+
+
+@handle_errors
+def plan_batch(
+    scenarios: Annotated[
+        Path,
+        typer.Argument(
+            help="Scenario CSV: scenario_id, dem, start_x, start_y, goal_x, goal_y and optional "
+            "crs, planner, optimizer, evaluations, seed, robot, soc0, soc_ref, cell_size, "
+            "resolution. Paths are relative to the CSV.",
+            exists=True,
+            dir_okay=False,
+        ),
+    ],
+    out: OutDirOpt,
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", help="Local worker processes (default: all cores).", min=1),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Run on an existing Dask cluster at this address (tcp://HOST:PORT); its "
+            "workers must see the DEMs and DIR at the same paths.",
+        ),
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Skip scenarios already in DIR with the same inputs (row, DEM and robot file).",
+        ),
+    ] = False,
+    rerun: Annotated[
+        bool, typer.Option("--rerun", help="Also write DIR/rerun/<id>.rrd per scenario.")
+    ] = False,
+    no_mcap: Annotated[
+        bool, typer.Option("--no-mcap", help="Do not write DIR/mcap/<id>.mcap.")
+    ] = False,
+) -> None:
+    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
+    order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
+
+    Each scenario's files are written as it finishes, so an interrupted batch keeps them and
+    --resume finishes it. A bad row or a failed plan is a summary row with its status and
+    reason; the others are still planned. Exit status 0 when every row is ok, 1 when some row is
+    infeasible or an error, 2 on a bad CSV file or options, 130 when interrupted.
+    """
+    if scheduler is not None and workers is not None:
+        raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
+    factory: Callable[[], WorkerPool]
+    if scheduler is not None:
+        factory = partial(DaskPool, scheduler)
+    else:
+        factory = partial(ProcessPool, workers or local_cores())
+    options = BatchOptions(resume=resume, write_mcap=not no_mcap, write_rrd=rerun)
+    console = Console(stderr=True, soft_wrap=True)
+    try:
+        with ProgressDisplay(console) as display:
+            report = run_batch(scenarios, out, factory, options, display)
+    except KeyboardInterrupt:
+        raise fail(
+            "interrupted; finished scenarios are kept, run again with --resume", 130
+        ) from None
+    typer.echo(report_line(report))
+    if report.interrupted:
+        raise typer.Exit(130)
+    if not report.all_ok:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("plan-batch")(plan_batch)
