@@ -35,7 +35,13 @@ _TYPES: dict[str, pa.DataType] = {
 
 
 def schema_names() -> list[str]:
-    return sorted(p.name.removesuffix(".json") for p in SCHEMA_DIR.glob("*.json"))
+    """Names of the table schemas (JSON files with a ``columns`` list; other JSON documents in
+    the folder, such as the MCAP channel list, are not tables)."""
+    names = []
+    for path in sorted(SCHEMA_DIR.glob("*.json")):
+        if "columns" in json.loads(path.read_text(encoding="utf-8")):
+            names.append(path.name.removesuffix(".json"))
+    return names
 
 
 @functools.cache
