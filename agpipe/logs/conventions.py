@@ -39,7 +39,7 @@ def normalise_current(
     """Battery current in amperes with positive meaning discharging, and what was done.
 
     ``sign`` is the convention of the input: ``discharge_positive``, ``discharge_negative``
-    (sensor_msgs/BatteryState's), or ``auto``: the sign of the median non-zero current, taken
+    (sensor_msgs/BatteryState's), or ``auto``: the sign most non-zero samples have, taken
     over the samples whose ``status`` (BatteryState ``power_supply_status``) says discharging
     when there are any. ``unmeasured`` is a value meaning "not measured" (PX4: -1), made NaN.
     Non-finite input stays NaN.
@@ -59,15 +59,15 @@ def normalise_current(
         notes.append("current sign from the profile: positive while discharging; kept")
         return out, notes
     usable = np.isfinite(out) & (out != 0)
-    basis = "median current"
+    basis = "sign of most samples"
     if status is not None:
         discharging = usable & (status == _DISCHARGING)
         if discharging.any():
-            usable, basis = discharging, "median current while power_supply_status=DISCHARGING"
+            usable, basis = discharging, "samples with power_supply_status=DISCHARGING"
     if not usable.any():
         notes.append("current is zero or missing throughout: sign convention not determined")
         return out, notes
-    if np.median(out[usable]) < 0:
+    if (out[usable] < 0).sum() > (out[usable] > 0).sum():
         notes.append(
             f"current was negative while discharging (ROS BatteryState convention, from the "
             f"{basis}); negated so that current_a > 0 means discharging"
@@ -189,14 +189,21 @@ def quat_to_euler(
     qw: FloatArray, qx: FloatArray, qy: FloatArray, qz: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Roll, pitch, yaw in radians (intrinsic Z-Y-X) of unit quaternions; NaN where the
-    quaternion is not finite or has (near) zero norm."""
+    quaternion is not finite or has (near) zero norm. At pitch +-90 degrees (gimbal lock) roll
+    is 0 and yaw carries the whole rotation about the vertical."""
     norm = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     bad = ~np.isfinite(norm) | (norm < 1e-6)
     safe = np.where(bad, 1.0, norm)
     w, x, y, z = (np.where(bad, np.nan, q / safe) for q in (qw, qx, qy, qz))
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    sin_pitch = np.clip(2 * (w * y - z * x), -1.0, 1.0)
+    locked = np.abs(sin_pitch) > 1 - 1e-12
+    roll = np.where(locked, 0.0, np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+    pitch = np.arcsin(sin_pitch)
+    yaw = np.where(
+        locked,
+        np.arctan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z)),
+        np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+    )
     return roll, pitch, yaw
 
 

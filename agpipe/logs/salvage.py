@@ -8,7 +8,9 @@ first record that is incomplete or unreadable:
   chunk count says how many chunks were lost.
 - MCAP: record by record with :class:`mcap.stream_reader.StreamReader`; a ROS2 bag's
   ``metadata.yaml`` gives the exact number lost, a bare file only the size of the cut record.
-- ROS2 sqlite3: a zero-padded temporary copy, so that SQLite reads the pages that survived.
+- ROS2 sqlite3: the topics through SQLite (on a copy padded to its promised size), the rows
+  of the messages table straight from the surviving leaf pages
+  (:mod:`agpipe.logs.sqlite_pages`); ``metadata.yaml`` gives the exact number lost.
 
 Each scan runs twice: once for the topics and counts, once for the requested messages.
 """
@@ -16,6 +18,7 @@ Each scan runs twice: once for the topics and counts, once for the requested mes
 from __future__ import annotations
 
 import bz2
+import mmap
 import shutil
 import sqlite3
 import struct
@@ -35,6 +38,7 @@ from rosbags.typesys.store import Typestore
 from agpipe.errors import LogError
 from agpipe.logs.formats import LogFormat
 from agpipe.logs.records import TopicInfo
+from agpipe.logs.sqlite_pages import LeafCell, SqlitePages, Value
 
 __all__ = ["SalvageConnection", "SalvagedLog"]
 
@@ -235,20 +239,18 @@ def _scan_mcap(path: Path) -> Iterator[_Event]:
                 return
 
 
-def _scan_sqlite(path: Path) -> Iterator[_Event]:
+def _sqlite_topics(path: Path) -> tuple[list[SalvageConnection], str]:
+    """The topics table (and message definitions) of a cut-short database, read by SQLite from
+    a copy padded to the page count its header promises (both tables live in early pages)."""
     with tempfile.TemporaryDirectory(prefix="agpipe-salvage-") as tmp:
         copy = Path(tmp) / path.name
         shutil.copyfile(path, copy)
         with copy.open("r+b") as fh:
             head = fh.read(100)
-            if len(head) < 100 or not head.startswith(b"SQLite format 3\0"):
-                yield _End(False, "the sqlite3 header is damaged", -1)
-                return
             page = struct.unpack(">H", head[16:18])[0]
-            page = 65536 if page == 1 else page
             pages = struct.unpack(">I", head[28:32])[0]
-            if pages * page > copy.stat().st_size:
-                fh.truncate(pages * page)
+            if pages * (65536 if page == 1 else page) > copy.stat().st_size:
+                fh.truncate(pages * (65536 if page == 1 else page))
         con = sqlite3.connect(f"file:{copy}?mode=ro", uri=True)
         try:
             defs: dict[str, tuple[str, str]] = {}
@@ -261,22 +263,50 @@ def _scan_sqlite(path: Path) -> Iterator[_Event]:
             try:
                 rows = con.execute("SELECT id, name, type FROM topics").fetchall()
             except sqlite3.DatabaseError as err:
-                yield _End(False, f"its topics table is unreadable: {err}", -1)
-                return
-            for cid, topic, msgtype in rows:
-                text, encoding = defs.get(msgtype, ("", ""))
-                yield SalvageConnection(cid, topic, msgtype, text, encoding)
-            try:
-                for cid, log_ns, raw in con.execute(
-                    "SELECT topic_id, timestamp, data FROM messages"
-                ):
-                    yield _Msg(cid, log_ns, raw)
-            except sqlite3.DatabaseError as err:
-                yield _End(False, f"sqlite3 stopped reading: {err}", -1)
-                return
-            yield _End(True, "all rows were readable", 0)
+                return [], f"its topics table is unreadable: {err}"
         finally:
             con.close()
+    conns = [SalvageConnection(cid, t, m, *defs.get(m, ("", ""))) for cid, t, m in rows]
+    return conns, ""
+
+
+def _is_message_row(row: list[Value] | None, topic_ids: set[int]) -> bool:
+    """A row of rosbag2's messages table: id (the rowid, stored NULL), topic_id, time, data."""
+    return (
+        row is not None
+        and len(row) == 4
+        and row[0] is None
+        and row[1] in topic_ids
+        and isinstance(row[2], int)
+        and isinstance(row[3], bytes)
+    )
+
+
+def _scan_sqlite(path: Path) -> Iterator[_Event]:
+    with path.open("rb") as fh:
+        head = fh.read(100)
+    if len(head) < 100 or not head.startswith(b"SQLite format 3\0"):
+        yield _End(False, "the sqlite3 header is damaged", -1)
+        return
+    conns, problem = _sqlite_topics(path)
+    if problem:
+        yield _End(False, problem, -1)
+        return
+    yield from conns
+    ids = {c.cid for c in conns}
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        pages = SqlitePages(buf)  # type: ignore[arg-type]
+        found: list[tuple[int, LeafCell]] = []
+        for cell in pages.cells():
+            if _is_message_row(pages.record(cell), ids):
+                found.append((cell.rowid, cell))
+        found.sort()
+        for _, cell in found:
+            row = pages.record(cell)
+            assert row is not None and isinstance(row[1], int) and isinstance(row[2], int)
+            yield _Msg(row[1], row[2], bytes(row[3]))  # type: ignore[arg-type]
+        detail = f"read the rows of {pages.pages} complete pages directly"
+    yield _End(False, detail, -1)
 
 
 def _typestore(connections: Collection[SalvageConnection]) -> Typestore:

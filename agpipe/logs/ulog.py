@@ -8,6 +8,9 @@ times are not UTC. Multi-instance messages use instance 0, and the others are li
 
 from __future__ import annotations
 
+import contextlib
+import io
+import struct
 from collections.abc import Collection, Sequence
 from typing import Any
 
@@ -38,10 +41,15 @@ class ULogSource:
     def __init__(self, log: LogPath, interest: Collection[str] | None = None) -> None:
         self._log = log
         names = None if interest is None else sorted({*interest, *_GPS_TOPICS})
+        printed = io.StringIO()
         try:
-            self._ulog = ULog(str(log.path), names)
-        except (ULogException, OSError, ValueError, IndexError) as err:
+            with contextlib.redirect_stdout(printed):  # pyulog prints what it finds corrupt
+                self._ulog = ULog(str(log.path), names)
+        except (ULogException, OSError, ValueError, IndexError, struct.error) as err:
             raise LogError(f"{log.path}: not a readable PX4 ULog ({err})") from err
+        self._printed = " ".join(printed.getvalue().split())
+        if not self._ulog.data_list and self._printed:
+            raise LogError(f"{log.path}: not a readable PX4 ULog ({self._printed})")
         self._data: dict[str, Any] = {}
         self._instances: dict[str, int] = {}
         for data in self._ulog.data_list:
@@ -94,8 +102,11 @@ class ULogSource:
                 f"{self._log.path.name}: the logger dropped data {len(self._ulog.dropouts)} "
                 f"times ({lost_ms} ms in all)"
             )
-        if self._ulog.file_corruption:
-            warnings.append(f"{self._log.path.name}: pyulog found corrupt data and skipped it")
+        if self._ulog.file_corruption or self._printed:
+            said = f" ({self._printed})" if self._printed else ""
+            warnings.append(
+                f"{self._log.path.name}: pyulog found corrupt data and skipped it{said}"
+            )
         topics: dict[str, RawTopic] = {}
         for request in requests:
             data = self._data.get(request.topic)

@@ -30,8 +30,10 @@ def write_run(folder: Path, fmt: str, truth: Truth, **kwargs: object) -> Path:
     """The generated run written as ``fmt`` in ``folder`` (see tests.logs.synthetic)."""
     store = ros1_store() if fmt == "ros1" else ros2_store()
     simulated = bool(kwargs.pop("simulated", False))
+    chunk_bytes = int(kwargs.pop("chunk_bytes", 1 << 20))  # type: ignore[call-overload]
     messages = ros_messages(truth, store, **kwargs)  # type: ignore[arg-type]
-    return write_log(folder / NAMES[fmt], fmt, messages, store, simulated=simulated)
+    path = folder / NAMES[fmt]
+    return write_log(path, fmt, messages, store, simulated=simulated, chunk_bytes=chunk_bytes)
 
 
 @pytest.fixture(scope="session")

@@ -232,13 +232,17 @@ def write_log(
     ts: Typestore,
     *,
     simulated: bool = False,
+    chunk_bytes: int = 1 << 20,
 ) -> Path:
     """Write ``messages`` as ``fmt`` (ros1, ros2-sqlite3, ros2-mcap or mcap) at ``path``.
 
-    ``simulated`` adds the agpipe simulator's marker of that format.
+    ``simulated`` adds the agpipe simulator's marker of that format; ``chunk_bytes`` is the
+    chunk size of ROS1 bags and bare MCAP files (rosbags' ROS2 mcap storage uses 1 MiB).
     """
     if fmt == "ros1":
-        with Ros1Writer(path) as w1:
+        w1 = Ros1Writer(path)
+        w1.chunk_threshold = chunk_bytes
+        with w1:
             conns: dict[str, Any] = {}
             all_messages = list(messages)
             if simulated:
@@ -262,7 +266,7 @@ def write_log(
         return path
     assert fmt == "mcap", fmt
     with path.open("wb") as fh:
-        writer = McapWriter(fh)
+        writer = McapWriter(fh, chunk_size=chunk_bytes)
         writer.start(profile="ros2", library="agpipe-tests")
         schemas: dict[str, int] = {}
         channels: dict[str, int] = {}
