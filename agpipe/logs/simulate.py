@@ -259,7 +259,8 @@ def build_timeline(
     hover power + drag*v + m*g*climb rate; driving friction and drag times v, m*g*climb rate and
     the standby energy spread over the edge). Zero-length edges are dropped. Between edges of
     different modes, a transition of ``transform_time_s`` draws ``transform_energy_j`` spread
-    evenly. The first edge's mode is the starting configuration (no transform before it).
+    evenly; the robot starts and ends folded on the ground, so a first flown edge is preceded
+    and a last flown edge followed by a transition too.
     """
     pts = np.column_stack([x, y, z]).astype(np.float64)
     d = np.diff(pts, axis=0)
@@ -289,7 +290,10 @@ def build_timeline(
     power: list[float] = []
     t = 0.0
     for i in range(len(length)):
-        if i > 0 and edge_fly[i] != edge_fly[i - 1] and tr_time > 0.0:
+        # A plan starts and ends on the ground, folded: the planner charges a transform on every
+        # take-off and landing edge, including a take-off first and a landing last.
+        previous_fly = bool(edge_fly[i - 1]) if i > 0 else False
+        if edge_fly[i] != previous_fly and tr_time > 0.0:
             t0.append(t)
             t1.append(t + tr_time)
             seg_start.append(starts[i])
@@ -304,6 +308,14 @@ def build_timeline(
         mode.append(FLY if edge_fly[i] else DRIVE)
         power.append(float(edge_e[i] / duration[i]))
         t += float(duration[i])
+    if edge_fly[-1] and tr_time > 0.0:
+        t0.append(t)
+        t1.append(t + tr_time)
+        seg_start.append(ends[-1])
+        seg_end.append(ends[-1])
+        mode.append(TRANSITION)
+        power.append(energy.transform_energy_j / tr_time)
+        t += tr_time
     t0_a, t1_a, power_a = (np.array(v, dtype=np.float64) for v in (t0, t1, power))
     seg_energy = power_a * (t1_a - t0_a)
     energy0 = np.concatenate([[0.0], np.cumsum(seg_energy)[:-1]])
