@@ -1,0 +1,249 @@
+"""What a comparison reads: one planned scenario of a plan folder, and one recorded run.
+
+A plan folder is the layout ``agpipe plan`` and ``agpipe plan-batch`` write
+(``summary.parquet``, ``waypoints/scenario_id=ID/part-0.parquet``, ``switch_points.parquet``).
+A run is anything ``agpipe ingest`` reads (ROS1 bag, ROS2 bag folder, MCAP, ULog), which is
+ingested into a temporary folder, or a run that was already ingested: a run folder
+``INGESTED/<run_id>/`` or an ingest output folder holding exactly one run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from agpipe.errors import AgpipeError, LogError, ScenarioError
+from agpipe.types import FloatArray, SwitchPoint
+
+__all__ = [
+    "PlannedPath",
+    "RunStreams",
+    "find_ingested_run",
+    "load_run_streams",
+    "read_planned_path",
+]
+
+_STREAM_NAMES = ("pose", "gnss", "battery", "mode", "imu")
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedPath:
+    """One ok scenario of a plan folder, as arrays with one entry per waypoint.
+
+    ``x``/``y`` metres in the plan CRS (``crs_wkt``, ``None`` for a DEM without a CRS), ``z``
+    absolute elevation in metres, ``fly`` the mode of the edge arriving at each waypoint,
+    ``t_s`` seconds from the start, ``energy_j`` cumulative joules, ``soc`` in [0, 1].
+    ``switch_points`` are the rows of ``switch_points.parquet`` (for the viewers);
+    ``cell_size_m`` is the planning cell and ``dem`` the DEM path the plan was made on.
+    """
+
+    scenario_id: str
+    t_s: FloatArray
+    x: FloatArray
+    y: FloatArray
+    z: FloatArray
+    fly: npt.NDArray[np.bool_]
+    energy_j: FloatArray
+    soc: FloatArray
+    switch_points: tuple[SwitchPoint, ...]
+    crs_wkt: str | None
+    cell_size_m: float
+    dem: str
+    robot: str = ""
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1])
+
+    @property
+    def battery_j(self) -> float:
+        """Battery capacity Q in joules implied by the plan (SOC = SOC0 - E/Q); NaN when the
+        plan uses no energy."""
+        d_soc = float(self.soc[0] - self.soc[-1])
+        d_e = float(self.energy_j[-1] - self.energy_j[0])
+        return d_e / d_soc if d_soc > 0.0 and d_e > 0.0 else math.nan
+
+
+@dataclass(frozen=True, eq=False)
+class RunStreams:
+    """The canonical tables of one run (schemas ``pose``, ``gnss``, ``battery``, ``mode``);
+    a stream the run lacks is ``None``. ``source`` is the recorded file or folder."""
+
+    run_id: str
+    source: str
+    pose: pd.DataFrame | None
+    gnss: pd.DataFrame | None
+    battery: pd.DataFrame | None
+    mode: pd.DataFrame | None
+    simulated: bool = False
+    notes: tuple[str, ...] = ()
+
+
+def _read_table(path: Path) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as err:
+        raise ScenarioError(f"could not read {path}: {err}") from err
+
+
+def read_planned_path(plan_dir: Path, scenario_id: str) -> PlannedPath:
+    """Scenario ``scenario_id`` of the plan folder ``plan_dir``; only an ok plan (status ``ok``
+    with waypoints) can be compared. Errors name the file and the scenario."""
+    summary_path = plan_dir / "summary.parquet"
+    if not summary_path.is_file():
+        raise ScenarioError(f"plan folder {plan_dir} has no summary.parquet")
+    summary = _read_table(summary_path).to_pylist()
+    rows = [r for r in summary if str(r.get("scenario_id")) == scenario_id]
+    if not rows:
+        known = ", ".join(str(r.get("scenario_id")) for r in summary[:10]) or "none"
+        raise ScenarioError(f"scenario {scenario_id!r} is not in {summary_path} (has: {known})")
+    row = rows[0]
+    if str(row.get("status")) != "ok":
+        raise ScenarioError(
+            f"scenario {scenario_id!r} in {summary_path} has status {row.get('status')} "
+            f"({row.get('reason') or 'no reason given'}); only ok plans can be compared"
+        )
+    if Path(scenario_id).name != scenario_id or scenario_id in {"", ".", ".."}:
+        raise ScenarioError(f"scenario id {scenario_id!r} is not a plain file name")
+    wp_path = plan_dir / "waypoints" / f"scenario_id={scenario_id}" / "part-0.parquet"
+    if not wp_path.is_file():
+        raise ScenarioError(f"{plan_dir} has no waypoints for {scenario_id!r} ({wp_path})")
+    wp = _read_table(wp_path).to_pandas()
+    missing = [c for c in ("seq", "t_s", "x", "y", "z", "mode", "energy_j", "soc") if c not in wp]
+    if missing:
+        raise ScenarioError(f"{wp_path} lacks the column(s) {', '.join(missing)}")
+    wp = wp.sort_values("seq", kind="stable")
+    if len(wp) < 2:
+        raise ScenarioError(f"{wp_path}: a plan needs at least 2 waypoints, has {len(wp)}")
+
+    def col(name: str) -> FloatArray:
+        values = np.asarray(wp[name].to_numpy(dtype=np.float64), np.float64)
+        if name in ("t_s", "x", "y", "z") and not np.all(np.isfinite(values)):
+            raise ScenarioError(f"{wp_path}: column {name} has non-finite values")
+        return values
+
+    t_s = col("t_s")
+    if np.any(np.diff(t_s) < 0.0):
+        raise ScenarioError(f"{wp_path}: t_s decreases along seq")
+    switch_file = plan_dir / "switch_points.parquet"
+    switches: list[SwitchPoint] = []
+    if switch_file.is_file():
+        names: tuple[str, ...] = ("x", "y", "z", "initial_x", "initial_y", "initial_z")
+        names += ("r_value", "fitness", "initial_fitness")
+        rows_sp = [
+            r for r in _read_table(switch_file).to_pylist() if r["scenario_id"] == scenario_id
+        ]
+        for r in sorted(rows_sp, key=lambda r: int(r["seq"])):
+            switches.append(SwitchPoint(str(r["kind"]), **{k: float(r[k]) for k in names}))
+    crs = str(row.get("crs_wkt") or "") or None
+    return PlannedPath(
+        scenario_id=scenario_id,
+        t_s=t_s,
+        x=col("x"),
+        y=col("y"),
+        z=col("z"),
+        fly=(wp["mode"].astype(str) == "fly").to_numpy(),
+        energy_j=col("energy_j"),
+        soc=col("soc"),
+        switch_points=tuple(switches),
+        crs_wkt=crs,
+        cell_size_m=float(row.get("cell_size_m", math.nan)),
+        dem=str(row.get("dem") or ""),
+        robot=str(row.get("robot") or ""),
+    )
+
+
+def _streams_from_folder(folder: Path, source: str, notes: tuple[str, ...]) -> RunStreams:
+    tables: dict[str, pd.DataFrame] = {}
+    for name in _STREAM_NAMES:
+        path = folder / f"{name}.parquet"
+        if path.is_file():
+            try:
+                tables[name] = pq.read_table(path).to_pandas()
+            except (OSError, pa.ArrowException) as err:
+                raise LogError(f"could not read {path}: {err}") from err
+    if not tables:
+        raise LogError(f"{folder} holds none of the ingested tables {', '.join(_STREAM_NAMES)}")
+    simulated = False
+    index = folder.parent / "runs.parquet"
+    if index.is_file():
+        runs = pq.read_table(index).to_pylist()
+        for r in runs:
+            if r.get("run_id") == folder.name:
+                simulated = bool(r.get("simulated", False))
+                source = source or str(r.get("source", ""))
+                warnings = json.loads(str(r.get("warnings") or "[]"))
+                notes = (*notes, *(f"ingest: {w}" for w in warnings))
+    return RunStreams(
+        run_id=folder.name,
+        source=source or str(folder),
+        pose=tables.get("pose"),
+        gnss=tables.get("gnss"),
+        battery=tables.get("battery"),
+        mode=tables.get("mode"),
+        simulated=simulated,
+        notes=notes,
+    )
+
+
+def find_ingested_run(ingested: Path, source: Path) -> Path | None:
+    """The run folder in the ingest output ``ingested`` whose source is ``source`` (same
+    resolved path), or ``None``."""
+    index = ingested / "runs.parquet"
+    if not index.is_file():
+        return None
+    wanted = str(source.resolve())
+    for r in pq.read_table(index, columns=["run_id", "source"]).to_pylist():
+        if str(r["source"]) == wanted and (ingested / str(r["run_id"])).is_dir():
+            return ingested / str(r["run_id"])
+    return None
+
+
+def load_run_streams(
+    path: Path, *, profile: str = "auto", ingested: Path | None = None
+) -> RunStreams:
+    """The run at ``path``: an ingested run folder, an ingest output folder with one run, or a
+    recorded log ingested into a temporary folder with ``profile``. With ``ingested``, a log
+    already ingested there (same source path) is read from there instead."""
+    if path.is_dir() and any((path / f"{s}.parquet").is_file() for s in _STREAM_NAMES):
+        return _streams_from_folder(path, "", ())
+    if path.is_dir() and (path / "runs.parquet").is_file():
+        ids = [str(r) for r in pq.read_table(path / "runs.parquet", columns=["run_id"])["run_id"]]
+        if len(ids) != 1:
+            raise LogError(
+                f"{path} is an ingest folder with {len(ids)} runs; give one run folder "
+                f"({', '.join(ids[:5])})"
+            )
+        return _streams_from_folder(path / ids[0], "", ())
+    if not path.exists():
+        raise LogError(f"run {path} does not exist")
+    if ingested is not None:
+        found = find_ingested_run(ingested, path)
+        if found is not None:
+            return _streams_from_folder(found, str(path), ())
+    from agpipe.logs.ingest import ingest_paths
+
+    with tempfile.TemporaryDirectory(prefix="agpipe-compare-") as tmp:
+        try:
+            result = ingest_paths([path], Path(tmp), profile)
+        except AgpipeError as err:
+            raise LogError(f"could not ingest the run {path}: {err}") from err
+        result.raise_for_failures()
+        if len(result.runs) != 1:
+            raise LogError(f"{path} holds {len(result.runs)} logs; compare takes one run")
+        record = result.runs[0]
+        notes = tuple(f"ingest: {w}" for w in record.warnings)
+        streams = _streams_from_folder(Path(tmp) / record.run_id, str(path), notes)
+    return streams
