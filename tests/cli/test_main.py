@@ -35,7 +35,8 @@ def test_plan_does_not_import_the_heavy_stacks() -> None:
         "from agpipe.cli.main import app\n"
         "r = CliRunner().invoke(app, ['plan', '--help'])\n"
         "assert r.exit_code == 0, r.output\n"
-        "heavy = [m for m in ('dask', 'distributed', 'rerun', 'matplotlib', 'foxglove') if m in sys.modules]\n"
+        "names = ('dask', 'distributed', 'rerun', 'matplotlib', 'foxglove')\n"
+        "heavy = [m for m in names if m in sys.modules]\n"
         "print(','.join(heavy))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
