@@ -9,6 +9,7 @@ coordinate, a missing DEM, a duplicate or unsafe id, an unknown planner, ...) be
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
@@ -228,8 +229,9 @@ def _file(
 
 
 def placeholder_scenario(row: ScenarioRow) -> Scenario:
-    """A scenario holding what a bad row's text says (NaN where a coordinate does not parse),
-    so that its summary row shows the id, DEM, planner and seed the user wrote."""
+    """A scenario holding what a bad row's text says (NaN where a coordinate does not parse,
+    the Scenario defaults where a cell is empty or bad), so that its summary row shows the id,
+    DEM, planner, optimiser and seed the user wrote."""
     raw = row.raw or {}
 
     def number(name: str) -> float:
@@ -238,10 +240,9 @@ def placeholder_scenario(row: ScenarioRow) -> Scenario:
         except ValueError:
             return math.nan
 
-    try:
-        seed = int(raw.get("seed", "") or 0)
-    except ValueError:
-        seed = 0
+    extra: dict[str, Any] = {k: raw[k] for k in ("crs", "planner", "optimizer") if raw.get(k)}
+    with contextlib.suppress(ValueError):
+        extra["seed"] = max(0, int(raw.get("seed", "")))
     return Scenario(
         scenario_id=row.scenario_id,
         dem=Path(raw.get("dem", "")),
@@ -249,8 +250,5 @@ def placeholder_scenario(row: ScenarioRow) -> Scenario:
         start_y=number("start_y"),
         goal_x=number("goal_x"),
         goal_y=number("goal_y"),
-        crs=raw.get("crs") or None,
-        planner=raw.get("planner") or "hybrid",
-        optimizer=raw.get("optimizer") or "none",
-        seed=max(seed, 0),
+        **extra,
     )

@@ -13,6 +13,7 @@ the output folder must be reachable by the workers at the same paths as on the c
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import socket
 import threading
@@ -56,16 +57,20 @@ class ScenarioTask:
 class TaskTiming:
     """Where a task's time went, in seconds. ``worker`` is ``host:pid``; ``loaded_terrain`` is
     True when this task read a DEM and derived its layers (the worker had not seen it);
-    ``task_index`` counts the tasks this worker ran before this one."""
+    ``task_index`` counts the tasks this worker ran before this one; ``started_at_s`` is the
+    wall-clock start (Unix time); ``peak_rss_mb`` is the worker process's peak resident memory so
+    far (MiB)."""
 
     worker: str
     task_index: int
+    started_at_s: float
     loaded_terrain: bool
     task_s: float
     plan_s: float
     waypoints_s: float
     mcap_s: float
     rrd_s: float
+    peak_rss_mb: float
 
 
 @dataclass(frozen=True)
@@ -141,6 +146,7 @@ def worker_state() -> WorkerState:
 def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     """Plan ``task.scenario`` and write its waypoints partition and viewer files (stale ones
     from an earlier run are removed). A domain error becomes an ``error`` result."""
+    started_at = time.time()
     t0 = time.perf_counter()
     state = worker_state()
     index = state.next_index()
@@ -171,12 +177,15 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     timing = TaskTiming(
         worker=f"{socket.gethostname()}:{os.getpid()}",
         task_index=index,
+        started_at_s=started_at,
         loaded_terrain=loaded,
         task_s=t4 - t0,
         plan_s=t1 - t0,
         waypoints_s=t2 - t1,
         mcap_s=t3 - t2,
         rrd_s=t4 - t3,
+        # ru_maxrss is in KiB on Linux.
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     )
     return TaskOutcome(stored, timing)
 

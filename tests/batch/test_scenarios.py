@@ -8,6 +8,7 @@ import pytest
 
 from agpipe.batch import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, read_scenarios
 from agpipe.errors import ScenarioError
+from agpipe.scenario import Scenario
 from tests.batch.files import (
     BAD_REASONS,
     COLUMNS,
@@ -49,7 +50,13 @@ def test_paths_are_relative_to_the_csv_and_optional_cells_default(inputs: Inputs
     assert (s04.planner, s04.seed) == ("air", 4)
     s05 = by_id["s05"]
     assert s05 is not None
-    assert s05.soc0 == 0.9 and s05.robot is None and s05.seed == 0 and s05.optimizer == "none"
+    defaults = Scenario("d", inputs.dem, 0.0, 0.0, 0.0, 0.0)
+    assert s05.soc0 == 0.9 and s05.robot is None
+    assert (s05.seed, s05.optimizer, s05.evaluations) == (
+        defaults.seed,
+        defaults.optimizer,
+        defaults.evaluations,
+    )
 
 
 def test_unknown_column_lists_the_valid_ones(inputs: Inputs) -> None:

@@ -1,0 +1,185 @@
+"""``agpipe plan-batch`` throughput and per-worker DEM reuse on a real DEM.
+
+    .venv/bin/python benchmarks/bench_batch.py [--scenarios 50] [--workers 1 2] [--no-mcap]
+        [--resolution M] [--dem PATH] [--out FILE.md]
+
+Generates ``--scenarios`` start/goal pairs (seeded) on gentle cells of bigtujunga_30m.tif, 0.5 to
+2.5 km apart, and plans them with ``run_batch`` on a local process pool of each ``--workers``
+size into a fresh folder. Reported per pool size:
+
+* wall time and throughput in scenarios/s (pool start-up included), the speed-up over the first
+  pool size, and the start-up: from the call to the first task starting on a worker (reading the
+  CSV, hashing the inputs, starting the fork server and the workers);
+* per worker: the time of its first task (reads the DEM, derives its layers, loads the numba
+  kernels from their cache) against the median of its later tasks (DEM reused);
+* overhead per scenario beyond its planning: worker time outside ``plan_scenario`` (waypoints,
+  MCAP), and the batch's own share after start-up ((wall - start-up) x workers - summed task
+  time) / scenarios: idle workers, result records, summary rebuilds;
+* median planning and MCAP time per scenario, MCAP writing as a share of the summed task time,
+  and peak resident memory per worker.
+
+On a shared machine the numbers are noisy: read the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from agpipe.batch import BatchOptions, BatchReport, ProcessPool, TaskTiming, run_batch
+from agpipe.scenario import TerrainCache
+from agpipe.terrain.grid import xy
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DEM = REPO.parent / "shared" / "data" / "dem" / "bigtujunga_30m.tif"
+
+
+def write_scenarios(
+    csv_path: Path,
+    dem: Path,
+    n: int,
+    resolution: float | None,
+    *,
+    seed: int = 0,
+    max_slope_deg: float = 8.0,
+    distance_m: tuple[float, float] = (500.0, 2500.0),
+) -> None:
+    """``n`` start/goal pairs on cells with slope under ``max_slope_deg``, ``distance_m``
+    apart."""
+    grid = TerrainCache().grid(dem, None, resolution)
+    gentle = np.argwhere(np.nan_to_num(grid.layers.slope_deg, nan=90.0) < max_slope_deg)
+    rng = np.random.default_rng(seed)
+    cell = grid.cell_size_m
+    rows: list[dict[str, object]] = []
+    while len(rows) < n:
+        a, b = gentle[rng.integers(len(gentle), size=2)]
+        if not distance_m[0] <= float(np.hypot(*(a - b))) * cell <= distance_m[1]:
+            continue
+        xs, ys = xy(grid.terrain.grid, [a[0], b[0]], [a[1], b[1]])
+        rows.append(
+            {
+                "scenario_id": f"b{len(rows):03d}",
+                "dem": str(dem),
+                "start_x": xs[0],
+                "start_y": ys[0],
+                "goal_x": xs[1],
+                "goal_y": ys[1],
+                "resolution": "" if resolution is None else resolution,
+            }
+        )
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def describe(
+    report: BatchReport, workers: int, wall_s: float, t0_unix: float
+) -> dict[str, float | str]:
+    timings = [r.timing for r in report.rows if r.timing is not None]
+    by_worker: dict[str, list[TaskTiming]] = defaultdict(list)
+    for t in timings:
+        by_worker[t.worker].append(t)
+    firsts: list[float] = []
+    laters: list[float] = []
+    rss_first: list[float] = []
+    rss_half: list[float] = []
+    rss_last: list[float] = []
+    for tasks in by_worker.values():
+        tasks.sort(key=lambda t: t.task_index)
+        firsts.append(tasks[0].task_s)
+        laters.extend(t.task_s for t in tasks[1:])
+        rss_first.append(tasks[0].peak_rss_mb)
+        rss_half.append(tasks[len(tasks) // 2].peak_rss_mb)
+        rss_last.append(tasks[-1].peak_rss_mb)
+    task_sum = sum(t.task_s for t in timings)
+    beyond_plan = sum(t.task_s - t.plan_s for t in timings) / len(timings)
+    startup_s = min(t.started_at_s for t in timings) - t0_unix
+    batch_share = max(0.0, (wall_s - startup_s) * workers - task_sum) / len(timings)
+    return {
+        "workers": workers,
+        "scenarios": len(timings),
+        "statuses": " ".join(f"{k} {v}" for k, v in report.counts().items()),
+        "wall_s": wall_s,
+        "startup_s": startup_s,
+        "scenarios_per_s": len(timings) / wall_s,
+        "first_task_s": statistics.median(firsts),
+        "later_task_ms": 1000.0 * statistics.median(laters) if laters else float("nan"),
+        "later_task_mean_ms": 1000.0 * statistics.fmean(laters) if laters else float("nan"),
+        "plan_mean_ms": 1000.0 * statistics.fmean(t.plan_s for t in timings),
+        "mcap_mean_ms": 1000.0 * statistics.fmean(t.mcap_s for t in timings),
+        "worker_overhead_ms": 1000.0 * beyond_plan,
+        "batch_overhead_ms": 1000.0 * batch_share,
+        "mcap_share": sum(t.mcap_s for t in timings) / task_sum,
+        "rss_first_mb": max(rss_first),
+        "rss_half_mb": max(rss_half),
+        "rss_last_mb": max(rss_last),
+        "dem_loads": sum(t.loaded_terrain for t in timings),
+        "worker_processes": len(by_worker),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenarios", type=int, default=50)
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--dem", type=Path, default=DEFAULT_DEM)
+    parser.add_argument("--resolution", type=float, default=None, help="resample to M metres")
+    parser.add_argument("--no-mcap", action="store_true")
+    parser.add_argument("--out", type=Path, default=None, help="also write the table here")
+    args = parser.parse_args(argv)
+    if not args.dem.is_file():
+        print(f"skipped: {args.dem} is absent", file=sys.stderr)
+        return 0
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
+        csv_path = Path(tmp) / "scenarios.csv"
+        write_scenarios(csv_path, args.dem, args.scenarios, args.resolution)
+        for workers in args.workers:
+            options = BatchOptions(write_mcap=not args.no_mcap)
+            t0_unix = time.time()
+            t0 = time.perf_counter()
+            report = run_batch(
+                csv_path, Path(tmp) / f"out{workers}", partial(ProcessPool, workers), options
+            )
+            results.append(describe(report, workers, time.perf_counter() - t0, t0_unix))
+    base = float(results[0]["scenarios_per_s"])
+    lines = [
+        f"plan-batch on {args.dem.name}"
+        + (f" resampled to {args.resolution} m" if args.resolution else "")
+        + f", {args.scenarios} scenarios, MCAP {'off' if args.no_mcap else 'on'}",
+        "",
+        "| workers | statuses | wall s | start-up s | scen/s | speed-up | first task s "
+        "| later task ms median / mean | plan ms mean | MCAP ms mean | worker ovh ms "
+        "| batch ovh ms | MCAP share | peak RSS MiB after first / half / all tasks | DEM loads |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        lines.append(
+            f"| {r['workers']} | {r['statuses']} | {r['wall_s']:.2f} | {r['startup_s']:.2f} | "
+            f"{r['scenarios_per_s']:.1f} | {float(r['scenarios_per_s']) / base:.2f}x | "
+            f"{r['first_task_s']:.3f} | {r['later_task_ms']:.0f} / {r['later_task_mean_ms']:.0f} | "
+            f"{r['plan_mean_ms']:.1f} | {r['mcap_mean_ms']:.1f} | "
+            f"{r['worker_overhead_ms']:.1f} | {r['batch_overhead_ms']:.1f} | "
+            f"{100 * float(r['mcap_share']):.1f}% | "
+            f"{r['rss_first_mb']:.0f} / {r['rss_half_mb']:.0f} / {r['rss_last_mb']:.0f} | "
+            f"{r['dem_loads']} in {r['worker_processes']} workers |"
+        )
+    text = "\n".join(lines)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
