@@ -216,7 +216,7 @@ def flight_params(
     h2d_takeoff_m: float = math.inf,
     soc_ref_j: float = math.inf,
 ) -> FloatArray:
-    """Parameter vector of :func:`kernels.layered_search` for ``robot``.
+    """Parameter vector of :func:`kernels.layered_search_ws` for ``robot``.
 
     The admissible heuristic scale is the smaller of the drive and flight lower bounds per metre
     when driving is allowed, the flight bound otherwise.

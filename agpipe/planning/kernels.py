@@ -4,7 +4,7 @@ Two kernels serve every planner:
 
 * :func:`ground_search`: 8-connected A* (or Dijkstra with ``H_ZERO``) on the ground grid, with the
   M-index edge checks and the paper's take-off decision counter (Algorithm 1).
-* :func:`layered_search`: one search over the layered graph of the ground grid plus ``K`` flight
+* :func:`layered_search_ws`: one search over the layered graph of the ground grid plus ``K`` flight
   levels (take-off and landing edges with the transform energy). With admissible heuristic it is
   the exact ``optimal`` planner and the ``air`` baseline; with the trap-escape heuristic (paper
   Algorithm 2: dummy altitude, three stages, SOC rule) it is the flight phase of ``hybrid``.
@@ -65,7 +65,6 @@ __all__ = [
     "ground_search",
     "ground_search_ws",
     "h2d_cells",
-    "layered_search",
     "layered_search_ws",
     "reconstruct_path",
 ]
@@ -611,58 +610,6 @@ def layered_search_ws(
                         keys, vals, pos, size, ui, ng + hv - _TIE * ng, sl != seen
                     )
     return status, end, expansions
-
-
-@njit(cache=True)
-def layered_search(
-    table: np.ndarray,
-    elev: np.ndarray,
-    base: np.ndarray,
-    takeoff_mask: np.ndarray,
-    landing_mask: np.ndarray,
-    flight_node_cost: np.ndarray,
-    rows: int,
-    cols: int,
-    levels: int,
-    start: int,
-    goal: int,
-    gp: np.ndarray,
-    fp: np.ndarray,
-    max_expansions: int,
-) -> tuple[int, int, np.ndarray, np.ndarray, int]:
-    """:func:`layered_search_ws` in a fresh workspace; returns
-    ``(status, end_node, g, parent, expansions)`` with ``g`` inf where unreached."""
-    total = rows * cols * (levels + 1)
-    g = np.empty(total)
-    parent = np.empty(total, dtype=np.int64)
-    stamp = np.zeros(total, dtype=np.int64)
-    pos = np.empty(total, dtype=np.int64)
-    status, end, expansions = layered_search_ws(
-        table,
-        elev,
-        base,
-        takeoff_mask,
-        landing_mask,
-        flight_node_cost,
-        rows,
-        cols,
-        levels,
-        start,
-        goal,
-        gp,
-        fp,
-        max_expansions,
-        g,
-        parent,
-        stamp,
-        pos,
-        1,
-    )
-    for i in range(total):
-        if stamp[i] < 2:
-            g[i] = np.inf
-            parent[i] = -1
-    return status, end, g, parent, expansions
 
 
 @njit(cache=True)
