@@ -19,7 +19,7 @@ from rosbags.interfaces import Nodetype
 
 from agpipe.logs.records import FieldSource, FloatArray, Int64Array, TopicRequest
 
-__all__ = ["CompiledRequest", "assemble", "compile_request", "field_kind"]
+__all__ = ["ColumnBuffer", "CompiledRequest", "assemble", "compile_request", "field_kind"]
 
 _PART = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)(?:\[(?P<index>\d+)\])?$")
 _TIME = "builtin_interfaces/msg/Time"
@@ -134,9 +134,8 @@ def _numbers(column: Sequence[Any], index: int | None) -> FloatArray:
     if index is None:
         return np.asarray(column, dtype=np.float64)
     try:
-        stacked = np.stack([np.asarray(v, dtype=np.float64) for v in column])
-        return np.ascontiguousarray(stacked[:, index])
-    except (ValueError, IndexError):  # sequences of varying length
+        return np.array([v[index] for v in column], dtype=np.float64)
+    except IndexError:  # a sequence shorter than the index in some messages
         return np.array([float(v[index]) if len(v) > index else np.nan for v in column])
 
 
@@ -154,7 +153,8 @@ def assemble(
         values[col.name] = data * col.scale if col.scale != 1.0 else data
     texts: dict[str, tuple[str, ...]] = {name: ("",) * n for name in compiled.request.texts}
     for col in compiled.texts:
-        texts[col.name] = tuple(str(v) for v in columns[col.base]) if n else ()
+        seen: dict[str, str] = {}  # one string object per distinct value (frame ids repeat)
+        texts[col.name] = tuple(seen.setdefault(str(v), str(v)) for v in columns[col.base])
     stamp = None
     if compiled.stamp is not None:
         if n:
@@ -164,3 +164,46 @@ def assemble(
         else:
             stamp = np.empty(0, dtype=np.int64)
     return values, texts, stamp
+
+
+class ColumnBuffer:
+    """The messages of one topic being read: getter tuples and log times, turned into numpy
+    columns by :meth:`flush` so that memory holds 8 bytes per value, not Python objects."""
+
+    def __init__(self, compiled: CompiledRequest) -> None:
+        self.compiled = compiled
+        self.times: list[int] = []
+        self.rows: list[tuple[Any, ...]] = []
+        self.failed = 0
+        self._parts: list[
+            tuple[Int64Array, dict[str, FloatArray], dict[str, tuple[str, ...]], Int64Array | None]
+        ] = []
+        self._flushed = 0
+
+    def __len__(self) -> int:
+        return self._flushed + len(self.rows)
+
+    def flush(self) -> None:
+        """Move the collected rows into numpy columns (lists are cleared in place)."""
+        if not self.rows:
+            return
+        values, texts, stamp = assemble(self.compiled, self.rows)
+        self._parts.append((np.asarray(self.times, dtype=np.int64), values, texts, stamp))
+        self._flushed += len(self.rows)
+        self.rows.clear()
+        self.times.clear()
+
+    def finish(
+        self,
+    ) -> tuple[Int64Array, dict[str, FloatArray], dict[str, tuple[str, ...]], Int64Array | None]:
+        """Log times, value columns, text columns and stamps of every message read."""
+        self.flush()
+        if not self._parts:
+            values, texts, stamp = assemble(self.compiled, [])
+            return np.empty(0, dtype=np.int64), values, texts, stamp
+        times = np.concatenate([p[0] for p in self._parts])
+        values = {k: np.concatenate([p[1][k] for p in self._parts]) for k in self._parts[0][1]}
+        texts = {k: tuple(v for p in self._parts for v in p[2][k]) for k in self._parts[0][2]}
+        stamps = [p[3] for p in self._parts]
+        stamp = np.concatenate(stamps) if stamps[0] is not None else None  # type: ignore[arg-type]
+        return times, values, texts, stamp

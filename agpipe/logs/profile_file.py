@@ -47,6 +47,7 @@ __all__ = ["load_profile", "profile_from_dict"]
 _TOP_KEYS = ("name", "base", "time", "max_stamp_skew_s", "only")
 _SLOT_KEYS = ("topic", "type", "stamp")
 _TIME_POLICIES = ("auto", "header", "log")
+_FRAMES = {"pose": ("enu", "ned"), "imu": ("flu", "frd")}  # world frames, body frames
 _STREAM_OPTIONS = {
     "battery": ("current_sign", "soc_scale", "unmeasured"),
     "pose": ("frame", "velocity_frame"),
@@ -90,7 +91,7 @@ def _field(where: str, value: Any) -> FieldSource:
 
 
 def _options(
-    where: str, base: SlotOptions, table: dict[str, Any], allowed: tuple[str, ...]
+    where: str, stream: str, base: SlotOptions, table: dict[str, Any], allowed: tuple[str, ...]
 ) -> SlotOptions:
     changes: dict[str, Any] = {}
     for key in allowed:
@@ -114,8 +115,9 @@ def _options(
             changes[key] = modes
         else:
             text = _text(f"{where} {key}", value)
-            if text not in OPTION_CHOICES[key]:
-                choices = ", ".join(OPTION_CHOICES[key])
+            valid = _FRAMES[stream] if key == "frame" else OPTION_CHOICES[key]
+            if text not in valid:
+                choices = ", ".join(valid)
                 raise ConfigError(f"{where} {key} = {text!r}: expected one of {choices}")
             changes[key] = text
     return replace(base, **changes)
@@ -153,7 +155,7 @@ def _slot(source: str, base: SlotSpec, table: Any, ulog: bool) -> SlotSpec:
             target = values if key in base.values else texts
             target[key] = (_field(f"{where} {key}", table[key]),)
     slot = replace(slot, values=values, texts=texts)
-    return replace(slot, options=_options(where, slot.options, table, options))
+    return replace(slot, options=_options(where, base.stream, slot.options, table, options))
 
 
 def profile_from_dict(data: dict[str, Any], source: str = "<profile>") -> Profile:

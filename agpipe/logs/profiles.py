@@ -71,7 +71,7 @@ class SlotOptions:
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "current_sign": ("auto", "discharge_positive", "discharge_negative"),
     "soc_scale": ("auto", "fraction", "percent"),
-    "frame": ("enu", "ned", "flu", "frd"),
+    "frame": ("enu", "ned", "flu", "frd"),  # enu/ned for pose, flu/frd for imu
     "velocity_frame": ("body", "world"),
 }
 

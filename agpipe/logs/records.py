@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 __all__ = [
     "FieldSource",
+    "FloatArray",
     "Int64Array",
     "RawTopic",
     "ReadResult",

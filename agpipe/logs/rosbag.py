@@ -13,9 +13,9 @@ from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
@@ -24,7 +24,7 @@ from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
 from agpipe.errors import LogError
-from agpipe.logs.extract import CompiledRequest, assemble, compile_request
+from agpipe.logs.extract import ColumnBuffer, compile_request
 from agpipe.logs.formats import LogFormat, LogPath
 from agpipe.logs.records import RawTopic, ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.salvage import SalvagedLog
@@ -57,11 +57,25 @@ def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
     return found
 
 
-class BagSource:
-    """A bag or MCAP file opened with rosbags (or scanned, when rosbags cannot open it)."""
+def _mcap_profile(path: Path) -> str:
+    try:
+        with path.open("rb") as fh:
+            header = next(StreamReader(fh).records)
+    except (McapError, OSError, StopIteration, ValueError):
+        return "unreadable"
+    return str(getattr(header, "profile", "unknown"))
 
-    def __init__(self, log: LogPath) -> None:
+
+class BagSource:
+    """A bag or MCAP file opened with rosbags (or scanned, when rosbags cannot open it).
+
+    ``batch_messages``: how many messages are collected as Python tuples before they are turned
+    into numpy columns (memory against a little time).
+    """
+
+    def __init__(self, log: LogPath, batch_messages: int = 16384) -> None:
         self._log = log
+        self._batch_messages = batch_messages
         self._reader: AnyReader | None = None
         self._salvage: SalvagedLog | None = None
         self._ros2: dict[str, Any] = {}
@@ -74,6 +88,11 @@ class BagSource:
         except FileNotFoundError as err:
             raise LogError(f"{log.path}: {err}") from err
         except _READ_ERRORS as err:
+            if "Profile is not ros2" in str(err):
+                raise LogError(
+                    f"{log.path}: an MCAP file of profile {_mcap_profile(log.path)!r}; only ROS 2 "
+                    "MCAP files (profile ros2, CDR messages) can be ingested"
+                ) from err
             self._salvage = self._scan(str(err) or type(err).__name__)
 
     @property
@@ -156,68 +175,72 @@ class BagSource:
 
     def read(self, requests: Sequence[TopicRequest]) -> ReadResult:
         """One pass over the requested topics; problems become warnings, never exceptions."""
-        store, ros1 = self._typestore()
+        store, _ = self._typestore()
         warnings: list[str] = []
-        compiled: dict[str, CompiledRequest] = {}
+        buffers: dict[str, ColumnBuffer] = {}
         for request in requests:
             if request.msgtype not in store.fielddefs:
                 warnings.append(
                     f"{request.topic}: no message definition for {request.msgtype}; skipped"
                 )
                 continue
-            compiled[request.topic] = compile_request(request, store.fielddefs)
-        times: dict[str, list[int]] = {t: [] for t in compiled}
-        rows: dict[str, list[tuple[Any, ...]]] = {t: [] for t in compiled}
-        failed: dict[str, int] = {}
+            buffers[request.topic] = ColumnBuffer(compile_request(request, store.fielddefs))
         try:
-            self._loop(compiled, times, rows, failed, store, ros1)
+            self._loop(buffers)
         except _READ_ERRORS as err:
-            got = sum(len(v) for v in times.values())
+            got = sum(len(b) for b in buffers.values())
             warnings.append(f"{self._log.path.name}: reading stopped after {got} messages: {err}")
-        for topic, n in failed.items():
-            warnings.append(f"{topic}: {n} messages could not be deserialised; dropped")
+        for topic, buffer in buffers.items():
+            if buffer.failed:
+                warnings.append(
+                    f"{topic}: {buffer.failed} messages could not be deserialised; dropped"
+                )
         if self._salvage is not None:
-            warnings.append(self._salvage.loss_warning({t: len(v) for t, v in times.items()}))
+            counts = {t: len(b) for t, b in buffers.items()}
+            warnings.append(self._salvage.loss_warning(counts))
         topics: dict[str, RawTopic] = {}
-        for topic, comp in compiled.items():
-            values, texts, stamp = assemble(comp, rows[topic])
-            topics[comp.request.slot] = RawTopic(
-                comp.request.slot,
+        for topic, buffer in buffers.items():
+            request = buffer.compiled.request
+            times, values, texts, stamp = buffer.finish()
+            clock = "log time" if stamp is not None else "log time (no header stamp)"
+            topics[request.slot] = RawTopic(
+                request.slot,
                 topic,
-                comp.request.msgtype,
-                np.asarray(times[topic], dtype=np.int64),
+                request.msgtype,
+                times,
                 stamp,
                 values,
                 texts,
-                comp.resolved,
-                "log time" if stamp is not None else "log time (the messages have no header stamp)",
+                buffer.compiled.resolved,
+                clock,
             )
         return ReadResult(topics, tuple(warnings))
 
-    def _loop(
-        self,
-        compiled: dict[str, CompiledRequest],
-        times: dict[str, list[int]],
-        rows: dict[str, list[tuple[Any, ...]]],
-        failed: dict[str, int],
-        store: Typestore,
-        ros1: bool,
-    ) -> None:
-        """The hot loop: deserialise, call the compiled getter, append. Nothing else."""
+    def _loop(self, buffers: dict[str, ColumnBuffer]) -> None:
+        """The hot loop: deserialise, call the compiled getter, append. Every
+        ``batch_messages`` messages the rows become numpy columns, which bounds memory."""
+        store, ros1 = self._typestore()
         deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
         sinks = {
-            t: (c.request.msgtype, c.getter, times[t].append, rows[t].append)
-            for t, c in compiled.items()
+            t: (b.compiled.request.msgtype, b.compiled.getter, b.times.append, b.rows.append, b)
+            for t, b in buffers.items()
         }
+        batch = self._batch_messages
+        count = 0
         for topic, log_ns, raw in self._messages(sinks):
-            msgtype, getter, add_time, add_row = sinks[topic]
+            msgtype, getter, add_time, add_row, buffer = sinks[topic]
             try:
                 row = getter(deserialize(raw, msgtype))
             except Exception:  # a corrupt message must not end the read
-                failed[topic] = failed.get(topic, 0) + 1
+                buffer.failed += 1
                 continue
             add_time(log_ns)
             add_row(row)
+            count += 1
+            if count == batch:
+                count = 0
+                for each in buffers.values():
+                    each.flush()
 
     def close(self) -> None:
         if self._reader is not None:

@@ -84,7 +84,9 @@ def _timed(raw: RawTopic, profile: Profile, stream: str) -> _Timed:
 
 
 def _battery(b: _Timed, profile: Profile) -> StreamTable:
-    opts = profile.slot("battery").options  # type: ignore[union-attr]
+    slot = profile.slot("battery")
+    assert slot is not None
+    opts = slot.options
     notes: list[str] = []
     voltage = b.value("voltage_v")
     if not b.has("voltage_v"):

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from ruamel.yaml import YAML
@@ -261,3 +262,16 @@ def test_ros2_metadata_is_checked(tmp_path: Path, truth: Truth) -> None:
         yaml.dump(data, fh)
     with pytest.raises(LogError, match=r"ROS2 storage 'fancydb' is not supported"):
         discover_logs([bag])
+
+
+def test_non_ros2_mcap_is_refused_with_its_profile(tmp_path: Path) -> None:
+    path = tmp_path / "viz.mcap"
+    with path.open("wb") as fh:
+        writer = McapWriter(fh)
+        writer.start(profile="", library="json-tool")
+        schema = writer.register_schema("Point", "jsonschema", b"{}")
+        channel = writer.register_channel("/points", "json", schema)
+        writer.add_message(channel, log_time=1, data=b'{"x": 1}', publish_time=1)
+        writer.finish()
+    with pytest.raises(LogError, match=r"viz\.mcap: an MCAP file of profile ''; only ROS 2 MCAP"):
+        ingest_log(LogPath(path, LogFormat.MCAP), tmp_path / "out")

@@ -126,3 +126,12 @@ def test_ulog_topics_are_reported(ulog_runs: tuple[Path, dict[str, RunRecord]]) 
         assert run.topics["mode"] == ("vehicle_land_detected",)
         assert set(run.time_sources.values()) == {"ULog timestamp (UTC via GPS time)"}
         assert (out / run.run_id / "gnss.parquet").exists()
+
+
+def test_cut_short_ulog_keeps_what_was_logged(tmp_path: Path, shared_data: Path) -> None:
+    raw = (shared_data / "logs" / "px4_quad_flight_9s.ulg").read_bytes()
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(raw[: len(raw) // 2])
+    [run] = ingest_paths([cut], tmp_path / "out").runs
+    assert {"battery", "pose", "imu"} <= set(run.streams)
+    assert 0 < run.counts["imu"] < 1737 and run.duration_s < 9.2
