@@ -34,6 +34,7 @@ from agpipe.outputs.parquet import (
     write_summary,
     write_switch_points,
 )
+from agpipe.outputs.schema import arrow_schema
 from agpipe.scenario import Scenario
 
 __all__ = [
@@ -142,11 +143,18 @@ class ResultStore:
         return self.results_dir / f"{safe_scenario_dir(self.out_dir, scenario_id)}.json"
 
     def load(self, scenario_id: str) -> StoredResult | None:
-        """The stored record of ``scenario_id``, or None when there is none or it is unreadable
-        (an unreadable record only means the scenario is planned again)."""
+        """The stored record of ``scenario_id``, or None when there is none, it is unreadable,
+        or its rows do not have the columns of today's schemas (each only means the scenario is
+        planned again)."""
         try:
             data = json.loads(self.record_path(scenario_id).read_text(encoding="utf-8"))
             if data.get("format") != _RECORD_FORMAT or data["scenario_id"] != scenario_id:
+                return None
+            summary_columns = set(arrow_schema("summary").names)
+            switch_columns = set(arrow_schema("switch_points").names)
+            if set(data["summary"]) != summary_columns or any(
+                set(row) != switch_columns for row in data["switch_points"]
+            ):
                 return None
             return StoredResult(
                 scenario_id=data["scenario_id"],

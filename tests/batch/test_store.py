@@ -12,6 +12,7 @@ import pytest
 from agpipe.batch import InputHasher, ResultStore, StoredResult, mcap_path
 from agpipe.errors import ScenarioError
 from agpipe.outputs.parquet import waypoints_path
+from agpipe.outputs.schema import arrow_schema
 from agpipe.scenario import Scenario
 from tests.batch.files import NE, SW, Inputs, hill_and_plateau, write_dem
 
@@ -45,9 +46,11 @@ def test_hash_follows_the_dem_and_robot_contents(inputs: Inputs, tmp_path: Path)
 
 
 def stored(sid: str = "a", status: str = "ok", **flags: bool) -> StoredResult:
-    summary = {"scenario_id": sid, "status": status, "reason": "", "energy_j": math.nan}
+    summary: dict[str, object] = {name: 0 for name in arrow_schema("summary").names}
+    summary |= {"scenario_id": sid, "status": status, "reason": "", "energy_j": math.nan}
+    point = {name: 0 for name in arrow_schema("switch_points").names} | {"x": 1.5}
     values = {"has_waypoints": True, "has_mcap": True, "has_rrd": False, "final": True} | flags
-    return StoredResult(sid, "h1", summary, ({"seq": 0, "x": 1.5},), **values)
+    return StoredResult(sid, "h1", summary, (point,), **values)
 
 
 def test_record_round_trip_keeps_nan(tmp_path: Path) -> None:
@@ -56,9 +59,14 @@ def test_record_round_trip_keeps_nan(tmp_path: Path) -> None:
     back = store.load("a")
     assert back is not None
     assert math.isnan(back.summary["energy_j"])
-    assert back.switch_points == ({"seq": 0, "x": 1.5},)
+    assert back.switch_points == stored().switch_points and back.switch_points[0]["x"] == 1.5
     assert (back.input_hash, back.has_mcap, back.has_rrd, back.final) == ("h1", True, False, True)
     store.record_path("a").write_text("{not json")
+    assert store.load("a") is None
+    # A record from before a schema change is planned again, not trusted.
+    old = stored()
+    del old.summary["expansions"]
+    store.save(old)
     assert store.load("a") is None
     assert store.load("never") is None
 
