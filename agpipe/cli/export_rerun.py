@@ -31,7 +31,7 @@ def export_rerun_command(
     Exit status 0 when every such scenario was written, 1 when some could not be (each is
     named on stderr), 2 when DIR holds no summary.
     """
-    console = Console(stderr=True, soft_wrap=True)
+    console = Console(stderr=True, soft_wrap=True, highlight=False)
     progress = Progress(
         TextColumn("export-rerun"),
         BarColumn(),

@@ -157,7 +157,7 @@ def plan_batch(
     else:
         factory = partial(ProcessPool, workers or local_cores())
     options = BatchOptions(resume=resume, write_mcap=not no_mcap, write_rrd=rerun)
-    console = Console(stderr=True, soft_wrap=True)
+    console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:
         with ProgressDisplay(console) as display:
             report = run_batch(scenarios, out, factory, options, display)
