@@ -1,7 +1,8 @@
 """Robot parameter file (TOML): energy model, M-index limits, planner and battery settings.
 
-The file has the tables ``[robot]``, ``[energy]``, ``[limits]``, ``[planner]``, ``[battery]`` and an
-optional ``[calibration]`` (written by ``agpipe calibrate``, carried along, not used to plan).
+The file has the tables ``[robot]``, ``[energy]``, ``[limits]``, ``[planner]``, ``[battery]``,
+``[optimiser]`` (switching-point optimisation, ``docs/optimisation.md``) and an optional
+``[calibration]`` (written by ``agpipe calibrate``, carried along, not used to plan).
 Every key is optional; a missing key takes the default below (the paper's robot). An unknown key,
 a value of the wrong type, or a value out of range is a :class:`~agpipe.errors.ConfigError` that
 names the file and the key. See ``docs/robot.md`` for the meaning of each key.
@@ -27,6 +28,7 @@ __all__ = [
     "BatteryParams",
     "EnergyParams",
     "LimitParams",
+    "OptimiserParams",
     "PlannerParams",
     "RobotParams",
     "load_robot",
@@ -113,12 +115,41 @@ class BatteryParams:
 
 
 @dataclass(frozen=True)
+class OptimiserParams:
+    """Switching-point optimisation (paper "Modal Switching Point Optimization").
+
+    Fitness ``F = E + alpha_eff * R`` with ``E`` the energy (J) of the whole path through the
+    candidate and ``R = weight_gx*|gx| + weight_gy*|gy| + weight_gz*gz`` at its ground cell, where
+    ``gx``, ``gy`` are the terrain gradients (m/m) and ``gz = roughness_m / cell_size_m`` (the
+    local residual height per metre of cell, so all three terms are dimensionless).
+    ``alpha_eff = alpha * (1 + alpha_soc_gain * max(SOC at the initial point - soc_reserve, 0))``
+    (the paper raises alpha when the battery is ample). The BAS keys are the paper's Steps 1-5
+    in units of the search box (1.0 = the box's width in that dimension):
+    ``d_t = bas_d_decay*d_{t-1} + bas_d_floor`` and ``delta_t = bas_delta_decay*delta_{t-1}``.
+    """
+
+    alpha: float = 10_000.0  # J per unit of R
+    alpha_soc_gain: float = 0.0  # 0: alpha does not depend on the SOC
+    weight_gx: float = 1.0  # a
+    weight_gy: float = 1.0  # b
+    weight_gz: float = 1.0  # c
+    search_radius_m: float = 120.0  # half-width of the search box around the initial point
+    penalty_j: float = 1.0e7  # added to F at candidates that cannot be used
+    bas_d0: float = 0.5  # initial antennae distance, fraction of the box
+    bas_delta0: float = 0.3  # initial step, fraction of the box
+    bas_d_decay: float = 0.95
+    bas_d_floor: float = 0.01
+    bas_delta_decay: float = 0.95
+
+
+@dataclass(frozen=True)
 class RobotParams:
     name: str = "paper-hexacopter"
     energy: EnergyParams = field(default_factory=EnergyParams)
     limits: LimitParams = field(default_factory=LimitParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
+    optimiser: OptimiserParams = field(default_factory=OptimiserParams)
     calibration: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -142,6 +173,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "limits": LimitParams,
     "planner": PlannerParams,
     "battery": BatteryParams,
+    "optimiser": OptimiserParams,
 }
 
 _POSITIVE = (0.0, _INF, False)
@@ -192,6 +224,20 @@ _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
         "max_expansions": (1, 10**12, True),
     },
     "battery": {"soc0": (0.0, 1.0, False), "soc_reserve": (0.0, 1.0, True)},
+    "optimiser": {
+        "alpha": _NONNEG,
+        "alpha_soc_gain": _NONNEG,
+        "weight_gx": _NONNEG,
+        "weight_gy": _NONNEG,
+        "weight_gz": _NONNEG,
+        "search_radius_m": _POSITIVE,
+        "penalty_j": _POSITIVE,
+        "bas_d0": (0.0, 1.0, False),
+        "bas_delta0": (0.0, 1.0, False),
+        "bas_d_decay": (0.0, 1.0, False),
+        "bas_d_floor": _FRACTION,
+        "bas_delta_decay": (0.0, 1.0, False),
+    },
 }
 
 _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {

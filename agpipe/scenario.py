@@ -3,7 +3,8 @@
 :class:`TerrainCache` loads each DEM (and derives its layers) once per process and hands the same
 :class:`PlanningGrid` to every scenario on it; :func:`plan_scenario` converts the scenario's
 coordinates to cells, runs the planner (and, later in the pipeline, the switching-point
-optimiser), and returns a :class:`ScenarioResult` with everything the writers need.
+optimiser of the switching points for ``hybrid``, then Bezier smoothing when asked), and returns a
+:class:`ScenarioResult` with everything the writers need.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +21,10 @@ from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
 from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS, plan_path
+from agpipe.planning.smoothing import smooth_plan
+from agpipe.planning.switching import optimise_switch_points
 from agpipe.terrain.crs import points_to_grid_crs
 from agpipe.terrain.dem import load_dem
 from agpipe.terrain.grid import cell_of
@@ -30,7 +35,13 @@ __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "pla
 
 @dataclass(frozen=True)
 class Scenario:
-    """One start/goal request. Coordinates are in ``crs`` (default: the DEM's CRS)."""
+    """One start/goal request. Coordinates are in ``crs`` (default: the DEM's CRS).
+
+    ``optimizer`` (``bas`` by default) moves the switching points of ``hybrid`` plans with
+    ``evaluations`` fitness evaluations per point and ``seed``; other planners ignore it.
+    ``smooth`` Bezier-smooths the plan's mode segments (off by default: the smoothed waypoints
+    leave the grid nodes).
+    """
 
     scenario_id: str
     dem: Path
@@ -40,7 +51,7 @@ class Scenario:
     goal_y: float
     crs: str | None = None
     planner: str = "hybrid"
-    optimizer: str = "none"
+    optimizer: str = "bas"
     evaluations: int = 200
     seed: int = 0
     robot: Path | None = None
@@ -48,6 +59,7 @@ class Scenario:
     soc_ref: float | None = None
     cell_size: float | None = None
     resolution: float | None = None
+    smooth: bool = False
 
     def input_hash(self) -> str:
         """Hash of the scenario fields and the contents of the DEM and robot files."""
@@ -122,6 +134,10 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         raise PlanningError(
             f"unknown planner {scenario.planner!r} (choose from {', '.join(PLANNERS)})"
         )
+    if scenario.optimizer not in OPTIMIZER_CHOICES:
+        raise PlanningError(
+            f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
+        )
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
     grid = cache.grid(scenario.dem, scenario.cell_size, scenario.resolution)
     spec = grid.terrain.grid
@@ -139,6 +155,7 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     except PlanningError as err:
         raise PlanningError(f"goal: {err}") from err
     plan = plan_path(grid, start, goal, robot, scenario.planner)
+    plan = _refine(grid, robot, plan, start, goal, scenario)
     metadata = {
         "scenario_id": scenario.scenario_id,
         "dem": str(scenario.dem),
@@ -149,6 +166,40 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         "seed": scenario.seed,
     }
     return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy, metadata)
+
+
+def _refine(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    plan: Plan,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    scenario: Scenario,
+) -> Plan:
+    """Switching-point optimisation (hybrid plans with switches) and optional smoothing."""
+    t0 = time.perf_counter()
+    refined = plan
+    if (
+        scenario.planner == "hybrid"
+        and scenario.optimizer != "none"
+        and refined.ok
+        and refined.switch_points
+    ):
+        refined = optimise_switch_points(
+            grid,
+            robot,
+            refined,
+            start,
+            goal,
+            optimizer=scenario.optimizer,
+            evaluations=scenario.evaluations,
+            seed=scenario.seed,
+        )
+    if scenario.smooth and refined.ok:
+        refined = smooth_plan(grid, robot, refined)
+    if refined is plan:
+        return plan
+    return dataclasses.replace(refined, plan_time_s=plan.plan_time_s + time.perf_counter() - t0)
 
 
 def error_result(

@@ -18,6 +18,7 @@ from agpipe.cli.options import (
     parse_xy,
 )
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
+from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
 from agpipe.scenario import Scenario, plan_scenario
 
@@ -45,6 +46,31 @@ def plan(
     ] = "plan",
     cell_size: CellSizeOpt = None,
     resolution: ResolutionOpt = None,
+    optimizer: Annotated[
+        str,
+        typer.Option(
+            "--optimizer",
+            help=(
+                f"Switching-point optimiser for hybrid plans: {' | '.join(OPTIMIZER_CHOICES)} "
+                "(bas: the paper's Beetle Antennae Search; none: keep the searches' points)."
+            ),
+        ),
+    ] = "bas",
+    evaluations: Annotated[
+        int,
+        typer.Option(
+            "--evaluations",
+            help="Fitness evaluations per switching point (optimiser budget).",
+            min=1,
+        ),
+    ] = 200,
+    smooth: Annotated[
+        bool,
+        typer.Option(
+            "--smooth/--no-smooth",
+            help="Bezier-smooth each mode segment where the M-index and clearance still hold.",
+        ),
+    ] = False,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
     DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet.
@@ -56,6 +82,10 @@ def plan(
     gx, gy = parse_xy(goal, "--goal")
     if planner not in PLANNERS:
         raise typer.BadParameter(f"unknown planner {planner!r}; choose from {', '.join(PLANNERS)}")
+    if optimizer not in OPTIMIZER_CHOICES:
+        raise typer.BadParameter(
+            f"unknown optimizer {optimizer!r}; choose from {', '.join(OPTIMIZER_CHOICES)}"
+        )
     safe_scenario_dir(out, scenario_id)
     scenario = Scenario(
         scenario_id=scenario_id,
@@ -66,10 +96,13 @@ def plan(
         goal_y=gy,
         crs=crs,
         planner=planner,
+        optimizer=optimizer,
+        evaluations=evaluations,
         seed=seed,
         robot=robot,
         cell_size=cell_size,
         resolution=resolution,
+        smooth=smooth,
     )
     result = plan_scenario(scenario)
     result.metadata["input_hash"] = scenario.input_hash()

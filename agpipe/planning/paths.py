@@ -20,7 +20,14 @@ from agpipe.planning.graph import PlanningGrid, flight_levels
 from agpipe.terrain.grid import xy
 from agpipe.types import FloatArray, Plan, PlanStats, PlanStatus, SwitchPoint, Waypoints
 
-__all__ = ["EdgeCosts", "assemble_plan", "edge_costs", "failed_plan", "node_positions"]
+__all__ = [
+    "EdgeCosts",
+    "assemble_plan",
+    "edge_costs",
+    "failed_plan",
+    "node_positions",
+    "reserve_status",
+]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -95,6 +102,27 @@ def edge_costs(
     time = np.where(kind == EdgeCosts.DRIVE, length / e.v_drive_mps, length / e.v_fly_mps)
     time = time + np.where(switching, e.transform_time_s, 0.0)
     return EdgeCosts(energy, time, lxy, kind)
+
+
+def reserve_status(
+    robot: RobotParams,
+    t_s: FloatArray,
+    xs: FloatArray,
+    ys: FloatArray,
+    energy_j: FloatArray,
+    soc: FloatArray,
+) -> tuple[PlanStatus, str]:
+    """``ok``, or ``infeasible`` with the reason when the SOC falls below the battery reserve
+    (shared by every function that builds a plan's waypoints)."""
+    if not float(soc.min()) < robot.battery.soc_reserve:  # NaN (no energy) is not a failure
+        return PlanStatus.OK, ""
+    q = joules_per_soc(robot.energy)
+    at = int(np.argmax(soc < robot.battery.soc_reserve))
+    return PlanStatus.INFEASIBLE, (
+        f"SOC falls below the reserve {robot.battery.soc_reserve:.2f} at t={t_s[at]:.0f} s "
+        f"(x={xs[at]:.1f}, y={ys[at]:.1f}); the plan needs {energy_j[-1] / q:.2f} of the battery "
+        f"from SOC {robot.battery.soc0:.2f}"
+    )
 
 
 def failed_plan(
@@ -174,16 +202,7 @@ def assemble_plan(
         level=level.astype(np.int64),
     )
     soc_min = float(soc.min())
-    status = PlanStatus.OK
-    reason = ""
-    if soc_min < robot.battery.soc_reserve:
-        at = int(np.argmax(soc < robot.battery.soc_reserve))
-        status = PlanStatus.INFEASIBLE
-        reason = (
-            f"SOC falls below the reserve {robot.battery.soc_reserve:.2f} at t={t[at]:.0f} s "
-            f"(x={xs[at]:.1f}, y={ys[at]:.1f}); the plan needs {energy[-1] / q:.2f} of the battery "
-            f"from SOC {robot.battery.soc0:.2f}"
-        )
+    status, reason = reserve_status(robot, t, xs, ys, energy, soc)
     return Plan(
         status=status,
         planner=planner,

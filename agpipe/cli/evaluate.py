@@ -1,0 +1,136 @@
+"""``agpipe evaluate``: the paper's switching-point comparison on a DEM (report, CSV, figures)."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from agpipe.cli.options import OutDirOpt, ResolutionOpt, RobotOpt, handle_errors
+from agpipe.config import load_robot
+from agpipe.evaluate import ExperimentSpec, evaluate, total_runs
+from agpipe.planning.optimise import OPTIMIZERS
+
+__all__ = ["evaluate_command", "register"]
+
+
+def _pair_distance(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError as err:
+        raise typer.BadParameter(
+            f"--pair-distance must be MIN,MAX in metres, got {text!r}"
+        ) from err
+    if not 0.0 < lo <= hi:
+        raise typer.BadParameter(f"--pair-distance needs 0 < MIN <= MAX, got {text!r}")
+    return lo, hi
+
+
+def _optimizers(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in OPTIMIZERS]
+    if unknown or not names:
+        raise typer.BadParameter(
+            f"--optimizers: unknown {', '.join(unknown) or '(none given)'}; choose from "
+            f"{', '.join(OPTIMIZERS)} (none is always included)"
+        )
+    if "bas" not in names:
+        raise typer.BadParameter("--optimizers must include bas (the Wilcoxon reference)")
+    return names
+
+
+@handle_errors
+def evaluate_command(
+    dem: Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")],
+    out: OutDirOpt,
+    seeds: Annotated[
+        int, typer.Option("--seeds", help="Seeds per optimiser and pair.", min=1)
+    ] = 30,
+    evaluations: Annotated[
+        int,
+        typer.Option("--evaluations", help="Fitness evaluations per switching point.", min=1),
+    ] = 200,
+    resolution: ResolutionOpt = 12.0,
+    region_size: Annotated[
+        float, typer.Option("--region-size", help="Side of each region in metres.", min=1.0)
+    ] = 3600.0,
+    pairs: Annotated[int, typer.Option("--pairs", help="Start/goal pairs per region.", min=1)] = 3,
+    pair_distance: Annotated[
+        str, typer.Option("--pair-distance", help="MIN,MAX start-goal distance in metres.")
+    ] = "1500,2500",
+    max_switches: Annotated[
+        int, typer.Option("--max-switches", help="Keep pairs whose plan has at most this many.")
+    ] = 6,
+    optimizers: Annotated[
+        str,
+        typer.Option("--optimizers", help=f"Comma-separated, from {', '.join(OPTIMIZERS)}."),
+    ] = ",".join(OPTIMIZERS),
+    selection_seed: Annotated[
+        int, typer.Option("--selection-seed", help="Seed of the start/goal draws.")
+    ] = 0,
+    robot: RobotOpt = None,
+) -> None:
+    """Reproduce the paper's comparison of switching-point optimisers.
+
+    Picks a low-altitude, a high-altitude and a composite region of the DEM (resampled to
+    --resolution), fixed start/goal pairs where the hybrid plan flies and is ok, and runs every
+    optimiser over --seeds seeds at --evaluations evaluations per switching point. Writes
+    DIR/evaluation.md (tables: energy, saving against none, search time, R, Wilcoxon test
+    against bas), DIR/runs.csv (one row per plan), DIR/paths.png and DIR/soc.png.
+    """
+    spec = ExperimentSpec(
+        dem=dem,
+        resolution_m=float(resolution) if resolution else 12.0,
+        region_size_m=region_size,
+        pairs_per_region=pairs,
+        pair_distance_m=_pair_distance(pair_distance),
+        max_switches=max_switches,
+        selection_seed=selection_seed,
+        seeds=seeds,
+        evaluations=evaluations,
+        optimizers=_optimizers(optimizers),
+        robot=load_robot(robot),
+    )
+    args = [
+        f"--dem {shlex.quote(str(dem))}",
+        f"--out {shlex.quote(str(out))}",
+        f"--seeds {seeds}",
+        f"--evaluations {evaluations}",
+        f"--resolution {spec.resolution_m:g}",
+        f"--region-size {region_size:g}",
+        f"--pairs {pairs}",
+        f"--pair-distance {pair_distance}",
+        f"--max-switches {max_switches}",
+        f"--optimizers {','.join(spec.optimizers)}",
+        f"--selection-seed {selection_seed}",
+    ]
+    if robot is not None:
+        args.append(f"--robot {shlex.quote(str(robot))}")
+    command = "agpipe evaluate " + " ".join(args)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("selecting regions", total=total_runs(spec))
+
+        def progress(label: str, steps: int) -> None:
+            bar.update(task, advance=steps, description=label)
+
+        result, outputs = evaluate(spec, out, command, progress)
+    typer.echo(
+        f"{len(result.records)} runs in {result.elapsed_s:.0f} s: {outputs.report}, "
+        f"{outputs.runs}, {outputs.paths_png}, {outputs.soc_png}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    app.command("evaluate")(evaluate_command)

@@ -1,0 +1,130 @@
+"""PNG figures of the experiment (matplotlib, Agg backend; writes files).
+
+* ``paths.png``: per region, the first pair's searched plan (grey) and its ``bas`` plan (seed 0)
+  coloured by mode on a hillshade, with the searched switching points (open circles) and the
+  optimised ones (filled);
+* ``soc.png``: per region, the SOC trajectories of that pair's plans, one line per optimiser
+  (the paper's "Comparison of SOC trajectories").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.colors import LightSource
+from matplotlib.lines import Line2D
+
+from agpipe.evaluate.experiment import ExperimentResult, Region
+from agpipe.terrain.layers import fill_nodata_nearest
+from agpipe.types import Plan
+
+__all__ = ["plot_paths", "plot_soc"]
+
+DRIVE_COLOUR = "tab:blue"
+FLY_COLOUR = "tab:red"
+
+
+def _hillshade(ax: Axes, region: Region) -> None:
+    z = fill_nodata_nearest(region.grid.terrain.elevation_m)
+    cell = region.grid.cell_size_m
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(z, vert_exag=1.0, dx=cell, dy=cell)
+    xmin, ymin, xmax, ymax = region.bounds
+    ax.imshow(shade, cmap="gray", extent=(xmin, xmax, ymin, ymax), origin="upper", alpha=0.9)
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+
+
+def _path_by_mode(ax: Axes, plan: Plan) -> None:
+    wp = plan.waypoints
+    if wp is None:
+        return
+    air = wp.level >= 0
+    for i in range(len(wp) - 1):
+        colour = FLY_COLOUR if (air[i] or air[i + 1]) else DRIVE_COLOUR
+        ax.plot(wp.x[i : i + 2], wp.y[i : i + 2], color=colour, linewidth=1.6)
+
+
+def plot_paths(result: ExperimentResult, path: Path) -> Path:
+    """Write ``paths.png`` and return its path."""
+    regions = result.regions
+    fig, axes = plt.subplots(1, len(regions), figsize=(5.2 * len(regions), 5.0), squeeze=False)
+    for ax, region in zip(axes[0], regions, strict=True):
+        _hillshade(ax, region)
+        none = result.showcase.get((region.kind, "none"))
+        bas = result.showcase.get((region.kind, "bas"))
+        if none is not None and none.waypoints is not None:
+            ax.plot(none.waypoints.x, none.waypoints.y, color="0.3", linewidth=0.8, ls="--")
+        if bas is not None:
+            _path_by_mode(ax, bas)
+            xs = [sp.initial_x for sp in bas.switch_points]
+            ys = [sp.initial_y for sp in bas.switch_points]
+            ax.scatter(xs, ys, s=40, facecolors="none", edgecolors="k", zorder=5)
+            ax.scatter(
+                [sp.x for sp in bas.switch_points],
+                [sp.y for sp in bas.switch_points],
+                s=28,
+                c="gold",
+                edgecolors="k",
+                zorder=6,
+            )
+        pair = region.pairs[0]
+        ax.plot(*pair.start_xy, marker="^", color="lime", markeredgecolor="k", ms=9, zorder=7)
+        ax.plot(*pair.goal_xy, marker="*", color="magenta", markeredgecolor="k", ms=12, zorder=7)
+        title = region.kind
+        if none is not None and bas is not None:
+            title += f"\nnone {none.energy_j / 1e3:.0f} kJ, bas {bas.energy_j / 1e3:.0f} kJ"
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.tick_params(labelsize=7)
+    handles = [
+        Line2D([], [], color=DRIVE_COLOUR, label="bas: drive"),
+        Line2D([], [], color=FLY_COLOUR, label="bas: fly"),
+        Line2D([], [], color="0.3", ls="--", label="none (searched)"),
+        Line2D([], [], ls="", marker="o", mfc="none", mec="k", label="searched switch"),
+        Line2D([], [], ls="", marker="o", mfc="gold", mec="k", label="optimised switch"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_soc(result: ExperimentResult, path: Path) -> Path:
+    """Write ``soc.png`` and return its path."""
+    regions = result.regions
+    names = ["none", *result.spec.optimizers]
+    fig, axes = plt.subplots(1, len(regions), figsize=(5.2 * len(regions), 4.0), squeeze=False)
+    colours = plt.get_cmap("tab10")
+    for ax, region in zip(axes[0], regions, strict=True):
+        for k, name in enumerate(names):
+            plan = result.showcase.get((region.kind, name))
+            if plan is None or plan.waypoints is None:
+                continue
+            wp = plan.waypoints
+            ax.plot(
+                wp.t_s / 60.0,
+                wp.soc,
+                color=colours(k),
+                linewidth=1.2,
+                ls="--" if name == "none" else "-",
+                label=f"{name} ({plan.soc_final:.3f})",
+            )
+        ax.set_title(f"{region.kind}: pair 0, seed 0", fontsize=10)
+        ax.set_xlabel("time (min)")
+        ax.set_ylabel("SOC")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        ax.set_ylim(top=float(np.clip(result.spec.robot.battery.soc0 + 0.01, 0, 1.01)))
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

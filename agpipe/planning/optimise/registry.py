@@ -1,0 +1,52 @@
+"""Optimisers by name: ``bas`` (the paper's), ``bas-budget``, ``pso``, ``ga``, ``sa``.
+
+``none`` is not an optimiser: it means "keep the searches' own switching points" and is handled
+by the callers (:func:`agpipe.planning.switching.optimise_switch_points` and the scenario hook).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from agpipe.config import OptimiserParams
+from agpipe.errors import PlanningError
+from agpipe.planning.optimise.bas import BAS, BASParams, BudgetBAS
+from agpipe.planning.optimise.ga import DifferentialEvolution
+from agpipe.planning.optimise.protocol import Optimizer
+from agpipe.planning.optimise.pso import PSO
+from agpipe.planning.optimise.sa import SimulatedAnnealing
+
+__all__ = ["OPTIMIZERS", "OPTIMIZER_CHOICES", "make_optimizer"]
+
+
+def _bas(params: OptimiserParams) -> Optimizer:
+    return BAS(
+        BASParams(
+            d0=params.bas_d0,
+            delta0=params.bas_delta0,
+            d_decay=params.bas_d_decay,
+            d_floor=params.bas_d_floor,
+            delta_decay=params.bas_delta_decay,
+        )
+    )
+
+
+OPTIMIZERS: dict[str, Callable[[OptimiserParams], Optimizer]] = {
+    "bas": _bas,
+    "bas-budget": lambda params: BudgetBAS(),
+    "pso": lambda params: PSO(),
+    "ga": lambda params: DifferentialEvolution(),
+    "sa": lambda params: SimulatedAnnealing(),
+}
+
+OPTIMIZER_CHOICES: tuple[str, ...] = ("none", *OPTIMIZERS)
+
+
+def make_optimizer(name: str, params: OptimiserParams | None = None) -> Optimizer:
+    """The optimiser called ``name``, set up from the robot's ``[optimiser]`` section."""
+    factory = OPTIMIZERS.get(name)
+    if factory is None:
+        raise PlanningError(
+            f"unknown optimiser {name!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
+        )
+    return factory(params or OptimiserParams())
