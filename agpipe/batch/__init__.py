@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agpipe.batch.errors import SchedulerError
+from agpipe.batch.errors import SchedulerError, WorkerCrashError
 from agpipe.batch.executor import DaskPool, ProcessPool, TaskFunction, WorkerPool, local_cores
 from agpipe.batch.runner import BatchObserver, BatchOptions, BatchReport, RowOutcome, run_batch
 from agpipe.batch.scenarios import (
@@ -32,6 +32,7 @@ __all__ = [
     "TaskFunction",
     "TaskOutcome",
     "TaskTiming",
+    "WorkerCrashError",
     "WorkerPool",
     "local_cores",
     "mcap_path",

@@ -9,6 +9,8 @@ Worker deaths: a task whose worker died is *suspect* (a broken process pool fail
 held, the guilty one among them). Suspects are retried one at a time with nothing else in
 flight; a suspect whose worker dies again, alone, is the culprit and becomes an ``error`` row.
 
+Several culprits in a row stop the batch (``BatchOptions.max_worker_deaths``).
+
 Ctrl-C (SIGINT) stops submitting and lets running scenarios finish and be recorded; a second
 Ctrl-C stops at once. Either way the tables are rebuilt before :func:`run_batch` returns or
 raises.
@@ -28,6 +30,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Protocol
 
+from agpipe.batch.errors import WorkerCrashError
 from agpipe.batch.executor import WorkerPool
 from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scenarios
 from agpipe.batch.store import InputHasher, ResultStore, StoredResult
@@ -41,12 +44,17 @@ __all__ = ["BatchObserver", "BatchOptions", "BatchReport", "RowOutcome", "run_ba
 @dataclass(frozen=True)
 class BatchOptions:
     """How to run a batch. ``summary_interval_s``: least time between two rebuilds of the
-    summary tables while scenarios finish (0 rebuilds after every scenario)."""
+    summary tables while scenarios finish (0 rebuilds after every scenario).
+    ``max_worker_deaths``: stop the batch (:class:`WorkerCrashError`) when this many scenarios
+    in a row each killed their worker while running alone: the workers themselves are broken
+    (an import error, no memory), and retrying every scenario on a fresh pool would only be slow.
+    """
 
     resume: bool = False
     write_mcap: bool = True
     write_rrd: bool = False
     summary_interval_s: float = 1.0
+    max_worker_deaths: int = 3
 
 
 @dataclass(frozen=True)
@@ -213,6 +221,7 @@ def _execute(
     suspects: deque[tuple[int, ScenarioTask]] = deque()
     inflight: dict[cf.Future[TaskOutcome], tuple[int, ScenarioTask, bool]] = {}
     last_write = time.monotonic()
+    deaths = 0  # culprits found in a row, without a scenario finishing in between
     with _sigint_flag() as stop:
         while inflight or ((queue or suspects) and not stop.is_set()):
             if not stop.is_set():
@@ -232,8 +241,16 @@ def _execute(
                 outcome = _record(pool, future, index, task, alone, entries, store)
                 if outcome is None:
                     suspects.append((index, task))
-                elif observer:
+                    continue
+                if observer:
                     observer.row_done(outcome)
+                deaths = deaths + 1 if outcome.source == "crashed" and alone else 0
+                if deaths >= options.max_worker_deaths:
+                    raise WorkerCrashError(
+                        f"{deaths} scenarios in a row killed the worker process that planned "
+                        f"them (the last: {outcome.scenario_id}, line {outcome.line}); stopping. "
+                        "Finished scenarios are kept: fix the cause and run again with --resume"
+                    )
             if stop.is_set() and not stop.announced:
                 for future in [f for f in inflight if f.cancel()]:
                     del inflight[future]

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
+import pytest
 from mcap.reader import make_reader
 
-from agpipe.batch import BatchOptions, ProcessPool, RowOutcome, run_batch
+from agpipe.batch import BatchOptions, ProcessPool, RowOutcome, WorkerCrashError, run_batch
 from agpipe.outputs.schema import check_table
 from tests.batch.crashing import kill_worker_on_boom
 from tests.batch.files import (
@@ -205,3 +206,21 @@ def test_killed_worker_marks_its_scenario_and_the_batch_goes_on(
     # The crash is not final: --resume plans it again (and here it dies again).
     again = run_batch(csv, out, pool, BatchOptions(resume=True))
     assert [r.scenario_id for r in again.rows if r.source != "resumed"] == ["boom"]
+
+
+def test_workers_that_keep_dying_stop_the_batch_keeping_results(
+    inputs: Inputs, tmp_path: Path
+) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(inputs.dem, work / "dem.tif")
+    ids = ["fine", "boom1", "boom2", "boom3", "late"]
+    csv = write_csv(work / "s.csv", [row(sid, SW, NE) for sid in ids], COLUMNS)
+    out = tmp_path / "out"
+    pool = partial(ProcessPool, 1, task=kill_worker_on_boom)
+    with pytest.raises(WorkerCrashError, match="2 scenarios in a row killed the worker"):
+        run_batch(csv, out, pool, BatchOptions(max_worker_deaths=2))
+    statuses = {r["scenario_id"]: r["status"] for r in read_summary(out)}
+    assert statuses["fine"] == "ok"
+    assert [s for s in statuses.values() if s == "error"] == ["error", "error"]
+    assert "late" not in statuses
