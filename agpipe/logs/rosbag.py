@@ -8,6 +8,8 @@ instead by :class:`~agpipe.logs.salvage.SalvagedLog`, which reports what was los
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
@@ -55,6 +57,19 @@ def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
     except (McapError, OSError, ValueError, EOFError):
         pass  # a damaged file keeps the metadata read before the damage
     return found
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause the cyclic garbage collector while rows pile up: its passes over the growing lists
+    of tuples cost about a tenth of the read and would free nothing (the rows hold no cycles)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _mcap_profile(path: Path) -> str:
@@ -186,7 +201,8 @@ class BagSource:
                 continue
             buffers[request.topic] = ColumnBuffer(compile_request(request, store.fielddefs))
         try:
-            self._loop(buffers)
+            with _gc_paused():
+                self._loop(buffers)
         except _READ_ERRORS as err:
             got = sum(len(b) for b in buffers.values())
             warnings.append(f"{self._log.path.name}: reading stopped after {got} messages: {err}")
