@@ -1,0 +1,211 @@
+"""Ingested runs as :class:`RunStreams`: the tables ``agpipe ingest`` wrote, as arrays.
+
+Reading goes through :func:`agpipe.logs.read_runs` / :func:`agpipe.logs.read_run`; this module
+only converts the frames (times to seconds from the run's first sample, modes to codes) and
+repairs what a calibration must not trip on (unsorted or repeated times), saying so.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from agpipe.calibration.records import (
+    MODE_DRIVE,
+    MODE_FLY,
+    MODE_TRANSITION,
+    BatterySeries,
+    GnssSeries,
+    ImuSeries,
+    ModeSeries,
+    PoseSeries,
+    RunStreams,
+)
+from agpipe.errors import CalibrationError, LogError
+from agpipe.logs import (
+    IngestFailure,
+    LogPath,
+    RunRecord,
+    discover_logs,
+    ingest_paths,
+    read_run,
+    read_runs,
+)
+from agpipe.types import FloatArray
+
+__all__ = ["collect_runs", "is_ingested_folder", "load_ingested", "run_from_tables"]
+
+_MODE_CODES = {"drive": MODE_DRIVE, "fly": MODE_FLY, "transition": MODE_TRANSITION}
+
+
+def _column(df: pd.DataFrame, name: str) -> FloatArray:
+    if name not in df.columns:
+        return np.full(len(df), np.nan)
+    return np.asarray(pd.to_numeric(df[name], errors="coerce"), dtype=np.float64)
+
+
+def _sorted(df: pd.DataFrame, stream: str, notes: list[str]) -> pd.DataFrame:
+    t = df["t_ns"].to_numpy(np.int64)
+    if t.size > 1 and not np.all(np.diff(t) > 0):
+        notes.append(f"{stream}: times were not strictly increasing: sorted, repeats dropped")
+        df = df.sort_values("t_ns", kind="stable").drop_duplicates("t_ns", keep="last")
+    return df
+
+
+def run_from_tables(
+    run_id: str, tables: dict[str, pd.DataFrame], index_row: dict[str, Any] | None = None
+) -> RunStreams:
+    """A :class:`RunStreams` from a run's stream frames (``read_run`` output) and its row of
+    ``runs.parquet`` (``None``: unknown provenance)."""
+    row = index_row or {}
+    notes: list[str] = []
+    frames = {}
+    for stream, df in tables.items():
+        if "t_ns" not in df.columns:
+            raise CalibrationError(f"run {run_id}: {stream} table has no t_ns column")
+        if len(df):
+            frames[stream] = _sorted(df, stream, notes)
+    if not frames:
+        raise CalibrationError(f"run {run_id}: no stream has a sample")
+    t0 = min(int(df["t_ns"].iloc[0]) for df in frames.values())
+
+    def secs(df: pd.DataFrame) -> FloatArray:
+        return np.asarray((df["t_ns"].to_numpy(np.int64) - t0) / 1e9, np.float64)
+
+    battery = pose = imu = gnss = modes = None
+    if "battery" in frames:
+        df = frames["battery"]
+        battery = BatterySeries(
+            secs(df), _column(df, "voltage_v"), _column(df, "current_a"), _column(df, "soc")
+        )
+    if "pose" in frames:
+        df = frames["pose"]
+        pose = PoseSeries(
+            t_s=secs(df),
+            x_m=_column(df, "x_m"),
+            y_m=_column(df, "y_m"),
+            z_m=_column(df, "z_m"),
+            vx_mps=_column(df, "vx_mps"),
+            vy_mps=_column(df, "vy_mps"),
+            vz_mps=_column(df, "vz_mps"),
+            roll_rad=_column(df, "roll_rad"),
+            pitch_rad=_column(df, "pitch_rad"),
+            yaw_rad=_column(df, "yaw_rad"),
+            frame=str(df["frame"].iloc[0]) if "frame" in df.columns else "",
+        )
+    if "imu" in frames:
+        df = frames["imu"]
+        imu = ImuSeries(
+            t_s=secs(df),
+            roll_rad=_column(df, "roll_rad"),
+            pitch_rad=_column(df, "pitch_rad"),
+            yaw_rad=_column(df, "yaw_rad"),
+            ax_mps2=_column(df, "ax_mps2"),
+            ay_mps2=_column(df, "ay_mps2"),
+            az_mps2=_column(df, "az_mps2"),
+            wz_radps=_column(df, "wz_radps"),
+            frame=str(df["frame"].iloc[0]) if "frame" in df.columns else "",
+        )
+    if "gnss" in frames:
+        df = frames["gnss"]
+        gnss = GnssSeries(
+            secs(df), _column(df, "lat_deg"), _column(df, "lon_deg"), _column(df, "alt_m")
+        )
+    if "mode" in frames:
+        df = frames["mode"]
+        labels = df["mode"].astype(str).str.lower().to_numpy()
+        known = np.array([m in _MODE_CODES for m in labels], dtype=bool)
+        if not known.all():
+            notes.append(f"mode: {int((~known).sum())} rows with unknown modes ignored")
+        codes = np.array([_MODE_CODES[m] for m in labels[known]], dtype=np.int64)
+        if codes.size:
+            modes = ModeSeries(secs(df)[known], codes)
+    return RunStreams(
+        run_id=run_id,
+        source=str(row.get("source", "")),
+        sha256=str(row.get("content_sha256", "")),
+        log_format=str(row.get("format", "")),
+        simulated=bool(row.get("simulated", False)),
+        t0_ns=t0,
+        battery=battery,
+        pose=pose,
+        imu=imu,
+        gnss=gnss,
+        modes=modes,
+        mode_inferred=bool(row.get("mode_inferred", False)),
+        notes=tuple(notes),
+    )
+
+
+def load_ingested(folder: Path, run_ids: Sequence[str] | None = None) -> list[RunStreams]:
+    """Every run of an ingest output folder (or the runs named), in run-id order."""
+    if not (folder / "runs.parquet").is_file():
+        raise CalibrationError(f"{folder} is not an ingested folder (it has no runs.parquet)")
+    try:
+        index = read_runs(folder)
+    except LogError as err:
+        raise CalibrationError(str(err)) from err
+    rows = {str(r["run_id"]): r for r in index.to_dict("records")}
+    wanted = list(run_ids) if run_ids is not None else sorted(rows)
+    runs = []
+    for run_id in wanted:
+        if run_id not in rows:
+            raise CalibrationError(f"{folder}: no ingested run {run_id!r}")
+        try:
+            tables = read_run(folder, run_id)
+        except LogError as err:
+            raise CalibrationError(str(err)) from err
+        row = {str(k): v for k, v in rows[run_id].items()}
+        run = run_from_tables(run_id, tables, row)
+        ingest_warnings = json.loads(str(row.get("warnings", "[]")) or "[]")
+        if ingest_warnings:
+            run = _with_notes(run, [f"ingest: {w}" for w in ingest_warnings])
+        runs.append(run)
+    return runs
+
+
+def _with_notes(run: RunStreams, extra: list[str]) -> RunStreams:
+    from dataclasses import replace
+
+    return replace(run, notes=(*run.notes, *extra))
+
+
+def is_ingested_folder(path: Path) -> bool:
+    """True for a folder ``agpipe ingest`` wrote (it holds ``runs.parquet``)."""
+    return path.is_dir() and (path / "runs.parquet").is_file()
+
+
+def collect_runs(
+    paths: Sequence[Path],
+    work_dir: Path,
+    profile: str = "auto",
+    on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
+) -> tuple[list[RunStreams], list[str]]:
+    """The runs under ``paths``: ingested folders are read as they are, every other path is
+    ingested into ``work_dir`` first. Returns the runs and one line per log that failed; raises
+    :class:`CalibrationError` when no run at all could be read."""
+    runs: list[RunStreams] = []
+    failures: list[str] = []
+    raw = [p for p in paths if not is_ingested_folder(p)]
+    for folder in (p for p in paths if is_ingested_folder(p)):
+        runs += load_ingested(folder)
+    if raw:
+        try:
+            found = discover_logs(list(raw))
+        except LogError as err:
+            raise CalibrationError(str(err)) from err
+        failures += [str(err) for _, err in found.rejected]
+        if found.logs:
+            result = ingest_paths(raw, work_dir, profile, on_log=on_log, logs=found.logs)
+            failures += [f.reason for f in result.failures]
+            if result.runs:
+                runs += load_ingested(work_dir, [r.run_id for r in result.runs])
+    if not runs:
+        detail = "; ".join(failures) or "no log found"
+        raise CalibrationError(f"no run could be read from {', '.join(map(str, paths))}: {detail}")
+    return runs, failures

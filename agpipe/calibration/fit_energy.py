@@ -1,0 +1,569 @@
+"""Fit the energy-model parameters to measured power by robust bounded least squares (pure).
+
+The residual of an observation is ``(model power - measured power) / s_mode``, with ``s_mode``
+the robust (MAD) scale of the residuals in its mode, so a 5 kW flight and a 40 W drive weigh
+alike. :func:`scipy.optimize.least_squares` minimises it with a robust loss inside the bounds
+of :class:`CalibrationOptions`; the covariance is ``s^2 (J^T J)^-1`` from the loss-weighted
+Jacobian at the solution, and the interval is the Student-t interval of that standard error.
+
+Identifiability: a parameter is fitted only with at least ``min_samples`` observations that
+depend on it; after each fit, a parameter whose estimate sits on a bound, or whose interval is
+wider than ``max_relative_ci`` of its value, goes back to its prior (the worst first) and the
+rest are fitted again. Every parameter ends as ``fitted`` or ``prior`` with the reason.
+
+Transitions: ``transform_energy_j`` is the robust mean of the measured energy of the fold/unfold
+segments, ``transform_time_s`` their mean duration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import optimize, stats
+
+from agpipe.calibration.observations import PowerObservations, SwitchObservation
+from agpipe.calibration.power_model import predicted_power_w
+from agpipe.calibration.records import (
+    MODE_DRIVE,
+    MODE_FLY,
+    MODE_NAMES,
+    REGIMES,
+    CalibrationOptions,
+)
+from agpipe.config import EnergyParams
+from agpipe.energy.model import induced_power_w
+from agpipe.types import FloatArray
+
+__all__ = [
+    "FIT_PARAMETERS",
+    "EnergyFit",
+    "ParamEstimate",
+    "RegimeStats",
+    "concat_observations",
+    "fit_energy",
+    "regime_stats",
+]
+
+FIT_PARAMETERS = (
+    "motor_efficiency",
+    "drag_coefficient",
+    "friction_coefficient",
+    "standby_energy_j",
+)
+_UNITS = {
+    "motor_efficiency": "1",
+    "drag_coefficient": "1",
+    "friction_coefficient": "1",
+    "standby_energy_j": "J per step or W",
+    "transform_energy_j": "J",
+    "transform_time_s": "s",
+}
+
+
+@dataclass(frozen=True)
+class ParamEstimate:
+    """One parameter's outcome: ``value`` is what the robot file gets (the estimate when
+    ``status == "fitted"``, else the prior); ``estimate``/``ci_low``/``ci_high``/``std_error``
+    are the last fit attempted (NaN when none was possible); ``n_samples`` the observations
+    that inform it."""
+
+    name: str
+    unit: str
+    prior: float
+    value: float
+    estimate: float
+    ci_low: float
+    ci_high: float
+    std_error: float
+    n_samples: int
+    status: str  # "fitted" | "prior"
+    reason: str
+
+
+@dataclass(frozen=True)
+class RegimeStats:
+    """Fit quality over one regime: sample count, R^2, residual RMSE and mean residual (W)."""
+
+    regime: str
+    n: int
+    r2: float
+    rmse_w: float
+    bias_w: float
+    mean_power_w: float
+
+
+@dataclass(frozen=True, eq=False)
+class EnergyFit:
+    """The calibrated energy parameters, every parameter's outcome, and the fit quality."""
+
+    energy: EnergyParams
+    estimates: tuple[ParamEstimate, ...]
+    regimes: tuple[RegimeStats, ...]
+    overall: RegimeStats
+    notes: tuple[str, ...]
+
+    def estimate(self, name: str) -> ParamEstimate:
+        for e in self.estimates:
+            if e.name == name:
+                return e
+        raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class _Solution:
+    names: tuple[str, ...]
+    x: FloatArray
+    se: FloatArray
+    ci: FloatArray  # (k, 2)
+    corr: FloatArray
+    n_samples: tuple[int, ...]
+    at_bound: tuple[bool, ...]
+
+
+def concat_observations(observations: Sequence[PowerObservations]) -> PowerObservations:
+    """All observations of several runs as one record (``run_id`` lists the runs)."""
+    if not observations:
+        empty = np.zeros(0)
+        ints = np.zeros(0, np.int64)
+        return PowerObservations(
+            "",
+            "",
+            empty,
+            empty,
+            empty,
+            empty,
+            empty,
+            empty,
+            empty,
+            empty,
+            ints,
+            ints,
+            np.zeros(0, bool),
+        )
+    cat = {
+        f.name: np.concatenate([getattr(o, f.name) for o in observations])
+        for f in dataclasses.fields(PowerObservations)
+        if f.name not in ("run_id", "source")
+    }
+    return PowerObservations(
+        run_id=",".join(o.run_id for o in observations),
+        source=",".join(sorted({o.source for o in observations})),
+        **cat,
+    )
+
+
+def _select(obs: PowerObservations, mask: np.ndarray) -> PowerObservations:
+    values = {
+        f.name: getattr(obs, f.name)[mask]
+        for f in dataclasses.fields(PowerObservations)
+        if f.name not in ("run_id", "source")
+    }
+    return PowerObservations(run_id=obs.run_id, source=obs.source, **values)
+
+
+def _mad_scale(residual: FloatArray, floor: float) -> float:
+    if residual.size == 0:
+        return floor
+    med = float(np.median(residual))
+    return max(1.4826 * float(np.median(np.abs(residual - med))), floor)
+
+
+def _mode_scales(obs: PowerObservations, p: EnergyParams, step_m: float | None) -> FloatArray:
+    """Robust residual scale (W) of each observation's mode; floored at 1 W and 0.1 % of the
+    mode's mean power so a noise-free run does not divide by zero."""
+    residual = predicted_power_w(p, obs, step_m) - obs.power_w
+    scale = np.ones(obs.t_s.shape)
+    for mode in (MODE_DRIVE, MODE_FLY):
+        sel = obs.mode == mode
+        if sel.any():
+            floor = max(1.0, 1e-3 * float(np.mean(np.abs(obs.power_w[sel]))))
+            scale[sel] = _mad_scale(residual[sel], floor)
+    return scale
+
+
+def _solve(
+    obs: PowerObservations,
+    base: EnergyParams,
+    names: Sequence[str],
+    options: CalibrationOptions,
+    step_m: float | None,
+) -> _Solution:
+    lb = np.array([options.bounds[n][0] for n in names])
+    ub = np.array([options.bounds[n][1] for n in names])
+    x0 = np.clip([float(getattr(base, n)) for n in names], lb, ub)
+    x0 = np.where(x0 <= lb, lb + 1e-3 * (ub - lb), np.where(x0 >= ub, ub - 1e-3 * (ub - lb), x0))
+
+    def params(x: FloatArray) -> EnergyParams:
+        values: dict[str, Any] = {n: float(v) for n, v in zip(names, x, strict=True)}
+        return dataclasses.replace(base, **values)
+
+    scale = _mode_scales(obs, base, step_m)
+    x = x0
+    res = None
+    for _ in range(2):  # fit, re-estimate the residual scales at the fit, fit again
+
+        def fun(x: FloatArray, scale: FloatArray = scale) -> FloatArray:
+            return np.asarray((predicted_power_w(params(x), obs, step_m) - obs.power_w) / scale)
+
+        res = optimize.least_squares(
+            fun, x, bounds=(lb, ub), loss=options.loss, f_scale=options.f_scale, x_scale="jac"
+        )
+        x = np.asarray(res.x, np.float64)
+        scale = _mode_scales(obs, params(x), step_m)
+    assert res is not None
+    jac = np.asarray(res.jac, np.float64)
+    n, k = jac.shape
+    dof = max(n - k, 1)
+    s2 = 2.0 * float(res.cost) / dof
+    cov = np.linalg.pinv(jac.T @ jac) * s2
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    informed = tuple(int(np.count_nonzero(np.abs(jac[:, j]) > 1e-12)) for j in range(k))
+    se = np.where(np.array(informed) > 0, se, np.inf)
+    tq = float(stats.t.ppf(0.5 + options.confidence / 2.0, dof))
+    ci = np.column_stack([np.maximum(x - tq * se, lb), np.minimum(x + tq * se, ub)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    tol = 1e-6 * np.maximum(1.0, np.abs(ub - lb))
+    at_bound = tuple(bool(v) for v in (np.abs(x - lb) <= tol) | (np.abs(x - ub) <= tol))
+    return _Solution(tuple(names), x, se, ci, corr, informed, at_bound)
+
+
+def _problem(
+    sol: _Solution, j: int, prior: float, options: CalibrationOptions
+) -> tuple[float, str] | None:
+    """(badness, reason) when parameter ``j`` of the solution is not identified, else None.
+
+    Not identified: too few observations depend on it; its interval is wider than
+    ``max_relative_ci`` of its value; it is confounded with another free parameter
+    (``|correlation| > max_correlation``) whose interval is narrower; or it sits on a bound.
+    """
+    name, x = sol.names[j], float(sol.x[j])
+    if sol.n_samples[j] < options.min_samples:
+        return math.inf, f"only {sol.n_samples[j]} observations depend on it"
+    rel = _relative_half_width(sol, j, prior)
+    if rel > options.max_relative_ci:
+        return rel, (
+            f"not identifiable from these runs: its {options.confidence:.0%} interval is "
+            f"+-{rel:.0%} of the value (at most {options.max_relative_ci:.0%} is accepted)"
+            + _confounding(sol, j)
+        )
+    for i, other in enumerate(sol.names):
+        corr = float(sol.corr[j, i])
+        if i == j or not math.isfinite(corr) or abs(corr) <= options.max_correlation:
+            continue
+        rel_other = _relative_half_width(sol, i, float("nan"))
+        if rel > rel_other:
+            return rel, (
+                f"confounded with {other} (correlation {corr:+.2f}) in these runs, which "
+                f"determine {other} better (interval +-{rel_other:.0%} against +-{rel:.0%})"
+            )
+    if sol.at_bound[j]:
+        low, high = options.bounds[name]
+        bound = low if abs(x - low) <= abs(x - high) else high
+        return math.inf, f"the estimate went to its bound {bound:g}: the logs do not support it"
+    return None
+
+
+def _relative_half_width(sol: _Solution, j: int, prior: float) -> float:
+    x = float(sol.x[j])
+    ref = max(abs(x), abs(prior) if math.isfinite(prior) else 0.0, 1e-12)
+    if not math.isfinite(float(sol.se[j])):
+        return math.inf
+    return 0.5 * float(sol.ci[j, 1] - sol.ci[j, 0]) / ref
+
+
+def _confounding(sol: _Solution, j: int) -> str:
+    others = [i for i in range(len(sol.names)) if i != j and np.isfinite(sol.corr[j, i])]
+    if not others:
+        return ""
+    i = max(others, key=lambda i: abs(float(sol.corr[j, i])))
+    corr = float(sol.corr[j, i])
+    return f"; confounded with {sol.names[i]} (correlation {corr:+.2f})" if abs(corr) > 0.9 else ""
+
+
+def _candidates(
+    obs: PowerObservations,
+    prior: EnergyParams,
+    options: CalibrationOptions,
+    step_m: float | None,
+    empty_reason: str,
+) -> tuple[list[str], dict[str, str]]:
+    if len(obs) == 0:
+        return [], dict.fromkeys(FIT_PARAMETERS, empty_reason)
+    n_fly = int(np.count_nonzero(obs.mode == MODE_FLY))
+    drive = obs.mode == MODE_DRIVE
+    n_drive = int(np.count_nonzero(drive))
+    n_moving = int(np.count_nonzero(drive & (obs.regime != REGIMES.index("idle"))))
+    need = options.min_samples
+    reasons: dict[str, str] = {}
+    if n_fly < need:
+        reasons["motor_efficiency"] = f"{n_fly} usable flight observations (at least {need})"
+        reasons["drag_coefficient"] = reasons["motor_efficiency"]
+    elif prior.area_fly_m2 <= 0.0:
+        reasons["drag_coefficient"] = "area_fly_m2 is 0: the drag coefficient has no effect"
+    per_step = prior.standby_mode == "per_step"
+    if per_step and step_m is None and n_drive:
+        why = (
+            "standby_mode is per_step (J per grid move): converting it to power needs the grid "
+            "step (give --dem or --drive-step)"
+        )
+        reasons["standby_energy_j"] = why
+        reasons["friction_coefficient"] = f"{why}, which is part of every driving power"
+    if n_moving < need:
+        reasons.setdefault(
+            "friction_coefficient", f"{n_moving} usable moving-drive observations (at least {need})"
+        )
+        if per_step:
+            reasons.setdefault("standby_energy_j", reasons["friction_coefficient"])
+    if n_drive < need:
+        reasons.setdefault(
+            "standby_energy_j", f"{n_drive} usable driving observations (at least {need})"
+        )
+    return [n for n in FIT_PARAMETERS if n not in reasons], reasons
+
+
+def regime_stats(
+    measured: FloatArray, predicted: FloatArray, regime: FloatArray | np.ndarray, name: str
+) -> RegimeStats:
+    """Fit quality of ``predicted`` against ``measured`` (W) for one regime or a group."""
+    ok = np.isfinite(measured) & np.isfinite(predicted)
+    m, p = measured[ok], predicted[ok]
+    del regime
+    if m.size == 0:
+        nan = float("nan")
+        return RegimeStats(name, 0, nan, nan, nan, nan)
+    resid = m - p
+    ss_tot = float(np.sum((m - m.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0.0 else float("nan")
+    return RegimeStats(
+        name,
+        int(m.size),
+        r2,
+        float(np.sqrt(np.mean(resid**2))),
+        float(np.mean(-resid)),
+        float(m.mean()),
+    )
+
+
+def _switch_estimates(
+    switches: Sequence[SwitchObservation],
+    prior: EnergyParams,
+    options: CalibrationOptions,
+    why: str,
+) -> tuple[ParamEstimate, ParamEstimate]:
+    nan = float("nan")
+    energy_prior, time_prior = prior.transform_energy_j, prior.transform_time_s
+    if not switches:
+        return (
+            ParamEstimate(
+                "transform_energy_j",
+                "J",
+                energy_prior,
+                energy_prior,
+                nan,
+                nan,
+                nan,
+                nan,
+                0,
+                "prior",
+                why,
+            ),
+            ParamEstimate(
+                "transform_time_s", "s", time_prior, time_prior, nan, nan, nan, nan, 0, "prior", why
+            ),
+        )
+    energy = np.array([s.energy_j for s in switches])
+    duration = np.array([s.t1_s - s.t0_s for s in switches])
+    out = []
+    for name, values, prior_value in (
+        ("transform_energy_j", energy, energy_prior),
+        ("transform_time_s", duration, time_prior),
+    ):
+        n = values.size
+        if n == 1:
+            value = float(values[0])
+            est = ParamEstimate(
+                name,
+                _UNITS[name],
+                prior_value,
+                prior_value,
+                value,
+                nan,
+                nan,
+                nan,
+                1,
+                "prior",
+                "a single transition: its value is shown but the spread "
+                "between transitions is unknown",
+            )
+            if name == "transform_time_s":
+                est = dataclasses.replace(
+                    est,
+                    value=value,
+                    status="fitted",
+                    reason="measured duration of the one transition",
+                )
+            out.append(est)
+            continue
+        scale = max(
+            1.4826 * float(np.median(np.abs(values - np.median(values)))),
+            1e-6 * max(float(np.abs(values).max()), 1.0),
+        )
+        res = optimize.least_squares(
+            _location_residual,
+            [float(np.median(values))],
+            args=(values, scale),
+            loss="huber",
+            f_scale=1.5,
+        )
+        x = float(res.x[0])
+        se = float(np.std(values, ddof=1)) / math.sqrt(n)
+        tq = float(stats.t.ppf(0.5 + options.confidence / 2.0, n - 1))
+        low, high = options.bounds.get(name, (0.0, math.inf))
+        x = min(max(x, low), high)
+        ci = (max(x - tq * se, low), min(x + tq * se, high))
+        rel = (ci[1] - ci[0]) / 2.0 / max(abs(x), 1e-12)
+        ok = rel <= options.max_relative_ci or name == "transform_time_s"
+        reason = (
+            f"mean of {n} transitions"
+            if ok
+            else f"the {n} transitions differ too much: interval +-{rel:.0%} of the value"
+        )
+        out.append(
+            ParamEstimate(
+                name,
+                _UNITS[name],
+                prior_value,
+                x if ok else prior_value,
+                x,
+                ci[0],
+                ci[1],
+                se,
+                n,
+                "fitted" if ok else "prior",
+                reason,
+            )
+        )
+    return out[0], out[1]
+
+
+def _location_residual(x: FloatArray, values: FloatArray, scale: float) -> FloatArray:
+    return np.asarray((values - x[0]) / scale, np.float64)
+
+
+def fit_energy(
+    observations: Sequence[PowerObservations],
+    switches: Sequence[SwitchObservation],
+    prior: EnergyParams,
+    options: CalibrationOptions,
+    step_m: float | None = None,
+    *,
+    empty_reason: str = "no power observation",
+) -> EnergyFit:
+    """Fit the energy parameters to the ``used`` observations of every run (see module doc).
+
+    ``empty_reason`` is the reason every parameter keeps its prior when no run has an
+    observation to fit."""
+    everything = concat_observations(observations)
+    base_pred = predicted_power_w(prior, everything, step_m)
+    obs = _select(everything, everything.used & np.isfinite(base_pred))
+    notes: list[str] = []
+    free, reasons = _candidates(obs, prior, options, step_m, empty_reason)
+    attempts: dict[str, tuple[_Solution, int]] = {}
+    sol: _Solution | None = None
+    while free:
+        sol = _solve(obs, prior, free, options, step_m)
+        for j, name in enumerate(sol.names):
+            attempts[name] = (sol, j)
+        problems = [
+            (p[0], name, p[1])
+            for j, name in enumerate(sol.names)
+            if (p := _problem(sol, j, float(getattr(prior, name)), options)) is not None
+        ]
+        if not problems:
+            break
+        _, worst, why = max(problems)
+        reasons[worst] = why
+        free = [n for n in free if n != worst]
+        sol = None
+    fitted: dict[str, Any] = (
+        {n: float(sol.x[j]) for j, n in enumerate(sol.names)} if sol is not None else {}
+    )
+    energy = dataclasses.replace(prior, **fitted)
+    estimates = []
+    for name in FIT_PARAMETERS:
+        prior_value = float(getattr(prior, name))
+        nan = float("nan")
+        if name in attempts:
+            s, j = attempts[name]
+            est, lo, hi, se, n = (
+                float(s.x[j]),
+                float(s.ci[j, 0]),
+                float(s.ci[j, 1]),
+                float(s.se[j]),
+                s.n_samples[j],
+            )
+        else:
+            est, lo, hi, se, n = nan, nan, nan, nan, 0
+        status = "fitted" if name in fitted else "prior"
+        reason = reasons.get(name, "")
+        if status == "fitted":
+            reason = f"robust least squares ({options.loss}) over {n} observations"
+        estimates.append(
+            ParamEstimate(
+                name,
+                _UNITS[name],
+                prior_value,
+                fitted.get(name, prior_value),
+                est,
+                lo,
+                hi,
+                se,
+                n,
+                status,
+                reason,
+            )
+        )
+    no_switch = (
+        "no transition (fold/unfold) segment with measured power in the mode streams"
+        if len(everything)
+        else empty_reason
+    )
+    transform, transform_time = _switch_estimates(switches, prior, options, no_switch)
+    estimates += [transform, transform_time]
+    energy = dataclasses.replace(
+        energy, transform_energy_j=transform.value, transform_time_s=transform_time.value
+    )
+    notes += _plausibility(obs, prior)
+    pred = predicted_power_w(energy, obs, step_m)
+    regimes = tuple(
+        regime_stats(obs.power_w[obs.regime == r], pred[obs.regime == r], obs.regime, REGIMES[r])
+        for r in range(len(REGIMES))
+        if np.any(obs.regime == r)
+    )
+    overall = regime_stats(obs.power_w, pred, obs.regime, "all")
+    return EnergyFit(energy, tuple(estimates), regimes, overall, tuple(notes))
+
+
+def _plausibility(obs: PowerObservations, prior: EnergyParams) -> list[str]:
+    """Physical sanity of the flight samples: a flying robot draws at least its ideal induced
+    power (motor efficiency <= 1)."""
+    fly = obs.mode == MODE_FLY
+    if not fly.any():
+        return []
+    median = float(np.median(obs.power_w[fly]))
+    ideal = induced_power_w(prior)
+    if median >= ideal:
+        return []
+    return [
+        f"the {int(fly.sum())} flight observations draw a median {median:.1f} W, less than the "
+        f"{ideal:.1f} W ideal induced (hover) power of a {prior.mass_kg:g} kg robot with "
+        f"{prior.n_props} rotors of {prior.prop_radius_m:g} m: the {MODE_NAMES[MODE_FLY]} "
+        "segments cannot have been carrying the robot's weight (bench test, rotors idling, a "
+        "mis-detected flight, or the prior's mass or rotor size is wrong)"
+    ]
