@@ -1,1 +1,95 @@
-"""agpipe.calibration."""
+"""Calibration: learn the robot's energy model and M-index limits from its recorded runs."""
+
+from agpipe.calibration.calibrate import (
+    CalibrationResult,
+    RunCalibration,
+    calibrate_runs,
+    calibration_table,
+    prepare_run,
+)
+from agpipe.calibration.dataset import (
+    collect_runs,
+    is_ingested_folder,
+    load_ingested,
+    run_from_tables,
+)
+from agpipe.calibration.fit_energy import (
+    FIT_PARAMETERS,
+    EnergyFit,
+    ParamEstimate,
+    RegimeStats,
+    fit_energy,
+)
+from agpipe.calibration.fit_limits import (
+    DriveTrack,
+    LimitEstimate,
+    LimitsFit,
+    SwitchPlace,
+    fit_limits,
+)
+from agpipe.calibration.observations import (
+    MeasuredPower,
+    PowerObservations,
+    SwitchObservation,
+    measured_power,
+    power_observations,
+    switch_observations,
+)
+from agpipe.calibration.power_model import fly_power_w, predicted_power_w
+from agpipe.calibration.records import (
+    REGIMES,
+    BatterySeries,
+    CalibrationOptions,
+    GnssSeries,
+    ImuSeries,
+    ModeSeries,
+    PoseSeries,
+    RunStreams,
+)
+from agpipe.calibration.report import render_markdown, write_report
+from agpipe.calibration.validate import RunEnergyCheck, leave_one_run_out
+from agpipe.calibration.workflow import CalibrationOutput, calibrate_paths
+
+__all__ = [
+    "FIT_PARAMETERS",
+    "REGIMES",
+    "BatterySeries",
+    "CalibrationOptions",
+    "CalibrationOutput",
+    "CalibrationResult",
+    "DriveTrack",
+    "EnergyFit",
+    "GnssSeries",
+    "ImuSeries",
+    "LimitEstimate",
+    "LimitsFit",
+    "MeasuredPower",
+    "ModeSeries",
+    "ParamEstimate",
+    "PoseSeries",
+    "PowerObservations",
+    "RegimeStats",
+    "RunCalibration",
+    "RunEnergyCheck",
+    "RunStreams",
+    "SwitchObservation",
+    "SwitchPlace",
+    "calibrate_paths",
+    "calibrate_runs",
+    "calibration_table",
+    "collect_runs",
+    "fit_energy",
+    "fit_limits",
+    "fly_power_w",
+    "is_ingested_folder",
+    "leave_one_run_out",
+    "load_ingested",
+    "measured_power",
+    "power_observations",
+    "predicted_power_w",
+    "prepare_run",
+    "render_markdown",
+    "run_from_tables",
+    "switch_observations",
+    "write_report",
+]

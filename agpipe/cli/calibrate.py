@@ -1,0 +1,164 @@
+"""``agpipe calibrate``: learn the robot's energy model and M-index from its logs."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+from agpipe.calibration import CalibrationOptions, calibrate_paths
+from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
+from agpipe.logs import IngestFailure, LogPath, RunRecord
+
+__all__ = ["calibrate", "register"]
+
+
+def _mount(text: str | None) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        values = [float(p) for p in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(abs(v) < float("inf") for v in values):
+        raise typer.BadParameter(f"--imu-mount must be ROLL,PITCH,YAW in degrees, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+@handle_errors
+def calibrate(
+    paths: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Logs (ROS1 .bag, ROS2 bag folders, .mcap, PX4 .ulg, or folders of them) or "
+            "folders written by agpipe ingest.",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="Robot TOML to write (atomically).", dir_okay=False)
+    ],
+    prior: Annotated[
+        Path | None,
+        typer.Option(
+            "--prior",
+            help="Robot TOML with what logs cannot tell (mass, rotors, battery capacity) and the "
+            "starting values (default: the paper's robot).",
+            dir_okay=False,
+        ),
+    ] = None,
+    dem: Annotated[
+        Path | None,
+        typer.Option(
+            "--dem",
+            help="DEM the robot drove on: slopes under the track for the pitch/roll limits, the "
+            "landing slope limit, and the grid step.",
+            dir_okay=False,
+        ),
+    ] = None,
+    cell_size: CellSizeOpt = None,
+    resolution: ResolutionOpt = None,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Folder for report.md and the power plots.", file_okay=False),
+    ] = None,
+    profile: Annotated[
+        str,
+        typer.Option("--profile", help="Topic profile for logs not yet ingested (see ingest)."),
+    ] = "auto",
+    drive_step: Annotated[
+        float | None,
+        typer.Option(
+            "--drive-step",
+            help="Planner grid step in metres (default: the DEM's cell size); needed for a "
+            "per-step standby energy and for the turn limit.",
+            min=0.0,
+        ),
+    ] = None,
+    imu_mount: Annotated[
+        str | None,
+        typer.Option(
+            "--imu-mount",
+            help="IMU orientation in the robot body as ROLL,PITCH,YAW degrees (a base_link -> "
+            "imu static transform); default: level a rotated IMU automatically.",
+        ),
+    ] = None,
+    percentile: Annotated[
+        float,
+        typer.Option(
+            "--percentile",
+            help="Percentile of the sustained angles that becomes a limit.",
+            min=0.0,
+            max=100.0,
+        ),
+    ] = CalibrationOptions.limit_percentile,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
+) -> None:
+    """Fit the energy model (motor efficiency, drag, rolling friction, standby, switch energy)
+    by robust least squares on the measured power of every run, and the M-index limits (pitch,
+    roll, turn, landing slope) from where the robot drove; write the robot file OUT with a
+    calibration table (sources, hashes, date, version, every estimate with its 95% interval)
+    and, with --report, a Markdown report with plots.
+
+    A parameter the logs cannot identify keeps its prior value and the report says why.
+    """
+    options = CalibrationOptions(
+        drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
+    )
+    console = Console(stderr=True, quiet=quiet)
+    with Progress(
+        SpinnerColumn(),
+        TextColumn("[progress.description]{task.description}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    ) as progress:
+        task = progress.add_task("starting", total=None)
+
+        def on_log(log: LogPath, outcome: RunRecord | IngestFailure) -> None:
+            progress.update(task, description=f"ingested {log.path.name}")
+
+        def on_stage(text: str) -> None:
+            progress.update(task, description=text)
+
+        output = calibrate_paths(
+            paths,
+            out,
+            prior=prior,
+            dem=dem,
+            report=report,
+            profile=profile,
+            options=options,
+            cell_size_m=cell_size,
+            resolution_m=resolution,
+            on_log=on_log,
+            on_stage=on_stage,
+        )
+    for failure in output.failures:
+        typer.echo(f"warning: {failure}", err=True)
+    if quiet:
+        return
+    result = output.result
+    for e in result.energy.estimates:
+        typer.echo(f"{e.name} = {e.value:.6g} ({e.status}: {e.reason})")
+    for le in result.limits.estimates:
+        if le.status != "reported":
+            typer.echo(f"{le.name} = {le.value:.4g} ({le.status}: {le.reason})")
+    written = f"wrote {output.robot_path}"
+    if output.report_path is not None:
+        written += f" and {output.report_path}"
+    typer.echo(written)
+
+
+def _paragraphs(doc: str) -> str:
+    blocks = inspect.cleandoc(doc).split("\n\n")
+    return "\n\n".join(" ".join(block.split()) for block in blocks)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``agpipe calibrate`` to ``app``."""
+    app.command("calibrate", help=_paragraphs(calibrate.__doc__ or ""))(calibrate)
