@@ -245,3 +245,27 @@ def test_plan_scenario_runs_bas_for_hybrid_by_default_and_smooths_when_asked(
     assert "optimizer" not in ground.metadata
     with pytest.raises(PlanningError, match="unknown optimizer"):
         plan_scenario(replace(base, optimizer="newton"))
+
+
+def test_the_batch_fitness_agrees_with_the_scalar_one(
+    searched: dict[str, tuple[PlanningGrid, Plan]],
+) -> None:
+    """DE and PSO evaluate whole populations at once; that must not change a single value."""
+    from agpipe.planning import switching as S
+
+    grid, plan = searched["hills"]
+    ctx = S._context(grid, ROBOT, (1.0, 1.0, 1.0))
+    nodes = S._nodes_of(grid, ROBOT, plan)
+    switches = S._switches(nodes, grid.n, ctx.levels)
+    rng = np.random.default_rng(0)
+    for j in range(len(switches)):
+        fit = S._problem(ctx, nodes, switches, j, 1e4).fitness
+        xs = rng.uniform(fit.lower, fit.upper, (200, 3))
+        np.testing.assert_array_equal(fit.many(xs), [fit(x) for x in xs])
+        assert fit(fit.x0) == fit.f_initial
+        # Penalised exactly where the candidate cannot be used, and then above the initial F.
+        for x, value in zip(xs, fit.many(xs), strict=True):
+            if fit.feasible(*fit.decode(x)):
+                assert value == fit.raw(*fit.decode(x))
+            else:
+                assert value >= fit.f_initial + ROBOT.optimiser.penalty_j
