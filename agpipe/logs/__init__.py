@@ -10,7 +10,7 @@ from agpipe.logs.ingest import (
     resolve_profile,
 )
 from agpipe.logs.modes import ModeInference
-from agpipe.logs.profile_file import load_profile, profile_from_dict
+from agpipe.logs.profile_file import ProfileDocument, load_profile, profile_from_dict
 from agpipe.logs.profiles import (
     BUILTIN_PROFILES,
     STREAMS,
@@ -35,6 +35,7 @@ __all__ = [
     "LogSource",
     "ModeInference",
     "Profile",
+    "ProfileDocument",
     "RawTopic",
     "ReadResult",
     "RunRecord",

@@ -28,7 +28,7 @@ import math
 import tomllib
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, cast
 
 from agpipe.errors import ConfigError
 from agpipe.logs.profiles import (
@@ -42,7 +42,41 @@ from agpipe.logs.profiles import (
 )
 from agpipe.logs.records import FieldSource
 
-__all__ = ["load_profile", "profile_from_dict"]
+__all__ = ["ProfileDocument", "SlotTable", "load_profile", "profile_from_dict"]
+
+
+class SlotTable(TypedDict, total=False):
+    """One slot table of a profile file. Input names of the slot (``voltage_v``, ``x_m``...)
+    are further keys, each a field path or a ``{path, scale}`` table."""
+
+    topic: str
+    type: str
+    stamp: str
+    current_sign: str
+    soc_scale: str
+    unmeasured: float
+    frame: str
+    velocity_frame: str
+    modes: dict[str, str]
+
+
+class ProfileDocument(TypedDict, total=False):
+    """A parsed profile file, as TOML gives it (before any check)."""
+
+    name: str
+    base: str
+    time: str
+    max_stamp_skew_s: float
+    only: bool
+    battery: SlotTable
+    pose: SlotTable
+    attitude: SlotTable
+    imu: SlotTable
+    gnss: SlotTable
+    mode: SlotTable
+    land_detected: SlotTable
+    vehicle_status: SlotTable
+
 
 _TOP_KEYS = ("name", "base", "time", "max_stamp_skew_s", "only")
 _SLOT_KEYS = ("topic", "type", "stamp")
@@ -158,10 +192,14 @@ def _slot(source: str, base: SlotSpec, table: Any, ulog: bool) -> SlotSpec:
     return replace(slot, options=_options(where, base.stream, slot.options, table, options))
 
 
-def profile_from_dict(data: dict[str, Any], source: str = "<profile>") -> Profile:
-    """A profile from a parsed TOML document (see the module docstring for the format)."""
-    if not isinstance(data, dict):
+def profile_from_dict(document: ProfileDocument, source: str = "<profile>") -> Profile:
+    """A profile from a parsed TOML document (see the module docstring for the format).
+
+    The document is checked key by key, whatever its static type says: it comes from a file.
+    """
+    if not isinstance(document, dict):
         raise ConfigError(f"{source}: a profile must be a TOML table")
+    data = cast(dict[str, Any], document)
     base_name = _text(f"{source}: base", data.get("base", "ros"))
     try:
         base = builtin_profile(base_name)
@@ -207,4 +245,4 @@ def load_profile(path: Path) -> Profile:
         raise ConfigError(f"profile file {path} is not valid TOML: {err}") from err
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"could not read profile file {path}: {err}") from err
-    return profile_from_dict(data, source=str(path))
+    return profile_from_dict(cast(ProfileDocument, data), source=str(path))

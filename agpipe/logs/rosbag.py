@@ -13,7 +13,7 @@ import gc
 import json
 from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import cast
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -21,6 +21,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+from rosbags.rosbag2.metadata import Metadata
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
@@ -39,13 +40,16 @@ META_TOPIC = "/agpipe/meta"
 _READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, AssertionError, KeyError)
 
 
-def _ros2_metadata(folder: Path) -> dict[str, Any]:
+def _ros2_metadata(folder: Path) -> Metadata:
+    """The ``rosbag2_bagfile_information`` of a ROS2 bag folder (rosbags' TypedDict)."""
     try:
         data = YAML(typ="safe").load((folder / "metadata.yaml").read_text(encoding="utf-8"))
-        info: dict[str, Any] = data["rosbag2_bagfile_information"]
+        info = data["rosbag2_bagfile_information"]
     except (OSError, YAMLError, KeyError, TypeError) as err:
         raise LogError(f"{folder}/metadata.yaml is unreadable: {err}") from err
-    return info
+    if not isinstance(info, dict):
+        raise LogError(f"{folder}/metadata.yaml: rosbag2_bagfile_information is not a mapping")
+    return cast("Metadata", info)
 
 
 def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
@@ -93,7 +97,7 @@ class BagSource:
         self._batch_messages = batch_messages
         self._reader: AnyReader | None = None
         self._salvage: SalvagedLog | None = None
-        self._ros2: dict[str, Any] = {}
+        self._ros2: Metadata | None = None
         if log.path.is_dir():
             self._ros2 = _ros2_metadata(log.path)
         try:
@@ -117,7 +121,8 @@ class BagSource:
     def _storage_file(self) -> Path:
         if not self._log.path.is_dir():
             return self._log.path
-        files = [Path(p).name for p in self._ros2.get("relative_file_paths", [])]
+        listed = self._ros2.get("relative_file_paths", []) if self._ros2 else []
+        files = [Path(p).name for p in listed]
         if len(files) != 1:
             raise LogError(
                 f"{self._log.path}: rosbags cannot open the bag and a bag of {len(files)} "
@@ -127,7 +132,7 @@ class BagSource:
 
     def _scan(self, reason: str) -> SalvagedLog:
         expected = None
-        if self._ros2:
+        if self._ros2 is not None:
             expected = {
                 t["topic_metadata"]["name"]: int(t["message_count"])
                 for t in self._ros2.get("topics_with_message_count", [])
@@ -145,7 +150,7 @@ class BagSource:
         ]
 
     def simulated(self) -> bool:
-        custom = self._ros2.get("custom_data") or {}
+        custom = (self._ros2.get("custom_data") if self._ros2 else None) or {}
         if str(custom.get("agpipe.simulated", "")).lower() == "true":
             return True
         if self._log.format in (LogFormat.MCAP, LogFormat.ROS2_MCAP):
