@@ -34,6 +34,7 @@ __all__ = [
     "builtin_profile",
     "detect_profile",
     "select_topics",
+    "with_slots",
 ]
 
 STREAMS = ("battery", "pose", "imu", "gnss", "mode")
