@@ -2,8 +2,9 @@
 
 Space: the run's position is odometry whose frame is ``map`` (the DEM's CRS, as agpipe's
 simulator and a map-localised robot publish it), else GNSS fixes projected into the plan CRS with
-:mod:`agpipe.terrain.crs`, else odometry in a local frame (``odom``), translated so that it is at
-the plan's start when the plan starts (a note says so). GNSS altitude is shifted by one constant
+:mod:`agpipe.terrain.crs`, else odometry in a local frame (``odom``), moved onto the plan by the
+2D rotation and translation that fit it best to the plan at the same times (a note gives them:
+its drift stays, its frame's heading and origin do not). GNSS altitude is shifted by one constant
 so that the run starts at the plan's start elevation (ellipsoid versus DEM heights).
 
 Time: plan time ``t_s = 0`` is put at a run time ``t0_ns`` (UTC ns), and every run sample gets
@@ -54,7 +55,7 @@ class PositionSource(StrEnum):
 
     ODOMETRY = "odometry"  # pose in a map frame: the DEM's CRS
     GNSS = "gnss"  # fixes projected into the plan CRS
-    LOCAL = "local-odometry"  # pose in a local frame, translated to the plan's start
+    LOCAL = "local-odometry"  # pose in a local frame, rigidly fitted to the plan
 
 
 @dataclass(frozen=True)
@@ -97,11 +98,13 @@ class AlignParams:
     onset_distance_m: float = 1.0
     gnss_onset_distance_m: float = 3.0
     gnss_smoothing_s: float = 2.0
+    idle_end_s: float = 5.0
     position: str = "auto"
     map_frames: tuple[str, ...] = ("map",)
 
     def __post_init__(self) -> None:
-        for name in ("onset_distance_m", "gnss_onset_distance_m", "gnss_smoothing_s"):
+        names = ("onset_distance_m", "gnss_onset_distance_m", "gnss_smoothing_s", "idle_end_s")
+        for name in names:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"AlignParams.{name} = {value!r}: expected > 0")
@@ -141,11 +144,13 @@ class AlignedRun:
 
     ``power_w`` is the battery power (positive discharging, NaN where not measured), ``soc`` in
     [0, 1] (NaN where not reported); ``mode_t_s``/``mode`` the mode changes (drive, fly,
-    transition). ``end_s`` is the last position sample. ``z_reliable`` is False when z is a
-    GNSS altitude or unknown (then distances are horizontal).
+    transition). ``end_s`` is where the comparison ends: the last position sample, or when the
+    run stopped moving if it then stood still for more than ``idle_end_s``. ``z_reliable`` is
+    False when z is a GNSS altitude or unknown (then distances are horizontal).
     """
 
     time: TimeAlignment
+    end_s: float
     source: PositionSource
     t_s: FloatArray
     x: FloatArray
@@ -159,10 +164,6 @@ class AlignedRun:
     mode: tuple[str, ...] | None
     mode_inferred: bool
     notes: tuple[str, ...]
-
-    @property
-    def end_s(self) -> float:
-        return float(self.t_s[-1])
 
     @property
     def has_battery(self) -> bool:
@@ -228,8 +229,7 @@ def run_positions(run: RunStreams, crs_wkt: str | None, params: AlignParams) -> 
         return _from_pose(
             pose,
             PositionSource.LOCAL,
-            f"position: odometry in the local frame {frame or '(mixed frames)'}, translated "
-            "to the plan's start at the aligned start time",
+            f"position: odometry in the local frame {frame or '(mixed frames)'}",
         )
     wanted = {"auto": "pose or GNSS", "odometry": "pose", "gnss": "GNSS"}[params.position]
     raise LogError(f"run {run.source}: no {wanted} stream to take positions from")
@@ -265,6 +265,20 @@ def _plan_onset_s(plan: PlannedPath, distance_m: float, use_z: bool) -> float:
     return motion_onset_s(t, np.column_stack(cols), distance_m)
 
 
+def _motion_points(pos: RunPositions, params: AlignParams) -> tuple[FloatArray, FloatArray, float]:
+    """Seconds from the first sample, the points motion is judged on (GNSS: horizontal, after a
+    running median) and the distance that counts as moving."""
+    gnss = pos.source is PositionSource.GNSS
+    t_run = np.asarray((pos.t_ns - pos.t_ns[0]) / 1e9, np.float64)
+    cols = [pos.x, pos.y] if gnss else [pos.x, pos.y, pos.z]
+    if gnss:
+        rate = (len(t_run) - 1) / max(float(t_run[-1]), 1e-9)
+        window = max(1, round(params.gnss_smoothing_s * rate))
+        cols = [_running_median(c, window) for c in cols]
+    distance = params.gnss_onset_distance_m if gnss else params.onset_distance_m
+    return t_run, np.column_stack(cols), distance
+
+
 def _time_alignment(
     plan: PlannedPath, pos: RunPositions, request: TimeRequest, params: AlignParams
 ) -> tuple[TimeAlignment, list[str]]:
@@ -275,16 +289,9 @@ def _time_alignment(
     if request.mode is AlignMode.OFFSET:
         t0 = first_ns + round(request.offset_s * 1e9)
         return TimeAlignment(AlignMode.OFFSET, t0, request.offset_s), notes
-    gnss = pos.source is PositionSource.GNSS
-    use_z = not gnss
-    distance = params.gnss_onset_distance_m if gnss else params.onset_distance_m
-    t_run = (pos.t_ns - first_ns) / 1e9
-    cols = [pos.x, pos.y, pos.z] if use_z else [pos.x, pos.y]
-    if gnss:
-        rate = (len(t_run) - 1) / max(float(t_run[-1]), 1e-9)
-        window = max(1, round(params.gnss_smoothing_s * rate))
-        cols = [_running_median(c, window) for c in cols]
-    run_onset = motion_onset_s(t_run, np.column_stack(cols), distance)
+    use_z = pos.source is not PositionSource.GNSS
+    t_run, points, distance = _motion_points(pos, params)
+    run_onset = motion_onset_s(t_run, points, distance)
     plan_onset = _plan_onset_s(plan, distance, use_z)
     if not (math.isfinite(run_onset) and math.isfinite(plan_onset)):
         who = "run" if not math.isfinite(run_onset) else "plan"
@@ -304,6 +311,34 @@ def _time_alignment(
         ),
         notes,
     )
+
+
+def _fit_local(
+    plan: PlannedPath, t_s: FloatArray, x: FloatArray, y: FloatArray, z: FloatArray, end_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray, str]:
+    """Local odometry moved onto the plan: the 2D rotation and translation that best fit its
+    positions (from the plan's start to ``end_s``) to the plan's at the same times (least
+    squares), and a vertical shift that puts it at the plan's start elevation."""
+    part = (t_s >= 0.0) & (t_s <= end_s)
+    if np.count_nonzero(part) < 2:
+        part = np.ones(len(t_s), dtype=bool)
+    tp = np.clip(t_s[part], 0.0, plan.duration_s)
+    run_xy = np.column_stack([x[part], y[part]])
+    plan_xy = np.column_stack([np.interp(tp, plan.t_s, plan.x), np.interp(tp, plan.t_s, plan.y)])
+    mr, mp = run_xy.mean(axis=0), plan_xy.mean(axis=0)
+    u, _, vt = np.linalg.svd((run_xy - mr).T @ (plan_xy - mp))
+    rot = (u @ vt).T
+    if np.linalg.det(rot) < 0.0:  # a reflection is not a frame change
+        vt[-1] *= -1.0
+        rot = (u @ vt).T
+    moved = (np.column_stack([x, y]) - mr) @ rot.T + mp
+    dz = float(plan.z[0] - np.interp(0.0, t_s, z))
+    angle = math.degrees(math.atan2(rot[1, 0], rot[0, 0]))
+    note = (
+        f"position: local odometry rotated by {angle:.1f} deg and moved onto the plan (the 2D "
+        f"rigid fit to the plan at the same times), z shifted by {dz:+.1f} m"
+    )
+    return moved[:, 0].copy(), moved[:, 1].copy(), z + dz, note
 
 
 def _mode_series(
@@ -330,17 +365,21 @@ def align_run(
     timing, notes = _time_alignment(plan, pos, request, params)
     notes = [*run.notes, *pos.notes, *notes]
     t_s = (pos.t_ns - timing.t0_ns) / 1e9
+    end_s = float(t_s[-1])
+    t_run, points, distance = _motion_points(pos, params)
+    stand = motion_onset_s(t_run[::-1], points[::-1], distance)
+    if math.isfinite(stand) and float(t_run[-1]) - stand > params.idle_end_s:
+        end_s = float(stand - (timing.t0_ns - pos.t_ns[0]) / 1e9)
+        notes.append(
+            f"the run stands still for its last {float(t_run[-1]) - stand:.1f} s; compared up "
+            f"to when it stopped (plan time {end_s:.1f} s)"
+        )
     x, y, z = pos.x.copy(), pos.y.copy(), pos.z.copy()
     z_reliable = pos.source is PositionSource.ODOMETRY
     start = np.array([plan.x[0], plan.y[0], plan.z[0]])
     if pos.source is PositionSource.LOCAL:
-        at0 = np.array([np.interp(0.0, t_s, a) for a in (x, y, z)])
-        shift = start - at0
-        x, y, z = x + shift[0], y + shift[1], z + shift[2]
-        notes.append(
-            f"position: local odometry shifted by ({shift[0]:.1f}, {shift[1]:.1f}, "
-            f"{shift[2]:.1f}) m onto the plan's start"
-        )
+        x, y, z, note = _fit_local(plan, t_s, x, y, z, end_s)
+        notes.append(note)
     elif pos.source is PositionSource.GNSS:
         first = t_s <= max(float(t_s[0]), 0.0) + 1.0
         alt0 = float(np.nanmedian(z[first])) if np.any(np.isfinite(z[first])) else math.nan
@@ -370,6 +409,7 @@ def align_run(
         notes.append("the run's mode was inferred at ingest, not logged")
     return AlignedRun(
         time=timing,
+        end_s=end_s,
         source=pos.source,
         t_s=np.asarray(t_s, np.float64),
         x=x,

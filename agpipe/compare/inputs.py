@@ -14,6 +14,7 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -232,18 +233,39 @@ def load_run_streams(
     if ingested is not None:
         found = find_ingested_run(ingested, path)
         if found is not None:
-            return _streams_from_folder(found, str(path), ())
-    from agpipe.logs.ingest import ingest_paths
-
+            return _streams_from_folder(found, str(path), (f"run read from {found}",))
     with tempfile.TemporaryDirectory(prefix="agpipe-compare-") as tmp:
         try:
-            result = ingest_paths([path], Path(tmp), profile)
+            record = _ingest_without_imu(path, Path(tmp), profile)
         except AgpipeError as err:
             raise LogError(f"could not ingest the run {path}: {err}") from err
-        result.raise_for_failures()
-        if len(result.runs) != 1:
-            raise LogError(f"{path} holds {len(result.runs)} logs; compare takes one run")
-        record = result.runs[0]
         notes = tuple(f"ingest: {w}" for w in record.warnings)
         streams = _streams_from_folder(Path(tmp) / record.run_id, str(path), notes)
     return streams
+
+
+def _ingest_without_imu(path: Path, out_dir: Path, profile: str) -> Any:
+    """Ingest the one log at ``path`` with ``profile`` (``auto``: detected), leaving out the IMU
+    stream, which a comparison does not use (it is most of a bag's messages)."""
+    from agpipe.logs.formats import LogFormat, discover_logs
+    from agpipe.logs.ingest import ingest_log, resolve_profile
+    from agpipe.logs.profiles import BUILTIN_PROFILES, detect_profile, with_slots
+    from agpipe.logs.sources import open_log
+
+    found = discover_logs([path])
+    if len(found.logs) != 1:
+        raise LogError(f"{path} holds {len(found.logs)} logs; compare takes one run")
+    log = found.logs[0]
+    chosen = resolve_profile(profile)
+    if chosen is None:
+        if log.format is LogFormat.ULOG:
+            chosen = BUILTIN_PROFILES["ulog"]
+        else:
+            source = open_log(log)
+            try:
+                chosen = detect_profile(False, source.topics())
+            finally:
+                source.close()
+    return ingest_log(
+        log, out_dir, with_slots(chosen, [s for s in chosen.slots if s.name != "imu"])
+    )

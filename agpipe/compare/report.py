@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from agpipe import __version__
@@ -131,7 +132,9 @@ def _save(fig: Any, path: Path) -> Path:
     return atomic_write_bytes(buf.getvalue(), path)
 
 
-def _plots(out_dir: Path, plan: PlannedPath, run: AlignedRun, c: Comparison) -> list[Path]:
+def _plots(
+    out_dir: Path, plan: PlannedPath, run: AlignedRun, c: Comparison, max_points: int
+) -> list[Path]:
     s = c.series
     x0, y0 = float(plan.x[0]), float(plan.y[0])
     written = []
@@ -146,7 +149,8 @@ def _plots(out_dir: Path, plan: PlannedPath, run: AlignedRun, c: Comparison) -> 
         label="plan: flown waypoints",
         zorder=3,
     )
-    keep = (run.t_s >= 0.0) & (run.t_s <= run.end_s)
+    keep = np.flatnonzero((run.t_s >= 0.0) & (run.t_s <= run.end_s))
+    keep = keep[:: max(1, len(keep) // max_points)]
     ax.plot(run.x[keep] - x0, run.y[keep] - y0, "-", color="tab:blue", lw=1, label="real")
     for m in c.metrics.switches:
         ax.plot(m.planned.x - x0, m.planned.y - y0, "k^" if m.kind == "takeoff" else "kv", ms=8)
@@ -198,7 +202,8 @@ def _plots(out_dir: Path, plan: PlannedPath, run: AlignedRun, c: Comparison) -> 
 
     fig = _figure()
     ax = fig.add_subplot(1, 1, 1)
-    ax.plot(s.t_s, s.cross_track_m, color="tab:blue", lw=1)
+    every = max(1, len(s.t_s) // max_points)
+    ax.plot(s.t_s[::every], s.cross_track_m[::every], color="tab:blue", lw=1)
     ax.axhline(plan.cell_size_m, color="0.5", ls="--", lw=1, label="one cell")
     ax.set_xlabel("plan time (s)")
     ax.set_ylabel("cross-track error (m)")
@@ -227,10 +232,12 @@ def write_report(
     *,
     run_label: str,
     files: Sequence[str] = (),
+    max_plot_points: int = 5000,
 ) -> Path:
-    """Write ``report.md`` and the PNG plots of one compared pair into ``out_dir``."""
+    """Write ``report.md`` and the PNG plots of one compared pair into ``out_dir``; a line of a
+    plot shows at most ``max_plot_points`` samples (evenly thinned)."""
     m = comparison.metrics
-    _plots(out_dir, plan, run, comparison)
+    _plots(out_dir, plan, run, comparison, max_plot_points)
     lines = [
         f"# Plan {plan.scenario_id} against run {run_label}",
         "",

@@ -1,0 +1,157 @@
+"""compare.mcap and compare.rrd read back (mcap reader, rerun.chunk.RrdReader): /plan/* and
+/real/* channels on one time line with both SOC and power series."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rerun.chunk import RrdReader
+
+from tests.compare.conftest import Compared, Scene
+
+
+def read_mcap(
+    path: Path,
+) -> tuple[
+    dict[str, tuple[str, str]], dict[str, list[tuple[int, bytes]]], dict[str, dict[str, str]]
+]:
+    """topic -> (schema name, message encoding), topic -> [(log time, data)], metadata."""
+    channels: dict[str, tuple[str, str]] = {}
+    messages: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None
+            channels[channel.topic] = (schema.name, channel.message_encoding)
+            messages[channel.topic].append((message.log_time, message.data))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return channels, dict(messages), metadata
+
+
+def json_series(messages: list[tuple[int, bytes]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.array([t for t, _ in messages], dtype=np.int64)
+    v = np.array([json.loads(d)[key] for _, d in messages], dtype=float)
+    return t, v
+
+
+def test_compare_mcap_has_plan_and_real_channels_on_one_time_line(
+    scene: Scene, same_robot: Compared
+) -> None:
+    path = same_robot.result.out_dir / "compare.mcap"
+    channels, messages, metadata = read_mcap(path)
+    expected = {
+        "/terrain/grid": "foxglove.Grid",
+        "/terrain/mesh": "foxglove.SceneUpdate",
+        "/plan/path": "foxglove.SceneUpdate",
+        "/real/path": "foxglove.SceneUpdate",
+        "/plan/tf": "foxglove.FrameTransform",
+        "/real/tf": "foxglove.FrameTransform",
+        "/plan/location": "foxglove.LocationFix",
+        "/real/location": "foxglove.LocationFix",
+        "/plan/soc": "agpipe.Soc",
+        "/real/soc": "agpipe.Soc",
+        "/plan/power": "agpipe.Power",
+        "/real/power": "agpipe.Power",
+        "/plan/energy": "agpipe.Energy",
+        "/real/energy": "agpipe.Energy",
+        "/real/cross_track": "agpipe.CrossTrack",
+    }
+    for topic, schema in expected.items():
+        assert channels[topic][0] == schema, topic
+    assert channels["/plan/soc"][1] == "json" and channels["/plan/tf"][1] == "protobuf"
+    wp = scene.planned.plan.waypoints
+    assert wp is not None
+    record = metadata["agpipe"]
+    t0 = int(record["time_origin_ns"])
+    # Plan SOC: one message per waypoint at t0 + t_s.
+    t, soc = json_series(messages["/plan/soc"], "soc")
+    assert t.tolist() == (t0 + np.rint(wp.t_s * 1e9).astype(np.int64)).tolist()
+    assert soc == pytest.approx(wp.soc)
+    # Real SOC and power: measured values over the same span of time.
+    t_real, soc_real = json_series(messages["/real/soc"], "soc")
+    assert t_real[0] >= t0 and abs(t_real[-1] - t[-1]) < 2e9
+    assert np.all(np.isfinite(soc_real))
+    assert soc_real[-1] == pytest.approx(same_robot.result.metrics.soc_final_measured, abs=1e-4)
+    assert np.max(np.abs(soc_real - np.interp(t_real, t, soc))) < 0.005
+    _, p_real = json_series(messages["/real/power"], "power_w")
+    _, p_plan = json_series(messages["/plan/power"], "power_w")
+    assert p_real.max() == pytest.approx(p_plan.max(), rel=0.05)  # flight power, both
+    assert len(messages["/real/power"]) > 1000  # the 10 Hz battery samples
+    _, cross = json_series(messages["/real/cross_track"], "cross_track_m")
+    assert cross.max() <= same_robot.result.metrics.cross_track_max_m + 1e-9
+    metrics = json.loads(record["metrics"])
+    assert metrics["energy_error_pct"] == pytest.approx(same_robot.result.metrics.energy_error_pct)
+    assert record["position_source"] == "odometry"
+
+
+def chunks_by_entity(path: Path, *, blueprint: bool = False) -> dict[str, list[dict[str, Any]]]:
+    reader = RrdReader(path)
+    store = reader.blueprints()[0] if blueprint else None
+    out: dict[str, list[dict[str, Any]]] = {}
+    for chunk in reader.stream(store=store).to_chunks():
+        out.setdefault(chunk.entity_path, []).append(chunk.to_record_batch().to_pydict())
+    return out
+
+
+def scalars(chunks: list[dict[str, Any]]) -> tuple[list[int], list[float]]:
+    rows = sorted(
+        (t.value, v[0])
+        for c in chunks
+        for t, v in zip(c["time"], c["Scalars:scalars"], strict=True)
+    )
+    return [t for t, _ in rows], [v for _, v in rows]
+
+
+def test_compare_rrd_has_terrain_both_paths_and_both_series(
+    scene: Scene, same_robot: Compared
+) -> None:
+    path = same_robot.result.out_dir / "compare.rrd"
+    reader = RrdReader(path)
+    assert [r.application_id for r in reader.recordings()] == ["agpipe"]
+    entities = chunks_by_entity(path)
+    for entity in (
+        "/world/terrain",
+        "/world/plan/path",
+        "/world/real/path",
+        "/world/plan/robot",
+        "/world/real/robot",
+        "/world/plan/switch_points",
+        "/plots/soc/plan",
+        "/plots/soc/real",
+        "/plots/power_w/plan",
+        "/plots/power_w/real",
+        "/plots/energy_j/plan",
+        "/plots/energy_j/real",
+        "/plots/cross_track_m/real",
+    ):
+        assert entity in entities, entity
+    wp = scene.planned.plan.waypoints
+    assert wp is not None
+    t_plan, soc_plan = scalars(entities["/plots/soc/plan"])
+    assert soc_plan == pytest.approx(wp.soc.tolist())
+    t_real, soc_real = scalars(entities["/plots/soc/real"])
+    assert t_real[0] >= 0 and abs(t_real[-1] - t_plan[-1]) < 2e9
+    assert soc_real[-1] == pytest.approx(same_robot.result.metrics.soc_final_measured, abs=1e-4)
+    _, power_real = scalars(entities["/plots/power_w/real"])
+    _, power_plan = scalars(entities["/plots/power_w/plan"])
+    assert max(power_real) == pytest.approx(max(power_plan), rel=0.05)
+    # The blueprint: the 3D view of /world beside the time-series views.
+    bp = chunks_by_entity(path, blueprint=True)
+    views = sorted(
+        (c[0]["ViewBlueprint:class_identifier"][0][0], c[0]["ViewBlueprint:space_origin"][0][0])
+        for e, c in bp.items()
+        if e.startswith("/view/") and "ViewBlueprint:class_identifier" in c[0]
+    )
+    assert views == [
+        ("3D", "/world"),
+        ("TimeSeries", "/plots/cross_track_m"),
+        ("TimeSeries", "/plots/energy_j"),
+        ("TimeSeries", "/plots/power_w"),
+        ("TimeSeries", "/plots/soc"),
+    ]
