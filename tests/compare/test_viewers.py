@@ -155,3 +155,19 @@ def test_compare_rrd_has_terrain_both_paths_and_both_series(
         ("TimeSeries", "/plots/power_w"),
         ("TimeSeries", "/plots/soc"),
     ]
+
+
+def test_every_compare_topic_is_documented(same_robot: Compared) -> None:
+    schemas = Path(__file__).resolve().parents[2] / "schemas"
+    plan_doc = json.loads((schemas / "mcap_channels.json").read_text())
+    compare_doc = json.loads((schemas / "compare_channels.json").read_text())
+    documented: dict[str, str] = {}
+    for t in plan_doc["topics"]:
+        for prefix in compare_doc["prefixes"] if t["prefixed"] else [""]:
+            documented[t["topic"].replace("{prefix}", prefix)] = t["schema"]
+    documented |= {t["topic"]: t["schema"] for t in compare_doc["topics"]}
+    channels, _, metadata = read_mcap(same_robot.result.out_dir / "compare.mcap")
+    for topic, (schema, _) in channels.items():
+        assert documented.get(topic) == schema, topic
+    for key in ("kind", "metrics", "notes", "align_mode", "position_source", "time_origin_ns"):
+        assert key in metadata["agpipe"]
