@@ -173,6 +173,11 @@ def prepare_run(
     for name, series in (("battery", run.battery), ("pose", run.pose)):
         if series is not None and (gap := describe_gaps(name, series.t_s, options.max_gap_s)):
             notes.append(gap)
+    motion = None
+    if run.pose is not None and run.pose.t_s.size >= 2:
+        if run.modes is None:
+            notes.append("no mode stream: the run is taken as driving throughout")
+        motion = motion_features(run.pose, run.modes, options)
     if run.px4_sitl:
         notes.append(
             "PX4 SITL log: its battery is PX4's simulated one (the SOC drains on a timer, no "
@@ -181,16 +186,20 @@ def prepare_run(
         power = None
         power_note = "PX4 SITL (simulated battery)"
     else:
-        power, power_notes = measured_power(run.battery, joules_per_soc(prior.energy), options)
+        breaks = (
+            np.concatenate([motion.regime_change_s, motion.mode_change_s])
+            if motion is not None
+            else None
+        )
+        power, power_notes = measured_power(
+            run.battery, joules_per_soc(prior.energy), options, breaks
+        )
         notes += power_notes
         power_note = "; ".join(power_notes) if power is None else power.source
-    if run.pose is None or run.pose.t_s.size < 2:
+    if run.pose is None or motion is None:
         count = 0 if run.pose is None else run.pose.t_s.size
         notes.append(f"pose stream has {count} sample(s): motion unknown, run not used")
         return RunCalibration(run, None, (), None, (), tuple(notes), "no pose")
-    if run.modes is None:
-        notes.append("no mode stream: the run is taken as driving throughout")
-    motion = motion_features(run.pose, run.modes, options)
     observations = None
     switches: list[SwitchObservation] = []
     if power is not None:
@@ -204,9 +213,7 @@ def prepare_run(
             )
         elif not observations.used.any():
             notes.append("no power observation is clear of mode and regime changes")
-        switches, switch_notes = switch_observations(
-            run.run_id, run.modes, power, options.max_gap_s
-        )
+        switches, switch_notes = switch_observations(run.run_id, run.modes, power, options)
         notes += switch_notes
     track = _drive_track(run, motion, options, terrain, layers, notes)
     if not track.moving.any():

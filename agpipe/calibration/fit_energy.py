@@ -123,6 +123,8 @@ class _Solution:
     corr: FloatArray
     n_samples: tuple[int, ...]
     at_bound: tuple[bool, ...]
+    null_loading: FloatArray  # loading on directions the data do not determine (0: none)
+    t_quantile: float
 
 
 def concat_observations(observations: Sequence[PowerObservations]) -> PowerObservations:
@@ -220,17 +222,34 @@ def _solve(
     n, k = jac.shape
     dof = max(n - k, 1)
     s2 = 2.0 * float(res.cost) / dof
-    cov = np.linalg.pinv(jac.T @ jac) * s2
+    cov, null_loading = _covariance(jac, s2)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     informed = tuple(int(np.count_nonzero(np.abs(jac[:, j]) > 1e-12)) for j in range(k))
-    se = np.where(np.array(informed) > 0, se, np.inf)
+    se = np.where((np.array(informed) > 0) & (null_loading <= 1e-6), se, np.inf)
     tq = float(stats.t.ppf(0.5 + options.confidence / 2.0, dof))
     ci = np.column_stack([np.maximum(x - tq * se, lb), np.minimum(x + tq * se, ub)])
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)
     tol = 1e-6 * np.maximum(1.0, np.abs(ub - lb))
     at_bound = tuple(bool(v) for v in (np.abs(x - lb) <= tol) | (np.abs(x - ub) <= tol))
-    return _Solution(tuple(names), x, se, ci, corr, informed, at_bound)
+    return _Solution(tuple(names), x, se, ci, corr, informed, at_bound, null_loading, tq)
+
+
+def _covariance(jac: FloatArray, s2: float) -> tuple[FloatArray, FloatArray]:
+    """``s2 (J^T J)^-1`` by the SVD of the column-scaled Jacobian, and each parameter's loading
+    on the directions the data do not determine at all (rank deficiency: the covariance is
+    infinite there, which a pseudo-inverse would hide)."""
+    k = jac.shape[1]
+    norms = np.linalg.norm(jac, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    _, sv, vt = np.linalg.svd(jac / norms, full_matrices=False)
+    tol = 1e-10 * (sv[0] if sv.size else 1.0)
+    keep = sv > tol
+    inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
+    cov = s2 * inv / np.outer(norms, norms)
+    null = vt[~keep]
+    loading = np.max(np.abs(null), axis=0) if null.size else np.zeros(k)
+    return cov, loading
 
 
 def _problem(
@@ -239,19 +258,42 @@ def _problem(
     """(badness, reason) when parameter ``j`` of the solution is not identified, else None.
 
     Not identified: too few observations depend on it; its interval is wider than
-    ``max_relative_ci`` of its value; it is confounded with another free parameter
-    (``|correlation| > max_correlation``) whose interval is narrower; or it sits on a bound.
+    ``max_relative_ci`` of its value; or it sits on a bound. Confounding is judged only once
+    every free parameter passes these (:func:`_confounded`).
     """
     name, x = sol.names[j], float(sol.x[j])
     if sol.n_samples[j] < options.min_samples:
         return math.inf, f"only {sol.n_samples[j]} observations depend on it"
+    if sol.null_loading[j] > 1e-6:
+        # Drop the parameter most tied to the undetermined direction first.
+        return 1e12 * (1.0 + float(sol.null_loading[j])), (
+            "not identifiable from these runs: the data do not separate it from "
+            + ", ".join(n for i, n in enumerate(sol.names) if i != j and sol.null_loading[i] > 1e-6)
+        )
     rel = _relative_half_width(sol, j, prior)
+    low, high = options.bounds[name]
+    bound = low if abs(x - low) <= abs(x - high) else high
+    at_bound = f"the estimate ran to its bound {bound:g}" if sol.at_bound[j] else ""
     if rel > options.max_relative_ci:
         return rel, (
             f"not identifiable from these runs: its {options.confidence:.0%} interval is "
             f"+-{rel:.0%} of the value (at most {options.max_relative_ci:.0%} is accepted)"
+            + (f"; {at_bound}" if at_bound else "")
             + _confounding(sol, j)
         )
+    if at_bound:
+        return math.inf, f"{at_bound}: the logs do not support a value inside the bounds"
+    return None
+
+
+def _confounded(
+    sol: _Solution, j: int, prior: float, options: CalibrationOptions
+) -> tuple[float, str] | None:
+    """(badness, reason) when parameter ``j``, itself known only to worse than
+    ``confounded_relative_ci``, is confounded with a better determined one."""
+    rel = _relative_half_width(sol, j, prior)
+    if rel <= options.confounded_relative_ci:
+        return None
     for i, other in enumerate(sol.names):
         corr = float(sol.corr[j, i])
         if i == j or not math.isfinite(corr) or abs(corr) <= options.max_correlation:
@@ -262,19 +304,16 @@ def _problem(
                 f"confounded with {other} (correlation {corr:+.2f}) in these runs, which "
                 f"determine {other} better (interval +-{rel_other:.0%} against +-{rel:.0%})"
             )
-    if sol.at_bound[j]:
-        low, high = options.bounds[name]
-        bound = low if abs(x - low) <= abs(x - high) else high
-        return math.inf, f"the estimate went to its bound {bound:g}: the logs do not support it"
     return None
 
 
 def _relative_half_width(sol: _Solution, j: int, prior: float) -> float:
+    """Half-width of the interval (before clipping to the bounds) over the value's size."""
     x = float(sol.x[j])
     ref = max(abs(x), abs(prior) if math.isfinite(prior) else 0.0, 1e-12)
     if not math.isfinite(float(sol.se[j])):
         return math.inf
-    return 0.5 * float(sol.ci[j, 1] - sol.ci[j, 0]) / ref
+    return sol.t_quantile * float(sol.se[j]) / ref
 
 
 def _confounding(sol: _Solution, j: int) -> str:
@@ -485,6 +524,13 @@ def fit_energy(
             for j, name in enumerate(sol.names)
             if (p := _problem(sol, j, float(getattr(prior, name)), options)) is not None
         ]
+        if not problems:
+            # Only parameters that are each identified can be judged confounded with another.
+            problems = [
+                (p[0], name, p[1])
+                for j, name in enumerate(sol.names)
+                if (p := _confounded(sol, j, float(getattr(prior, name)), options)) is not None
+            ]
         if not problems:
             break
         _, worst, why = max(problems)

@@ -11,7 +11,7 @@ each fold/unfold.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,9 @@ class MeasuredPower:
     power_w: FloatArray
     duration_s: FloatArray
     source: str  # "V*I" or "SOC slope"
+    soc_t_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    soc: FloatArray = field(default_factory=lambda: np.zeros(0))
+    capacity_j: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,9 +92,15 @@ class SwitchObservation:
 
 
 def measured_power(
-    battery: BatterySeries | None, capacity_j: float, options: CalibrationOptions
+    battery: BatterySeries | None,
+    capacity_j: float,
+    options: CalibrationOptions,
+    breaks_s: FloatArray | None = None,
 ) -> tuple[MeasuredPower | None, list[str]]:
-    """The measured power of a run and notes on how it was obtained (or why there is none)."""
+    """The measured power of a run and notes on how it was obtained (or why there is none).
+
+    ``breaks_s`` are the times SOC-slope windows must not straddle (mode and regime changes);
+    each window keeps ``regime_guard_s`` clear of them."""
     notes: list[str] = []
     if battery is None:
         return None, ["no battery stream: no measured power"]
@@ -114,7 +123,8 @@ def measured_power(
         reason = "current is logged but voltage is not"
     else:
         reason = "current is NaN in every sample (not measured)"
-    soc_power = _soc_slope_power(t, battery.soc, capacity_j, options)
+    breaks = np.sort(breaks_s) if breaks_s is not None else np.zeros(0)
+    soc_power = _soc_slope_power(t, battery.soc, capacity_j, options, breaks)
     if soc_power is None:
         return None, [f"{reason} and the SOC does not resolve a power: no measured power"]
     notes.append(
@@ -125,7 +135,11 @@ def measured_power(
 
 
 def _soc_slope_power(
-    t: FloatArray, soc: FloatArray, capacity_j: float, options: CalibrationOptions
+    t: FloatArray,
+    soc: FloatArray,
+    capacity_j: float,
+    options: CalibrationOptions,
+    breaks: FloatArray,
 ) -> MeasuredPower | None:
     finite = np.isfinite(soc)
     t, soc = t[finite], soc[finite]
@@ -137,26 +151,33 @@ def _soc_slope_power(
     t1s: list[float] = []
     powers: list[float] = []
     pieces = piece_ids(t, options.max_gap_s)
-    w = options.soc_window_s
+    w, guard = options.soc_window_s, options.regime_guard_s
     for piece in np.unique(pieces):
         idx = np.flatnonzero(pieces == piece)
         start, end = float(t[idx[0]]), float(t[idx[-1]])
-        edges = np.arange(start, end + 1e-9, w)
-        for a in edges:
-            sel = idx[(t[idx] >= a) & (t[idx] < a + w)]
-            if sel.size < 3:
+        inner = breaks[(breaks > start) & (breaks < end)]
+        edges = np.concatenate([[start - guard], inner, [end + guard]])
+        for a, b in zip(edges[:-1] + guard, edges[1:] - guard, strict=True):
+            length = b - a
+            if length < 0.5 * w:
                 continue
-            slope = float(np.polyfit(t[sel], soc[sel], 1)[0])
-            span = float(t[sel[-1]] - t[sel[0]])
-            if abs(slope) * span < 3.0 * quantum:
-                continue  # the SOC did not change by enough quanta to resolve a power
-            t0s.append(float(t[sel[0]]))
-            t1s.append(float(t[sel[-1]]))
-            powers.append(-slope * capacity_j)
+            n = max(1, int(length // w))
+            for k in range(n):
+                lo, hi = a + k * length / n, a + (k + 1) * length / n
+                sel = idx[(t[idx] >= lo) & (t[idx] <= hi)]
+                if sel.size < 3:
+                    continue
+                slope = float(np.polyfit(t[sel], soc[sel], 1)[0])
+                span = float(t[sel[-1]] - t[sel[0]])
+                if abs(slope) * span < 3.0 * quantum:
+                    continue  # the SOC did not change by enough quanta to resolve a power
+                t0s.append(float(t[sel[0]]))
+                t1s.append(float(t[sel[-1]]))
+                powers.append(-slope * capacity_j)
     if not powers:
         return None
     t0, t1 = np.array(t0s), np.array(t1s)
-    return MeasuredPower(t0, t1, np.array(powers), t1 - t0, "SOC slope")
+    return MeasuredPower(t0, t1, np.array(powers), t1 - t0, "SOC slope", t, soc, capacity_j)
 
 
 def power_observations(
@@ -223,7 +244,10 @@ def _clear_of(changes: FloatArray, t0: FloatArray, t1: FloatArray, guard: float)
 
 
 def switch_observations(
-    run_id: str, modes: ModeSeries | None, power: MeasuredPower | None, max_gap_s: float
+    run_id: str,
+    modes: ModeSeries | None,
+    power: MeasuredPower | None,
+    options: CalibrationOptions,
 ) -> tuple[list[SwitchObservation], list[str]]:
     """The measured energy of every transition segment of the run, and notes."""
     if modes is None or modes.t_s.size == 0:
@@ -251,7 +275,7 @@ def switch_observations(
         before = int(codes[i - 1]) if i > 0 else -1
         after = int(codes[i + 1])
         kind = "takeoff" if after == MODE_FLY else "landing" if before == MODE_FLY else "switch"
-        energy = _interval_energy(power, t0, t1, max_gap_s) if power is not None else np.nan
+        energy = _interval_energy(power, t0, t1, options) if power is not None else np.nan
         if np.isfinite(energy):
             out.append(SwitchObservation(run_id, kind, t0, t1, energy))
         elif power is not None:
@@ -259,23 +283,30 @@ def switch_observations(
     return out, notes
 
 
-def _interval_energy(power: MeasuredPower, t0: float, t1: float, max_gap_s: float) -> float:
-    """Energy in joules measured over ``[t0, t1]``; NaN when the power does not cover it."""
+def _interval_energy(
+    power: MeasuredPower, t0: float, t1: float, options: CalibrationOptions
+) -> float:
+    """Energy in joules used over ``[t0, t1]``: the mean power of the samples inside, clear of
+    the ends by ``mode_guard_s`` (at most a quarter of the interval), times its length. A sample
+    at an end may belong to the neighbouring segment (an instantaneous reading just after the
+    switch, or a fuel gauge's mean since its previous sample); NaN when the power does not
+    cover the interval."""
+    guard = min(options.mode_guard_s, 0.25 * (t1 - t0))
+    a, b = t0 + guard, t1 - guard
     if power.source == "V*I":
-        # The mean power of the samples inside the interval times its length: a sample at a
-        # boundary may average in the neighbouring segment (a fuel gauge reports the mean power
-        # since its previous sample), so only samples whose whole interval lies inside count.
         t = power.t1_s
-        prev = t - power.duration_s
-        inside = (prev >= t0) & (t <= t1)
-        edges = np.concatenate([[t0], t[inside], [t1]])
-        if np.count_nonzero(inside) < 2 or np.max(np.diff(edges)) > max_gap_s:
+        sel = (t - power.duration_s >= a) & (t <= b)
+        edges = np.concatenate([[t0], t[sel], [t1]])
+        if np.count_nonzero(sel) < 2 or np.max(np.diff(edges)) > options.max_gap_s:
             return float("nan")
-        return float(np.mean(power.power_w[inside]) * (t1 - t0))
-    # SOC-slope windows: the windows overlapping the interval, weighted by the overlap.
-    a = np.maximum(power.t0_s, t0)
-    b = np.minimum(power.t1_s, t1)
-    overlap = np.maximum(b - a, 0.0)
-    if overlap.sum() < 0.8 * (t1 - t0):
+        return float(np.mean(power.power_w[sel]) * (t1 - t0))
+    ts, soc = power.soc_t_s, power.soc
+    sel = (ts >= a) & (ts <= b)
+    inside = ts[sel]
+    if inside.size < 2:
         return float("nan")
-    return float(np.sum(power.power_w * overlap) * (t1 - t0) / overlap.sum())
+    edges = np.concatenate([[t0], inside, [t1]])
+    if np.max(np.diff(edges)) > options.max_gap_s or inside[-1] - inside[0] < 0.5 * (b - a):
+        return float("nan")
+    slope = float(np.polyfit(inside, soc[sel], 1)[0])
+    return float(-slope * power.capacity_j * (t1 - t0))

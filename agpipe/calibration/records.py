@@ -161,9 +161,11 @@ class CalibrationOptions:
     robust residual scale; a parameter is identified when it has at least ``min_samples``
     observations, its estimate is not on a bound and the half-width of its ``confidence``
     interval is at most ``max_relative_ci`` of its value; of two parameters correlated beyond
-    ``max_correlation`` only the better determined one is fitted. ``drive_step_m`` is the
-    planner's grid step (the DEM cell), needed to turn ``standby_mode = "per_step"`` (J per grid
-    move) into power; ``None`` takes the DEM's cell size when a DEM is given.
+    ``max_correlation``, the worse determined one goes back to its prior when its interval is
+    wider than ``confounded_relative_ci`` (so that it does not blur the other).
+    ``drive_step_m`` is the planner's grid step (the DEM cell), needed to turn
+    ``standby_mode = "per_step"`` (J per grid move) into power; ``None`` takes the DEM's cell
+    size when a DEM is given.
 
     Limits: the sustained value of an angle is its running median over ``sustain_s``; limits are
     the ``limit_percentile`` of the sustained values over driving. ``imu_mount_rpy_deg`` is the
@@ -187,6 +189,7 @@ class CalibrationOptions:
     confidence: float = 0.95
     max_relative_ci: float = 0.5
     max_correlation: float = 0.9
+    confounded_relative_ci: float = 0.1
     min_samples: int = 5
     drive_step_m: float | None = None
     sustain_s: float = 1.0
