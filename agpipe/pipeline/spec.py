@@ -271,6 +271,18 @@ def _order(stages: list[StageSpec], path: Path) -> tuple[StageSpec, ...]:
                         f"{item.label}: stage {item.stage} has no output "
                         f"{item.output!r} (its outputs: {names})",
                     )
+    produced = [(f"@{s.name}.{n}", p) for s in stages for n, p in s.outputs]
+    for s in stages:
+        for input_name, items in s.inputs:
+            for item in items:
+                for ref, target in produced:
+                    if item.path is not None and _inside(item.path, target):
+                        raise _err(
+                            path,
+                            f"stages.{s.name}.inputs.{input_name}",
+                            f"{item.path} is written by {ref}: refer to it as {ref!r} so that "
+                            "the stage runs after it",
+                        )
     ordered: list[StageSpec] = []
     state: dict[str, int] = {}
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 from typer.testing import CliRunner
 
 from agpipe.cli.main import app
+from agpipe.errors import ScenarioError
 from agpipe.outputs.schema import check_table
 from tests.compare.conftest import Compared, Scene
 
@@ -88,3 +90,28 @@ def test_bad_input_is_one_error_line(scene: Scene, tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "unknown column(s) robot; valid columns: scenario_id, run, align, dem" in result.stderr
+
+
+def test_runs_csv_rows_that_cannot_be_compared(scene: Scene, tmp_path: Path) -> None:
+    from agpipe.compare import compare_batch, read_runs_csv
+
+    runs = tmp_path / "runs.csv"
+    runs.write_text(
+        "scenario_id,run,align\n../escape,run.bag,\nS1,,\nS1,run.bag,soon\nS1,run.bag\n\n"
+    )
+    pairs = read_runs_csv(runs)
+    assert [p.line for p in pairs] == [2, 3, 4, 5]
+    assert "run is empty" in pairs[1].error and "align 'soon'" in pairs[2].error
+    assert pairs[3].error == "line 5: 2 cells, header has 3"
+    out = tmp_path / "out"
+    result = compare_batch(scene.plan_dir, runs, out)
+    assert result.n_failed == 4
+    assert "not a safe file name" in result.rows[0]["reason"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "metrics.parquet", "report.md"]
+    assert not (tmp_path / "escape").exists()
+    runs.write_text("")
+    with pytest.raises(ScenarioError, match="empty file"):
+        read_runs_csv(runs)
+    runs.write_text("run\nx.bag\n")
+    with pytest.raises(ScenarioError, match="missing column"):
+        read_runs_csv(runs)

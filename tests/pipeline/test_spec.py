@@ -96,6 +96,7 @@ def test_graph_orders_stages_by_dependency(tmp_path: Path) -> None:
             "dependency cycle",
         ),
         (("[stages.plan]", '[stages."bad name"]'), "a stage name is letters"),
+        (('"@plan.plans"', '"out/plans"'), "is written by @plan.plans: refer to it as"),
     ],
 )
 def test_mistakes_name_the_file_and_key(
