@@ -20,7 +20,7 @@ from agpipe.calibration.calibrate import CalibrationResult, RunCalibration
 from agpipe.calibration.fit_energy import ParamEstimate
 from agpipe.calibration.fit_limits import LimitEstimate
 from agpipe.calibration.power_model import predicted_power_w
-from agpipe.calibration.records import MODE_NAMES
+from agpipe.calibration.records import MODE_FLY, MODE_NAMES
 from agpipe.logs.store import safe_run_id
 
 __all__ = ["render_markdown", "write_report"]
@@ -186,14 +186,27 @@ def _plots(result: CalibrationResult, p: RunCalibration, folder: Path) -> None:
     prior = predicted_power_w(result.prior.energy, obs, result.step_m)
     power_name, scatter_name = _plot_names(p.run.run_id)
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(obs.t_s, obs.power_w, ".", ms=2, color="0.6", label=f"measured ({obs.source})")
-    ax.plot(obs.t_s, calibrated, "-", lw=1, color="tab:blue", label="calibrated model")
-    ax.plot(obs.t_s, prior, "--", lw=1, color="tab:red", label="prior model")
-    ax.set_xlabel("time since the run's start (s)")
-    ax.set_ylabel("electrical power (W)")
-    ax.set_title(f"{p.run.run_id}: measured and predicted power")
-    ax.legend(loc="best", fontsize=8)
+    ground = obs.mode != MODE_FLY
+    zoom = bool(ground.any() and (obs.mode == MODE_FLY).any())
+    fig, axes = plt.subplots(2 if zoom else 1, 1, figsize=(10, 6 if zoom else 4), squeeze=False)
+    for ax, sel, title in (
+        (axes[0, 0], np.ones(obs.t_s.size, bool), "measured and predicted power"),
+        *(((axes[1, 0], ground, "on the ground (drive and transitions)"),) if zoom else ()),
+    ):
+        t = np.where(sel, obs.t_s, np.nan)
+        ax.plot(t, obs.power_w, ".", ms=2, color="0.6", label=f"measured ({obs.source})")
+        ax.plot(t, calibrated, "-", lw=1, color="tab:blue", label="calibrated model")
+        ax.plot(t, prior, "--", lw=1, color="tab:red", label="prior model")
+        ax.set_ylabel("electrical power (W)")
+        ax.set_title(f"{p.run.run_id}: {title}")
+        if sel is ground:
+            shown = obs.power_w[ground & np.isfinite(obs.power_w)]
+            if shown.size:
+                lo, hi = np.percentile(shown, [0.5, 99.5])
+                pad = 0.1 * max(hi - lo, 1.0)
+                ax.set_ylim(lo - pad, hi + pad)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1, 0].set_xlabel("time since the run's start (s)")
     fig.tight_layout()
     _atomic(folder / power_name, lambda t: fig.savefig(t, format="png", dpi=100))
     plt.close(fig)
