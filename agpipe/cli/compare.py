@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -184,5 +185,11 @@ def compare(
     typer.echo(f"wrote {', '.join(str(f) for f in result_one.files)}")
 
 
+def _paragraphs(doc: str) -> str:
+    """``doc`` with each paragraph on one line, so that the help text wraps to the terminal."""
+    blocks = inspect.cleandoc(doc).split("\n\n")
+    return "\n\n".join(" ".join(block.split()) for block in blocks)
+
+
 def register(app: typer.Typer) -> None:
-    app.command("compare")(compare)
+    app.command("compare", help=_paragraphs(compare.__doc__ or ""))(compare)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Annotated
 
@@ -65,5 +66,11 @@ def run(
         raise typer.Exit(1)
 
 
+def _paragraphs(doc: str) -> str:
+    """``doc`` with each paragraph on one line, so that the help text wraps to the terminal."""
+    blocks = inspect.cleandoc(doc).split("\n\n")
+    return "\n\n".join(" ".join(block.split()) for block in blocks)
+
+
 def register(app: typer.Typer) -> None:
-    app.command("run")(run)
+    app.command("run", help=_paragraphs(run.__doc__ or ""))(run)
