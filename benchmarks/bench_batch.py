@@ -16,9 +16,12 @@ size into a fresh folder. Reported per pool size:
   MCAP), and the batch's own share after start-up ((wall - start-up) x workers - summed task
   time) / scenarios: idle workers, result records, summary rebuilds;
 * median planning and MCAP time per scenario, MCAP writing as a share of the summed task time,
-  and peak resident memory per worker.
+  and resident memory per worker after its first, middle and last task (flat when nothing
+  accumulates across scenarios) and its peak.
 
-On a shared machine the numbers are noisy: read the ratios.
+On a shared machine the wall-clock numbers are noisy: a worker whose core is taken by another
+process runs its tasks slower, which shows as later-task wall time growing while the task CPU
+time stays put.
 """
 
 from __future__ import annotations
@@ -98,9 +101,9 @@ def describe(
         tasks.sort(key=lambda t: t.task_index)
         firsts.append(tasks[0].task_s)
         laters.extend(t.task_s for t in tasks[1:])
-        rss_first.append(tasks[0].peak_rss_mb)
-        rss_half.append(tasks[len(tasks) // 2].peak_rss_mb)
-        rss_last.append(tasks[-1].peak_rss_mb)
+        rss_first.append(tasks[0].rss_mb)
+        rss_half.append(tasks[len(tasks) // 2].rss_mb)
+        rss_last.append(tasks[-1].rss_mb)
     task_sum = sum(t.task_s for t in timings)
     beyond_plan = sum(t.task_s - t.plan_s for t in timings) / len(timings)
     startup_s = min(t.started_at_s for t in timings) - t0_unix
@@ -120,9 +123,11 @@ def describe(
         "worker_overhead_ms": 1000.0 * beyond_plan,
         "batch_overhead_ms": 1000.0 * batch_share,
         "mcap_share": sum(t.mcap_s for t in timings) / task_sum,
+        "cpu_mean_ms": 1000.0 * statistics.fmean(t.cpu_s for t in timings),
         "rss_first_mb": max(rss_first),
         "rss_half_mb": max(rss_half),
         "rss_last_mb": max(rss_last),
+        "peak_rss_mb": max(t.peak_rss_mb for t in timings),
         "dem_loads": sum(t.loaded_terrain for t in timings),
         "worker_processes": len(by_worker),
     }
@@ -160,8 +165,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "| workers | statuses | wall s | start-up s | scen/s | speed-up | first task s "
         "| later task ms median / mean | plan ms mean | MCAP ms mean | worker ovh ms "
-        "| batch ovh ms | MCAP share | peak RSS MiB after first / half / all tasks | DEM loads |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| batch ovh ms | task CPU ms mean | MCAP share "
+        "| RSS MiB after first / middle / last task, peak | DEM loads |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
@@ -170,8 +176,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['first_task_s']:.3f} | {r['later_task_ms']:.0f} / {r['later_task_mean_ms']:.0f} | "
             f"{r['plan_mean_ms']:.1f} | {r['mcap_mean_ms']:.1f} | "
             f"{r['worker_overhead_ms']:.1f} | {r['batch_overhead_ms']:.1f} | "
+            f"{r['cpu_mean_ms']:.0f} | "
             f"{100 * float(r['mcap_share']):.1f}% | "
-            f"{r['rss_first_mb']:.0f} / {r['rss_half_mb']:.0f} / {r['rss_last_mb']:.0f} | "
+            f"{r['rss_first_mb']:.0f} / {r['rss_half_mb']:.0f} / {r['rss_last_mb']:.0f}, "
+            f"{r['peak_rss_mb']:.0f} | "
             f"{r['dem_loads']} in {r['worker_processes']} workers |"
         )
     text = "\n".join(lines)

@@ -55,21 +55,27 @@ class ScenarioTask:
 
 @dataclass(frozen=True)
 class TaskTiming:
-    """Where a task's time went, in seconds. ``worker`` is ``host:pid``; ``loaded_terrain`` is
-    True when this task read a DEM and derived its layers (the worker had not seen it);
-    ``task_index`` counts the tasks this worker ran before this one; ``started_at_s`` is the
-    wall-clock start (Unix time); ``peak_rss_mb`` is the worker process's peak resident memory so
-    far (MiB)."""
+    """Where a task's time went, in seconds; ``cpu_s`` is the worker's CPU time for the task,
+    which a busy machine does not inflate as it does the wall-clock times.
+
+    ``worker`` is ``host:pid``; ``loaded_terrain`` is True when this task read a DEM and derived
+    its layers (the worker had not seen it); ``task_index`` counts the tasks this worker ran
+    before this one; ``started_at_s`` is the wall-clock start (Unix time); ``rss_mb`` and
+    ``peak_rss_mb`` are the worker process's resident memory after the task and its peak so far
+    (MiB; NaN where the system does not say).
+    """
 
     worker: str
     task_index: int
     started_at_s: float
     loaded_terrain: bool
     task_s: float
+    cpu_s: float
     plan_s: float
     waypoints_s: float
     mcap_s: float
     rrd_s: float
+    rss_mb: float
     peak_rss_mb: float
 
 
@@ -147,6 +153,7 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     """Plan ``task.scenario`` and write its waypoints partition and viewer files (stale ones
     from an earlier run are removed). A domain error becomes an ``error`` result."""
     started_at = time.time()
+    cpu0 = time.process_time()
     t0 = time.perf_counter()
     state = worker_state()
     index = state.next_index()
@@ -180,14 +187,25 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
         started_at_s=started_at,
         loaded_terrain=loaded,
         task_s=t4 - t0,
+        cpu_s=time.process_time() - cpu0,
         plan_s=t1 - t0,
         waypoints_s=t2 - t1,
         mcap_s=t3 - t2,
         rrd_s=t4 - t3,
+        rss_mb=_resident_mb(),
         # ru_maxrss is in KiB on Linux.
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     )
     return TaskOutcome(stored, timing)
+
+
+def _resident_mb() -> float:
+    """This process's resident memory now, in MiB (Linux ``/proc``; NaN elsewhere)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
 def viewer_metadata(result: ScenarioResult) -> dict[str, str]:
