@@ -15,13 +15,13 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from agpipe.errors import ConfigError
+from agpipe.files import atomic_path
 
 __all__ = [
     "FORMAT_VERSION",
@@ -405,13 +405,6 @@ def robot_to_toml(robot: RobotParams) -> str:
 def save_robot(robot: RobotParams, path: str | os.PathLike[str]) -> Path:
     """Write the robot TOML atomically (temporary file in the same folder, then rename)."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(robot_to_toml(robot))
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(p) as tmp:
+        tmp.write_text(robot_to_toml(robot), encoding="utf-8")
     return p

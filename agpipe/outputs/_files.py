@@ -2,38 +2,18 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 from typing import Any
 
+from agpipe.files import atomic_path
 from agpipe.types import Plan, Terrain
 
 __all__ = ["atomic_path", "json_safe", "package_versions", "run_metadata"]
 
 _VERSIONED = ("agpipe", "numpy", "foxglove-sdk", "mcap", "rerun-sdk", "rasterio")
-
-
-@contextlib.contextmanager
-def atomic_path(target: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; on normal exit it replaces ``target``.
-
-    The temporary file lives in the same folder (so ``os.replace`` is atomic) and is removed
-    if the body raises, leaving any earlier ``target`` untouched. The folder is created if
-    missing.
-    """
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def package_versions() -> dict[str, str]:

@@ -13,8 +13,6 @@ never leaves a half-written file and never damages the previous one.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +22,7 @@ import pyarrow.parquet as pq
 
 from agpipe import __version__
 from agpipe.errors import ScenarioError
+from agpipe.files import atomic_path
 from agpipe.outputs.schema import arrow_schema
 from agpipe.scenario import ScenarioResult
 
@@ -43,29 +42,16 @@ __all__ = [
 
 
 def atomic_write_table(table: pa.Table, path: Path) -> Path:
-    """Write a Parquet file atomically (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    """Write a Parquet file atomically (see :func:`agpipe.files.atomic_path`)."""
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
 def atomic_write_bytes(data: bytes, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write bytes atomically (see :func:`agpipe.files.atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
     return path
 
 
