@@ -345,6 +345,21 @@ def _landing(
             why,
         )
     steepest = float(slopes.max())
+    if slopes.size < options.min_switch_places:
+        return LimitEstimate(
+            name,
+            "deg",
+            prior_value,
+            prior_value,
+            steepest,
+            steepest,
+            100.0,
+            int(slopes.size),
+            "DEM at switches",
+            "prior",
+            f"only {slopes.size} take-off/landing places; at least "
+            f"{options.min_switch_places} are needed to fit the landing slope limit",
+        )
     if steepest < _MIN_ANGLE_DEG:
         return LimitEstimate(
             name,
@@ -359,7 +374,6 @@ def _landing(
             "prior",
             "every take-off and landing was on level ground",
         )
-    del options
     return LimitEstimate(
         name,
         "deg",

@@ -168,7 +168,10 @@ class CalibrationOptions:
     size when a DEM is given.
 
     Limits: the sustained value of an angle is its running median over ``sustain_s``; limits are
-    the ``limit_percentile`` of the sustained values over driving. ``imu_mount_rpy_deg`` is the
+    the ``limit_percentile`` of the sustained values over driving. The landing slope limit is
+    fitted only from at least ``min_switch_places`` take-off/landing places with a DEM under
+    them (the steepest of a few landings says little about what the robot could land on).
+    ``imu_mount_rpy_deg`` is the
     IMU's orientation in the robot body (roll, pitch, yaw of a base_link -> imu static transform,
     degrees); ``None`` levels the IMU automatically when its median up axis is more than
     ``level_tolerance_deg`` away from z.
@@ -194,6 +197,7 @@ class CalibrationOptions:
     drive_step_m: float | None = None
     sustain_s: float = 1.0
     limit_percentile: float = 99.0
+    min_switch_places: int = 3
     level_tolerance_deg: float = 20.0
     imu_mount_rpy_deg: tuple[float, float, float] | None = None
     bounds: dict[str, tuple[float, float]] = field(

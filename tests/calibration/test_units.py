@@ -164,19 +164,22 @@ def test_limits_are_sustained_percentiles_not_spikes() -> None:
     pitch[200:202] = 30.0  # a 0.2 s bump
     heading = np.zeros(400)
     heading[200:] = math.radians(45.0)  # one 45 degree corner
-    fit = fit_limits(
-        [track(pitch, heading)],
-        [SwitchPlace("r", "landing", 1.0, 6.5)],
-        LimitParams(),
-        OPTIONS,
-        step_m=5.0,
-    )
+    places = [
+        SwitchPlace("r", "takeoff", 0.5, 3.0),
+        SwitchPlace("r", "landing", 1.0, 6.5),
+        SwitchPlace("r", "takeoff", 1.5, 4.0),
+    ]
+    fit = fit_limits([track(pitch, heading)], places, LimitParams(), OPTIONS, step_m=5.0)
     assert fit.limits.max_pitch_deg == pytest.approx(10.0, abs=0.01)
     assert fit.estimate("max_pitch_deg").maximum == pytest.approx(10.0, abs=0.01)
     assert fit.limits.max_roll_deg == LimitParams().max_roll_deg  # only level roll: prior
     assert "nothing to learn" in fit.estimate("max_roll_deg").reason
     assert fit.limits.max_turn_deg == pytest.approx(45.0, abs=0.5)
     assert fit.limits.landing_max_slope_deg == 6.5
+    # The steepest of too few landings says little: the prior stays, and the reason says why.
+    few = fit_limits([track(pitch, heading)], places[1:], LimitParams(), OPTIONS, step_m=5.0)
+    assert few.limits.landing_max_slope_deg == LimitParams().landing_max_slope_deg
+    assert "only 2 take-off/landing places" in few.estimate("landing_max_slope_deg").reason
     no_step = fit_limits([track(pitch, heading)], [], LimitParams(), OPTIONS)
     assert no_step.estimate("max_turn_deg").status == "prior"
     assert no_step.estimate("landing_max_slope_deg").status == "prior"
