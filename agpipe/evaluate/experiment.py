@@ -74,7 +74,7 @@ class ExperimentSpec:
     selection_seed: int = 0
     seeds: int = 30
     evaluations: int = 200
-    optimizers: tuple[str, ...] = ("bas", "bas-budget", "pso", "ga", "sa")
+    optimizers: tuple[str, ...] = ("bas", "bas-budget", "pso", "ga", "sa", "de", "gsa")
     robot: RobotParams = field(default_factory=RobotParams)
 
 

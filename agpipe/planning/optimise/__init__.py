@@ -1,7 +1,9 @@
 """Switching-point optimisers behind one protocol, each run at an exact evaluation budget."""
 
 from agpipe.planning.optimise.bas import BAS, BASParams, BudgetBAS, BudgetBASParams
-from agpipe.planning.optimise.ga import DifferentialEvolution, DifferentialEvolutionParams
+from agpipe.planning.optimise.de import DifferentialEvolution, DifferentialEvolutionParams
+from agpipe.planning.optimise.ga import GeneticAlgorithm, GeneticAlgorithmParams
+from agpipe.planning.optimise.gsa import DualAnnealing, DualAnnealingParams
 from agpipe.planning.optimise.protocol import (
     BudgetedFitness,
     BudgetExhaustedError,
@@ -25,6 +27,10 @@ __all__ = [
     "BudgetedFitness",
     "DifferentialEvolution",
     "DifferentialEvolutionParams",
+    "DualAnnealing",
+    "DualAnnealingParams",
+    "GeneticAlgorithm",
+    "GeneticAlgorithmParams",
     "OptimizeResult",
     "Optimizer",
     "PSOParams",

@@ -1,11 +1,11 @@
-"""``ga``: an evolutionary comparator, scipy's differential evolution (Storn & Price 1997).
+"""``ga``: a real-coded genetic algorithm (the paper's "traditional" GA comparator).
 
-``scipy.optimize.differential_evolution`` with the initial point in the first population, no
-convergence tolerance (``tol = atol = 0``: it stops only when the population has collapsed onto
-one fitness value) and no gradient polish (the fitness is piecewise constant on grid cells).
-DE runs vectorised (one fitness call per generation, ``updating="deferred"``), so its Python
-overhead per member stays small. The budget is enforced by the :class:`BudgetedFitness` it
-calls; when DE stops early the runner restarts it from the best point with the remaining budget.
+Generational GA in box units: the initial population is the initial point plus uniform random
+members; each generation keeps the ``elites`` best, fills the rest with children of binary
+tournament winners by blend crossover (BLX-alpha, with probability ``crossover_rate``) and
+Gaussian mutation of each gene with probability ``mutation_rate`` (default 1/k), clipped to the
+box. A generation is evaluated as one batch. scipy has no GA (its differential evolution is the
+``de`` comparator); this one is written for low per-evaluation overhead.
 """
 
 from __future__ import annotations
@@ -13,50 +13,57 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from agpipe.planning.optimise.protocol import BudgetedFitness
 from agpipe.types import FloatArray
 
-__all__ = ["DifferentialEvolution", "DifferentialEvolutionParams"]
+__all__ = ["GeneticAlgorithm", "GeneticAlgorithmParams"]
 
 
 @dataclass(frozen=True)
-class DifferentialEvolutionParams:
-    """Population multiplier (members = popsize * dimensions), mutation range, crossover."""
+class GeneticAlgorithmParams:
+    """Population size, elites, crossover (BLX-alpha) and Gaussian mutation (box units)."""
 
-    popsize: int = 5
-    mutation: tuple[float, float] = (0.5, 1.0)
-    recombination: float = 0.7
-    strategy: str = "best1bin"
+    population: int = 12
+    elites: int = 2
+    crossover_rate: float = 0.9
+    blend_alpha: float = 0.5
+    mutation_rate: float | None = None  # None: 1 / dimensions
+    mutation_sigma: float = 0.1
 
 
-class DifferentialEvolution:
+class GeneticAlgorithm:
     name = "ga"
 
-    def __init__(self, params: DifferentialEvolutionParams | None = None) -> None:
-        self.params = params or DifferentialEvolutionParams()
+    def __init__(self, params: GeneticAlgorithmParams | None = None) -> None:
+        self.params = params or GeneticAlgorithmParams()
 
     def minimize(self, fitness: BudgetedFitness, x0: FloatArray, rng: np.random.Generator) -> None:
         p = self.params
-        lo, hi = fitness.lower, fitness.upper
-        # A flat dimension (zero-width bounds) is not allowed by scipy: widen it harmlessly,
-        # the wrapper clips it back.
-        hi_eff = np.where(hi > lo, hi, lo + 1e-9)
-        differential_evolution(
-            lambda xs: fitness.many(np.asarray(xs).T),  # scipy passes (dim, members)
-            bounds=list(zip(lo.tolist(), hi_eff.tolist(), strict=True)),
-            x0=np.minimum(x0, hi_eff),
-            strategy=p.strategy,
-            popsize=p.popsize,
-            mutation=p.mutation,
-            recombination=p.recombination,
-            maxiter=10**9,
-            tol=0.0,
-            atol=0.0,
-            polish=False,
-            init="latinhypercube",
-            updating="deferred",
-            vectorized=True,
-            rng=rng,
-        )
+        k = fitness.dim
+        n = p.population
+        rate = p.mutation_rate if p.mutation_rate is not None else 1.0 / k
+        pop = rng.uniform(0.0, 1.0, (n, k))
+        pop[0] = fitness.to_unit(x0)
+        f = fitness.many(fitness.from_unit(pop))
+        n_children = n - p.elites
+        while True:
+            order = np.argsort(f, kind="stable")
+            # Binary tournaments: the fitter of two random members, twice per child.
+            a = rng.integers(0, n, (2, n_children))
+            b = rng.integers(0, n, (2, n_children))
+            winners = np.where(f[a] <= f[b], a, b)
+            mum, dad = pop[winners[0]], pop[winners[1]]
+            lo, hi = np.minimum(mum, dad), np.maximum(mum, dad)
+            span = hi - lo
+            u = rng.uniform(0.0, 1.0, (n_children, k))
+            blend = lo - p.blend_alpha * span + u * (1.0 + 2.0 * p.blend_alpha) * span
+            cross = rng.uniform(0.0, 1.0, (n_children, 1)) < p.crossover_rate
+            children = np.where(cross, blend, mum)
+            mutate = rng.uniform(0.0, 1.0, (n_children, k)) < rate
+            children = children + mutate * rng.normal(0.0, p.mutation_sigma, (n_children, k))
+            children = np.clip(children, 0.0, 1.0)
+            f_children = fitness.many(fitness.from_unit(children))
+            elite = order[: p.elites]
+            pop = np.concatenate([pop[elite], children])
+            f = np.concatenate([f[elite], f_children])

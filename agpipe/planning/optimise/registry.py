@@ -1,4 +1,5 @@
-"""Optimisers by name: ``bas`` (the paper's), ``bas-budget``, ``pso``, ``ga``, ``sa``.
+"""Optimisers by name: ``bas`` (the paper's), ``bas-budget``, ``pso``, ``ga``, ``sa`` (the paper's
+three comparators), and scipy's ``de`` (differential evolution) and ``gsa`` (dual annealing).
 
 ``none`` is not an optimiser: it means "keep the searches' own switching points" and is handled
 by the callers (:func:`agpipe.planning.switching.optimise_switch_points` and the scenario hook).
@@ -11,7 +12,9 @@ from collections.abc import Callable
 from agpipe.config import OptimiserParams
 from agpipe.errors import PlanningError
 from agpipe.planning.optimise.bas import BAS, BASParams, BudgetBAS
-from agpipe.planning.optimise.ga import DifferentialEvolution
+from agpipe.planning.optimise.de import DifferentialEvolution
+from agpipe.planning.optimise.ga import GeneticAlgorithm
+from agpipe.planning.optimise.gsa import DualAnnealing
 from agpipe.planning.optimise.protocol import Optimizer
 from agpipe.planning.optimise.pso import PSO
 from agpipe.planning.optimise.sa import SimulatedAnnealing
@@ -35,8 +38,10 @@ OPTIMIZERS: dict[str, Callable[[OptimiserParams], Optimizer]] = {
     "bas": _bas,
     "bas-budget": lambda params: BudgetBAS(),
     "pso": lambda params: PSO(),
-    "ga": lambda params: DifferentialEvolution(),
+    "ga": lambda params: GeneticAlgorithm(),
     "sa": lambda params: SimulatedAnnealing(),
+    "de": lambda params: DifferentialEvolution(),
+    "gsa": lambda params: DualAnnealing(),
 }
 
 OPTIMIZER_CHOICES: tuple[str, ...] = ("none", *OPTIMIZERS)

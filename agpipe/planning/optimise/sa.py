@@ -1,10 +1,11 @@
-"""``sa``: simulated annealing, scipy's dual annealing without its local search.
+"""``sa``: classic simulated annealing (Kirkpatrick et al. 1983) with a budget-tied schedule.
 
-``scipy.optimize.dual_annealing(no_local_search=True)`` is generalised simulated annealing
-(Tsallis & Stariolo 1996) with its default visiting and acceptance parameters. Its acceptance rule
-depends on the scale of the fitness, so it sees the fitness relative to the initial point's,
-``1000 * (F - F0) / |F0|`` (an order-preserving affine map: the same minimiser). The budget is
-enforced by the :class:`BudgetedFitness`; when annealing ends early the runner restarts it.
+One state in box units. A neighbour is the state plus a Gaussian step whose scale shrinks
+geometrically from ``step0`` to the fitness resolution (one cell) over the budget; it is accepted
+when better, or with probability ``exp(-dF / T)`` when worse (Metropolis). The temperature falls
+geometrically from ``T0`` to ``T0 * final_temperature_ratio`` over the budget, with ``T0`` set
+from the first ``probes`` neighbours so that an average worsening is accepted with probability
+``initial_acceptance`` (which makes the method independent of the fitness's scale).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import dual_annealing
 
 from agpipe.planning.optimise.protocol import BudgetedFitness
 from agpipe.types import FloatArray
@@ -23,12 +23,12 @@ __all__ = ["SimulatedAnnealing", "SimulatedAnnealingParams"]
 
 @dataclass(frozen=True)
 class SimulatedAnnealingParams:
-    """scipy's defaults: initial temperature, visiting and acceptance parameters."""
+    """Initial step (box units), acceptance of an average worsening at the start, cooling."""
 
-    initial_temp: float = 5230.0
-    visit: float = 2.62
-    accept: float = -5.0
-    relative_scale: float = 1000.0
+    step0: float = 0.3
+    initial_acceptance: float = 0.8
+    final_temperature_ratio: float = 1e-3
+    probes: int = 8
 
 
 class SimulatedAnnealing:
@@ -39,24 +39,35 @@ class SimulatedAnnealing:
 
     def minimize(self, fitness: BudgetedFitness, x0: FloatArray, rng: np.random.Generator) -> None:
         p = self.params
-        f0 = fitness(x0)
-        scale = p.relative_scale / max(abs(f0), 1e-12) if math.isfinite(f0) else 1.0
-
-        def relative(x: FloatArray) -> float:
-            f = fitness(x)
-            return (f - f0) * scale if math.isfinite(f) else math.inf
-
-        lo, hi = fitness.lower, fitness.upper
-        hi_eff = np.where(hi > lo, hi, lo + 1e-9)
-        dual_annealing(
-            relative,
-            bounds=list(zip(lo.tolist(), hi_eff.tolist(), strict=True)),
-            x0=np.minimum(x0, hi_eff),
-            maxiter=10**6,
-            maxfun=max(fitness.remaining, 1),
-            initial_temp=p.initial_temp,
-            visit=p.visit,
-            accept=p.accept,
-            no_local_search=True,
-            rng=rng,
-        )
+        k = fitness.dim
+        span = fitness.upper - fitness.lower
+        flat = span <= 0
+        res = fitness.resolution / np.where(flat, 1.0, span)
+        step_end = float(min(np.max(np.where(flat, 0.0, res)), p.step0)) or p.step0
+        steps = max(fitness.remaining - 1, 1)
+        step_ratio = (step_end / p.step0) ** (1.0 / steps)
+        temp_ratio = p.final_temperature_ratio ** (1.0 / steps)
+        x = fitness.to_unit(x0)
+        f = fitness(fitness.from_unit(x))
+        step = p.step0
+        worse: list[float] = []
+        temp = math.nan  # set from the probes
+        i = 0
+        while True:
+            cand = np.clip(x + rng.normal(0.0, step, k), 0.0, 1.0)
+            f_cand = fitness(fitness.from_unit(cand))
+            delta = f_cand - f
+            if math.isnan(temp):
+                if delta > 0.0 and math.isfinite(delta):
+                    worse.append(delta)
+                if i + 1 >= p.probes:
+                    mean = float(np.mean(worse)) if worse else 1.0
+                    temp = -mean / math.log(p.initial_acceptance)
+                accept = delta <= 0.0
+            else:
+                accept = delta <= 0.0 or rng.uniform() < math.exp(-delta / temp)
+                temp *= temp_ratio
+            if accept:
+                x, f = cand, f_cand
+            step *= step_ratio
+            i += 1
