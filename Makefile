@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/agpipe plan-batch sample_data/scenarios.csv --out demo_out
+	$(BIN)/agpipe run pipelines/demo.toml
 
 test: $(STAMP)
 	$(BIN)/ruff check agpipe tests benchmarks

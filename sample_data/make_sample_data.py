@@ -44,7 +44,7 @@ SCENARIOS = [
     ("air_hop", (100, 8), (40, 40), "air", 5),
     # Short scenarios that were executed as the recorded runs (kept short: bags are big).
     ("run_drive", (110, 20), (106, 26), "hybrid", 6),
-    ("run_hop", (40, 24), (40, 33), "hybrid", 7),
+    ("run_hop", (40, 25), (40, 31), "hybrid", 7),
     ("run_pond", (57, 96), (59, 106), "hybrid", 8),
 ]
 RUNS = [("run_drive", "ros1"), ("run_hop", "ros2-sqlite"), ("run_pond", "ros2-mcap")]
@@ -119,7 +119,6 @@ def write_scenarios(path: Path) -> list[Scenario]:
                 planner=planner,
                 seed=seed,
                 robot=HERE / "robots" / "paper.toml",
-                optimizer="none",
             )
         )
     with path.open("w", newline="") as fh:

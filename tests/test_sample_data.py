@@ -57,7 +57,6 @@ def test_every_scenario_plans_ok() -> None:
             planner=row["planner"],
             seed=int(row["seed"]),
             robot=SAMPLE / row["robot"],
-            optimizer="none",
         )
         result = plan_scenario(sc, cache)
         assert result.plan.ok, f"{sc.scenario_id}: {result.plan.reason}"

@@ -7,15 +7,15 @@ rosbag2_bagfile_information:
     agpipe.seed: '101'
     agpipe.simulated: 'true'
   duration:
-    nanoseconds: 78400000000
+    nanoseconds: 77080000000
   files:
   - duration:
-      nanoseconds: 78400000000
-    message_count: 12945
+      nanoseconds: 77080000000
+    message_count: 12727
     path: run_hop_ros2_sqlite.db3
     starting_time:
       nanoseconds_since_epoch: 1717606800000000000
-  message_count: 12945
+  message_count: 12727
   relative_file_paths:
   - run_hop_ros2_sqlite.db3
   ros_distro: rosbags
@@ -31,7 +31,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 785
+  - message_count: 771
     topic_metadata:
       name: /battery
       offered_qos_profiles: ''
@@ -39,7 +39,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/BatteryState
       type_description_hash: 
         RIHS01_4bee5dfce981c98faa6828b868307a0a73f992ed0789f374ee96c8f840e69741
-  - message_count: 3921
+  - message_count: 3855
     topic_metadata:
       name: /odom
       offered_qos_profiles: ''
@@ -47,7 +47,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 7841
+  - message_count: 7709
     topic_metadata:
       name: /imu/data
       offered_qos_profiles: ''
@@ -55,7 +55,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 4
+  - message_count: 5
     topic_metadata:
       name: /mode
       offered_qos_profiles: ''
@@ -63,7 +63,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/String
       type_description_hash: 
         RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 393
+  - message_count: 386
     topic_metadata:
       name: /fix
       offered_qos_profiles: ''
