@@ -20,6 +20,7 @@ from typing import Any
 
 from agpipe.errors import ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
+from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
 from agpipe.scenario import Scenario
 
@@ -43,6 +44,7 @@ OPTIONAL_COLUMNS = (
     "soc_ref",
     "cell_size",
     "resolution",
+    "smooth",
 )
 _COORDINATES = ("start_x", "start_y", "goal_x", "goal_y")
 
@@ -131,9 +133,11 @@ def _row(
     fields["seed"] = _parse(values, "seed", problems, _seed)
     fields["dem"] = _file(values, "dem", base, problems, required=True)
     fields["robot"] = _file(values, "robot", base, problems)
-    planner = values.get("planner", "")
-    if planner and planner not in PLANNERS:
-        problems.append(f"planner: unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
+    fields["smooth"] = _parse(values, "smooth", problems, _boolean)
+    for name, choices in (("planner", tuple(PLANNERS)), ("optimizer", OPTIMIZER_CHOICES)):
+        text = values.get(name, "")
+        if text and text not in choices:
+            problems.append(f"{name}: unknown {name} {text!r} (choose from {', '.join(choices)})")
     for name in ("crs", "planner", "optimizer"):
         fields[name] = values.get(name) or None
     if problems:
@@ -212,6 +216,15 @@ def _seed(text: str) -> int:
     if value < 0:
         raise ValueError("expected an integer >= 0")
     return value
+
+
+def _boolean(text: str) -> bool:
+    word = text.lower()
+    if word in ("true", "yes", "1"):
+        return True
+    if word in ("false", "no", "0"):
+        return False
+    raise ValueError("expected true or false")
 
 
 def _file(

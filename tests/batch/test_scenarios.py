@@ -99,10 +99,13 @@ def test_empty_files_are_errors(tmp_path: Path, text: str, message: str) -> None
         ({"scenario_id": ".."}, "not a safe file name"),
         ({"scenario_id": "/etc/passwd"}, "not a safe file name"),
         ({"robot": "robots/none.toml"}, "robot: file not found"),
+        ({"optimizer": "magic"}, "optimizer: unknown optimizer 'magic' (choose from none, bas"),
+        ({"smooth": "maybe"}, "smooth: expected true or false, got 'maybe'"),
     ],
 )
 def test_row_errors(inputs: Inputs, tmp_path: Path, change: dict[str, str], reason: str) -> None:
-    path = write_csv(tmp_path / "s.csv", [row("a", SW, NE) | change], COLUMNS)
+    columns = (*COLUMNS, *(c for c in change if c not in COLUMNS))
+    path = write_csv(tmp_path / "s.csv", [row("a", SW, NE) | change], columns)
     (tmp_path / "dem.tif").symlink_to(inputs.dem)
     (r,) = read_scenarios(path, tmp_path / "out")
     assert r.scenario is None
@@ -121,3 +124,13 @@ def test_ragged_row_is_an_error_and_blank_lines_are_skipped(inputs: Inputs, tmp_
     a, b = read_scenarios(path, tmp_path / "out")
     assert "7 fields but the header has 6" in a.error
     assert b.line == 4 and "goal_x is empty" in b.error and "goal_y is empty" in b.error
+
+
+def test_optimizer_and_smooth_columns_reach_the_scenario(inputs: Inputs, tmp_path: Path) -> None:
+    (tmp_path / "dem.tif").symlink_to(inputs.dem)
+    extra = {"optimizer": "pso", "smooth": "Yes", "evaluations": "50"}
+    columns = (*COLUMNS, "optimizer", "smooth", "evaluations")
+    path = write_csv(tmp_path / "s.csv", [row("a", SW, NE) | extra], columns)
+    (r,) = read_scenarios(path, tmp_path / "out")
+    assert r.scenario is not None, r.error
+    assert (r.scenario.optimizer, r.scenario.smooth, r.scenario.evaluations) == ("pso", True, 50)
