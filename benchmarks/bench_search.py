@@ -262,6 +262,9 @@ def bench_dem(pairs: int, seed: int = 0) -> dict[str, Any]:
     if not dem.exists():
         return {"skipped": f"{dem} absent"}
     robot = RobotParams()
+    # The paper's counter fires on rugged ground long before it is impassable; a larger
+    # threshold shows how much of hybrid's gap to optimal is that one parameter.
+    tuned = robot.with_overrides("planner", takeoff_threshold=64)
     grid = prepare(load_dem(dem))
     landable = np.flatnonzero(grid.landable(robot))
     rng = np.random.default_rng(seed)
@@ -275,6 +278,7 @@ def bench_dem(pairs: int, seed: int = 0) -> dict[str, Any]:
             continue
         h = plan_path(grid, s, g, robot, "hybrid")
         o = plan_path(grid, s, g, robot, "optimal")
+        ht = plan_path(grid, s, g, tuned, "hybrid")
         rows.append(
             {
                 "distance_m": dist,
@@ -287,10 +291,14 @@ def bench_dem(pairs: int, seed: int = 0) -> dict[str, Any]:
                 "optimal_kj": o.energy_j / 1e3,
                 "hybrid_switches": h.n_switches,
                 "optimal_switches": o.n_switches,
+                "tuned_status": ht.status.value,
+                "tuned_kj": ht.energy_j / 1e3,
             }
         )
     both = [r for r in rows if r["hybrid_status"] == "ok" and r["optimal_status"] == "ok"]
     ratios = np.array([r["hybrid_kj"] / r["optimal_kj"] for r in both])
+    tuned_both = [r for r in rows if r["tuned_status"] == "ok" and r["optimal_status"] == "ok"]
+    tuned_ratios = np.array([r["tuned_kj"] / r["optimal_kj"] for r in tuned_both])
     return {
         "pairs": len(rows),
         "hybrid_ok": sum(r["hybrid_status"] == "ok" for r in rows),
@@ -304,6 +312,13 @@ def bench_dem(pairs: int, seed: int = 0) -> dict[str, Any]:
         "ratio_worst": float(np.max(ratios)) if len(ratios) else float("nan"),
         "ratio_p90": float(np.percentile(ratios, 90)) if len(ratios) else float("nan"),
         "ratio_equal_share": float(np.mean(ratios < 1 + 1e-9)) if len(ratios) else float("nan"),
+        "threshold64_ok": len(tuned_both),
+        "threshold64_ratio_median": float(np.median(tuned_ratios))
+        if len(tuned_ratios)
+        else float("nan"),
+        "threshold64_ratio_worst": float(np.max(tuned_ratios))
+        if len(tuned_ratios)
+        else float("nan"),
         "rows": rows,
     }
 
@@ -357,7 +372,7 @@ def main() -> None:
     shape = (60, 60, 20) if args.quick else (250, 250, 80)
     results: dict[str, Any] = {}
     if "2d" in only:
-        for contrast in (9.0, 1.0):
+        for contrast in (9.0, 1.0, 0.25):
             key = f"2d_contrast_{contrast:g}"
             results[key] = bench_2d(n, args.repeat, contrast)
             print(key, json.dumps(results[key], indent=1), flush=True)
