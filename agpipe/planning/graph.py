@@ -41,10 +41,13 @@ class Workspace:
     """
 
     def __init__(self, size: int) -> None:
+        # 32-bit indices and stamps: half the memory traffic of a search (nodes < 2**31).
+        if size >= 2**31:
+            raise ValueError(f"a search workspace of {size} nodes exceeds 2**31")
         self.g = np.empty(size, dtype=np.float64)
-        self.parent = np.empty(size, dtype=np.int64)
-        self.stamp = np.zeros(size, dtype=np.int64)
-        self.pos = np.empty(size, dtype=np.int64)
+        self.parent = np.empty(size, dtype=np.int32)
+        self.stamp = np.zeros(size, dtype=np.int32)
+        self.pos = np.empty(size, dtype=np.int32)
         self.gen = 0
 
     @property
