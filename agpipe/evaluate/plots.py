@@ -2,7 +2,7 @@
 
 * ``paths.png``: per region, the first pair's searched plan (grey) and its ``bas`` plan (seed 0)
   coloured by mode on a hillshade, with the searched switching points (open circles) and the
-  optimised ones (filled);
+  optimised ones (filled); axes in km from the region's south-west corner;
 * ``soc.png``: per region, the SOC trajectories of that pair's plans, one line per optimiser
   (the paper's "Comparison of SOC trajectories").
 """
@@ -17,13 +17,14 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.colors import LightSource
 from matplotlib.lines import Line2D
 
 from agpipe.evaluate.experiment import ExperimentResult, Region
 from agpipe.terrain.layers import fill_nodata_nearest
-from agpipe.types import Plan
+from agpipe.types import FloatArray, Plan
 
 __all__ = ["plot_paths", "plot_soc"]
 
@@ -36,19 +37,29 @@ def _hillshade(ax: Axes, region: Region) -> None:
     cell = region.grid.cell_size_m
     shade = LightSource(azdeg=315, altdeg=45).hillshade(z, vert_exag=1.0, dx=cell, dy=cell)
     xmin, ymin, xmax, ymax = region.bounds
-    ax.imshow(shade, cmap="gray", extent=(xmin, xmax, ymin, ymax), origin="upper", alpha=0.9)
-    ax.set_xlim(xmin, xmax)
-    ax.set_ylim(ymin, ymax)
+    w, h = (xmax - xmin) / 1000.0, (ymax - ymin) / 1000.0
+    ax.imshow(shade, cmap="gray", extent=(0.0, w, 0.0, h), origin="upper", alpha=0.9)
+    ax.set_xlim(0.0, w)
+    ax.set_ylim(0.0, h)
 
 
-def _path_by_mode(ax: Axes, plan: Plan) -> None:
+def _km(region: Region, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """World metres to km from the region's south-west corner."""
+    return (
+        (np.asarray(x, dtype=np.float64) - region.bounds[0]) / 1000.0,
+        (np.asarray(y, dtype=np.float64) - region.bounds[1]) / 1000.0,
+    )
+
+
+def _path_by_mode(ax: Axes, region: Region, plan: Plan) -> None:
     wp = plan.waypoints
     if wp is None:
         return
+    xs, ys = _km(region, wp.x, wp.y)
     air = wp.level >= 0
     for i in range(len(wp) - 1):
         colour = FLY_COLOUR if (air[i] or air[i + 1]) else DRIVE_COLOUR
-        ax.plot(wp.x[i : i + 2], wp.y[i : i + 2], color=colour, linewidth=1.6)
+        ax.plot(xs[i : i + 2], ys[i : i + 2], color=colour, linewidth=1.6)
 
 
 def plot_paths(result: ExperimentResult, path: Path) -> Path:
@@ -60,29 +71,24 @@ def plot_paths(result: ExperimentResult, path: Path) -> Path:
         none = result.showcase.get((region.kind, "none"))
         bas = result.showcase.get((region.kind, "bas"))
         if none is not None and none.waypoints is not None:
-            ax.plot(none.waypoints.x, none.waypoints.y, color="0.3", linewidth=0.8, ls="--")
+            ax.plot(*_km(region, none.waypoints.x, none.waypoints.y), color="0.3", lw=0.8, ls="--")
         if bas is not None:
-            _path_by_mode(ax, bas)
-            xs = [sp.initial_x for sp in bas.switch_points]
-            ys = [sp.initial_y for sp in bas.switch_points]
-            ax.scatter(xs, ys, s=40, facecolors="none", edgecolors="k", zorder=5)
-            ax.scatter(
-                [sp.x for sp in bas.switch_points],
-                [sp.y for sp in bas.switch_points],
-                s=28,
-                c="gold",
-                edgecolors="k",
-                zorder=6,
-            )
+            _path_by_mode(ax, region, bas)
+            pts = bas.switch_points
+            initial = _km(region, [sp.initial_x for sp in pts], [sp.initial_y for sp in pts])
+            ax.scatter(*initial, s=40, facecolors="none", edgecolors="k", zorder=5)
+            chosen = _km(region, [sp.x for sp in pts], [sp.y for sp in pts])
+            ax.scatter(*chosen, s=28, c="gold", edgecolors="k", zorder=6)
         pair = region.pairs[0]
-        ax.plot(*pair.start_xy, marker="^", color="lime", markeredgecolor="k", ms=9, zorder=7)
-        ax.plot(*pair.goal_xy, marker="*", color="magenta", markeredgecolor="k", ms=12, zorder=7)
+        start, goal = _km(region, *pair.start_xy), _km(region, *pair.goal_xy)
+        ax.plot(*start, marker="^", color="lime", markeredgecolor="k", ms=9, zorder=7)
+        ax.plot(*goal, marker="*", color="magenta", markeredgecolor="k", ms=12, zorder=7)
         title = region.kind
         if none is not None and bas is not None:
             title += f"\nnone {none.energy_j / 1e3:.0f} kJ, bas {bas.energy_j / 1e3:.0f} kJ"
         ax.set_title(title, fontsize=10)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        ax.set_xlabel("east (km)")
+        ax.set_ylabel("north (km)")
         ax.tick_params(labelsize=7)
     handles = [
         Line2D([], [], color=DRIVE_COLOUR, label="bas: drive"),
