@@ -345,22 +345,15 @@ def _landing(
             why,
         )
     steepest = float(slopes.max())
+    keep_prior = ""
     if slopes.size < options.min_switch_places:
-        return LimitEstimate(
-            name,
-            "deg",
-            prior_value,
-            prior_value,
-            steepest,
-            steepest,
-            100.0,
-            int(slopes.size),
-            "DEM at switches",
-            "prior",
+        keep_prior = (
             f"only {slopes.size} take-off/landing places; at least "
-            f"{options.min_switch_places} are needed to fit the landing slope limit",
+            f"{options.min_switch_places} are needed to fit the landing slope limit"
         )
-    if steepest < _MIN_ANGLE_DEG:
+    elif steepest < _MIN_ANGLE_DEG:
+        keep_prior = "every take-off and landing was on level ground"
+    if keep_prior:
         return LimitEstimate(
             name,
             "deg",
@@ -372,7 +365,7 @@ def _landing(
             int(slopes.size),
             "DEM at switches",
             "prior",
-            "every take-off and landing was on level ground",
+            keep_prior,
         )
     return LimitEstimate(
         name,

@@ -10,6 +10,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +36,7 @@ __all__ = [
 
 Cell = tuple[int, int]
 IntArray = npt.NDArray[np.int64]
+ParentArray = npt.NDArray[np.signedinteger[Any]]  # a workspace's parent links (int32)
 
 
 def _drivable_edges(table: npt.NDArray[np.float64], node: int, cols: int, outgoing: bool) -> int:
@@ -64,41 +66,43 @@ def check_endpoints(
             return f"{name} is on a nodata cell (row {r}, col {c})"
     table = grid.drive_table(robot)
     landable = grid.landable(robot)
-    s = grid.node(*start)
-    g = grid.node(*goal)
-    slope_s = float(grid.layers.slope_deg[start])
-    slope_g = float(grid.layers.slope_deg[goal])
     limit = robot.limits.landing_max_slope_deg
-    can_drive_out = _drivable_edges(table, s, grid.cols, outgoing=True) > 0
-    can_drive_in = _drivable_edges(table, g, grid.cols, outgoing=False) > 0
-    if planner == "air":
-        if not landable[s]:
+    # (name, cell, can it be driven from/to, verb of the drive edge, the switch it would need)
+    ends = (
+        (
+            "start",
+            start,
+            _drivable_edges(table, grid.node(*start), grid.cols, True),
+            "leaves",
+            "take-off",
+        ),
+        (
+            "goal",
+            goal,
+            _drivable_edges(table, grid.node(*goal), grid.cols, False),
+            "reaches",
+            "landing",
+        ),
+    )
+    for name, cell, drivable, verb, switch in ends:
+        node = grid.node(*cell)
+        slope = float(grid.layers.slope_deg[cell])
+        if planner == "air":
+            if not landable[node]:
+                return (
+                    f"{name} is not a {switch} place: slope {slope:.1f} deg exceeds "
+                    f"{limit:.1f} deg or borders nodata"
+                )
+            continue
+        if start == goal or drivable > 0:
+            continue
+        if planner == "ground":
+            return f"{name} is on a cliff: no drivable edge {verb} it within the M-index"
+        if not landable[node]:
             return (
-                f"start is not a take-off place: slope {slope_s:.1f} deg exceeds {limit:.1f} deg "
-                "or borders nodata"
+                f"{name} is on a cliff: no drivable edge {verb} it and its slope {slope:.1f} deg "
+                f"exceeds the {switch} limit {limit:.1f} deg"
             )
-        if not landable[g]:
-            return (
-                f"goal is not a landing place: slope {slope_g:.1f} deg exceeds {limit:.1f} deg "
-                "or borders nodata"
-            )
-        return ""
-    if start == goal:
-        return ""
-    if not can_drive_out and (planner == "ground" or not landable[s]):
-        return (
-            f"start is on a cliff: no drivable edge leaves it and its slope {slope_s:.1f} deg "
-            f"exceeds the take-off limit {limit:.1f} deg"
-            if planner != "ground"
-            else "start is on a cliff: no drivable edge leaves it within the M-index"
-        )
-    if not can_drive_in and (planner == "ground" or not landable[g]):
-        return (
-            f"goal is on a cliff: no drivable edge reaches it and its slope {slope_g:.1f} deg "
-            f"exceeds the landing limit {limit:.1f} deg"
-            if planner != "ground"
-            else "goal is on a cliff: no drivable edge reaches it within the M-index"
-        )
     return ""
 
 
@@ -143,7 +147,7 @@ def _layered(
     fp: npt.NDArray[np.float64],
     takeoff: npt.NDArray[np.uint8],
     landing: npt.NDArray[np.uint8],
-) -> tuple[int, int, IntArray, int]:
+) -> tuple[int, int, ParentArray, int]:
     gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
     levels = flight_levels(robot)
     ws = grid.workspace(grid.n * (levels + 1))
@@ -180,7 +184,7 @@ def _ground(
     landable: npt.NDArray[np.uint8],
     exclusion: int,
     exclusion_cells: float,
-) -> tuple[int, int, int, IntArray, int]:
+) -> tuple[int, int, int, ParentArray, int]:
     """Ground A* in the grid's workspace: ``(status, end, best_landable, parent, expansions)``.
     ``parent`` is the workspace's: read the path before the next search."""
     ws = grid.workspace(grid.n * (flight_levels(robot) + 1))
@@ -244,7 +248,7 @@ def plan_air(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) ->
     return assemble_plan(grid, robot, K.reconstruct_path(parent, end), planner="air", stats=stats)
 
 
-def _walk_back_to_landable(parent: IntArray, node: int, landable: npt.NDArray[np.uint8]) -> int:
+def _walk_back_to_landable(parent: ParentArray, node: int, landable: npt.NDArray[np.uint8]) -> int:
     while node >= 0 and not landable[node]:
         node = int(parent[node])
     return node
