@@ -99,7 +99,7 @@ def plot_paths(result: ExperimentResult, path: Path) -> Path:
     ]
     fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=80)  # a hillshade compresses poorly: keep the PNG small
     plt.close(fig)
     return path
 
