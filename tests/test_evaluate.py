@@ -57,6 +57,7 @@ def test_evaluate_writes_the_table_the_runs_and_the_figures(tmp_path: Path) -> N
     for heading in ("### low altitude", "### high altitude", "### composite", "### all regions"):
         assert heading in report
     assert "Wilcoxon vs bas" in report and "saved vs none %" in report
+    assert "optimal kJ (switches)" in report
     names = ["none", "none (re-routed)", *OPTIMIZERS]
     for name in names:
         assert f"| `{name}` |" in report
@@ -97,6 +98,8 @@ def test_regions_are_chosen_where_hybrid_flies(tmp_path: Path) -> None:
     for region in regions:
         for pair in region.pairs:
             assert pair.searched.ok and spec.min_switches <= pair.searched.n_switches
+            # The yardstick: the exact planner on the same graph is never worse.
+            assert pair.optimal.ok and pair.optimal.energy_j <= pair.searched.energy_j
         assert sum(region.attempt_outcomes.values()) == region.attempts
     assert select_regions(spec)[0].pairs[0].start == low.pairs[0].start  # deterministic
 

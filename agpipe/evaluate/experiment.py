@@ -16,7 +16,9 @@ How regions and pairs are chosen (deterministic for a DEM and an :class:`Experim
   flies (between ``min_switches`` and ``max_switches`` switches: a pair that only drives has
   nothing to optimise). The first window (in the order above) that yields ``pairs_per_region``
   pairs within ``max_attempts`` draws is the region. The attempts and their outcomes are kept
-  for the report: on rough terrain the default robot's take-off counter fires often.
+  for the report: on rough terrain the default robot's take-off counter fires often. Each kept
+  pair also gets its ``optimal`` plan, the yardstick of how far the hybrid method is from the
+  least energy on the same graph.
 
 Pure computation: no files are read or written here except the DEM through
 :func:`agpipe.terrain.dem.load_dem`.
@@ -85,6 +87,7 @@ class Pair:
     start_xy: tuple[float, float]  # metres in the DEM's CRS
     goal_xy: tuple[float, float]
     searched: Plan  # the hybrid plan as the searches found it (optimiser "none")
+    optimal: Plan  # the exact least-energy plan on the same graph (the yardstick)
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,7 +210,10 @@ def _pairs(
             key = "kept"
             sx, sy = xy(grid.terrain.grid, start[0], start[1])
             gx, gy = xy(grid.terrain.grid, goal[0], goal[1])
-            pairs.append(Pair(start, goal, (float(sx), float(sy)), (float(gx), float(gy)), plan))
+            best = plan_path(grid, start, goal, robot, "optimal")
+            pairs.append(
+                Pair(start, goal, (float(sx), float(sy)), (float(gx), float(gy)), plan, best)
+            )
         outcomes[key] = outcomes.get(key, 0) + 1
     return pairs, attempts, outcomes
 

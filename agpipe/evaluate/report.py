@@ -155,7 +155,7 @@ def markdown_report(result: ExperimentResult, command: str, images: Sequence[str
     pair_rows = []
     for reg in result.regions:
         for i, pair in enumerate(reg.pairs):
-            p = pair.searched
+            p, best = pair.searched, pair.optimal
             pair_rows.append(
                 [
                     reg.kind,
@@ -165,10 +165,20 @@ def markdown_report(result: ExperimentResult, command: str, images: Sequence[str
                     f"{p.energy_j / 1000:.1f}",
                     f"{p.drive_distance_m:.0f} / {p.fly_distance_m:.0f}",
                     f"{p.n_switches}",
+                    f"{best.energy_j / 1000:.1f} ({best.n_switches})" if best.ok else best.status,
                 ]
             )
     lines += _table(
-        ["region", "pair", "start x, y", "goal x, y", "searched kJ", "drive / fly m", "switches"],
+        [
+            "region",
+            "pair",
+            "start x, y",
+            "goal x, y",
+            "searched kJ",
+            "drive / fly m",
+            "switches",
+            "optimal kJ (switches)",
+        ],
         pair_rows,
     )
     lines += ["", "## Results", ""]
