@@ -95,7 +95,8 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         "status": plan.status.value,
         "reason": plan.reason,
         "planner": sc.planner,
-        "optimizer": sc.optimizer,
+        # Switching-point optimisation applies to hybrid plans only.
+        "optimizer": sc.optimizer if sc.planner == "hybrid" else "none",
         "energy_j": _finite(plan.energy_j),
         "duration_s": _finite(plan.duration_s),
         "drive_distance_m": _finite(plan.drive_distance_m),

@@ -28,60 +28,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from agpipe.planning.kernels import heap_pop, heap_update
+
 __all__ = ["DC8", "DR8", "flight_field", "follow_links", "ground_field"]
 
 DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
-
-
-@njit(cache=True)
-def _push(
-    keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Binary min-heap push (grows the arrays by doubling)."""
-    if size >= keys.shape[0]:
-        nk = np.empty(keys.shape[0] * 2, dtype=np.float64)
-        nv = np.empty(vals.shape[0] * 2, dtype=np.int64)
-        nk[:size] = keys[:size]
-        nv[:size] = vals[:size]
-        keys = nk
-        vals = nv
-    i = size
-    while i > 0:
-        p = (i - 1) >> 1
-        if keys[p] <= key:
-            break
-        keys[i] = keys[p]
-        vals[i] = vals[p]
-        i = p
-    keys[i] = key
-    vals[i] = val
-    return keys, vals, size + 1
-
-
-@njit(cache=True)
-def _pop(keys: np.ndarray, vals: np.ndarray, size: int) -> tuple[int, int]:
-    """Binary min-heap pop: ``(value, new size)``."""
-    top = vals[0]
-    size -= 1
-    if size > 0:
-        key = keys[size]
-        val = vals[size]
-        i = 0
-        while True:
-            child = 2 * i + 1
-            if child >= size:
-                break
-            if child + 1 < size and keys[child + 1] < keys[child]:
-                child += 1
-            if keys[child] >= key:
-                break
-            keys[i] = keys[child]
-            vals[i] = vals[child]
-            i = child
-        keys[i] = key
-        vals[i] = val
-    return top, size
 
 
 @njit(cache=True)
@@ -105,14 +57,15 @@ def ground_field(
     dist = np.full(n, np.inf)
     link = np.full(n, -1, dtype=np.int64)
     closed = np.zeros(n, dtype=np.uint8)
+    pos = np.empty(n, dtype=np.int64)
     keys = np.empty(1024, dtype=np.float64)
     vals = np.empty(1024, dtype=np.int64)
     dist[source] = 0.0
-    keys, vals, size = _push(keys, vals, 0, 0.0, source)
+    keys, vals, size = heap_update(keys, vals, pos, 0, source, 0.0, True)
     left = n_targets
     expansions = 0
     while size > 0:
-        u, size = _pop(keys, vals, size)
+        u, size = heap_pop(keys, vals, pos, size)
         if closed[u]:
             continue
         closed[u] = 1
@@ -139,9 +92,10 @@ def ground_field(
                 continue
             nd = dist[u] + e
             if nd < dist[v]:
+                fresh = dist[v] == np.inf  # not yet in the heap (closed ones are skipped above)
                 dist[v] = nd
                 link[v] = u
-                keys, vals, size = _push(keys, vals, size, nd, v)
+                keys, vals, size = heap_update(keys, vals, pos, size, v, nd, fresh)
     return dist, link, expansions
 
 
@@ -174,14 +128,15 @@ def flight_field(
     dist = np.full(total, np.inf)
     link = np.full(total, -1, dtype=np.int64)
     closed = np.zeros(total, dtype=np.uint8)
+    pos = np.empty(total, dtype=np.int64)
     keys = np.empty(4096, dtype=np.float64)
     vals = np.empty(4096, dtype=np.int64)
     dist[source] = source_cost_j
-    keys, vals, size = _push(keys, vals, 0, source_cost_j, source)
+    keys, vals, size = heap_update(keys, vals, pos, 0, source, source_cost_j, True)
     left = n_targets
     expansions = 0
     while size > 0:
-        u, size = _pop(keys, vals, size)
+        u, size = heap_pop(keys, vals, pos, size)
         if closed[u]:
             continue
         closed[u] = 1
@@ -224,9 +179,10 @@ def flight_field(
                         e += up_per_m_j * rise
                     nd = du + e
                     if nd < dist[v]:
+                        fresh = dist[v] == np.inf
                         dist[v] = nd
                         link[v] = u
-                        keys, vals, size = _push(keys, vals, size, nd, v)
+                        keys, vals, size = heap_update(keys, vals, pos, size, v, nd, fresh)
     return dist, link, expansions
 
 

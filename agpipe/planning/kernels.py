@@ -65,6 +65,8 @@ __all__ = [
     "ground_search",
     "ground_search_ws",
     "h2d_cells",
+    "heap_pop",
+    "heap_update",
     "layered_search_ws",
     "reconstruct_path",
 ]
@@ -118,7 +120,7 @@ _DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 @njit(cache=True)
-def _heap_update(
+def heap_update(
     keys: np.ndarray,
     nodes: np.ndarray,
     pos: np.ndarray,
@@ -159,7 +161,7 @@ def _heap_update(
 
 
 @njit(cache=True)
-def _heap_pop(keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int) -> tuple[int, int]:
+def heap_pop(keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int) -> tuple[int, int]:
     """Remove the node with the smallest key; returns ``(node, new_size)``."""
     top = nodes[0]
     size -= 1
@@ -262,7 +264,7 @@ def ground_search_ws(
     parent[start] = -1
     stamp[start] = seen
     h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
-    keys, vals, size = _heap_update(keys, vals, pos, size, start, h0, True)
+    keys, vals, size = heap_update(keys, vals, pos, size, start, h0, True)
     count = 0
     expansions = 0
     best_landable = -1
@@ -270,7 +272,7 @@ def ground_search_ws(
     status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
-        u, size = _heap_pop(keys, vals, pos, size)
+        u, size = heap_pop(keys, vals, pos, size)
         if stamp[u] == done:
             continue
         stamp[u] = done
@@ -330,7 +332,7 @@ def ground_search_ws(
                 hv = 0.0
                 if hkind != H_ZERO:
                     hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-                keys, vals, size = _heap_update(
+                keys, vals, size = heap_update(
                     keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
                 )
                 count = 0
@@ -460,12 +462,12 @@ def layered_search_ws(
     g[start] = 0.0
     parent[start] = -1
     stamp[start] = seen
-    keys, vals, size = _heap_update(keys, vals, pos, size, start, 0.0, True)
+    keys, vals, size = heap_update(keys, vals, pos, size, start, 0.0, True)
     expansions = 0
     status = LAYER_NONE
     end = -1
     while size > 0:
-        u, size = _heap_pop(keys, vals, pos, size)
+        u, size = heap_pop(keys, vals, pos, size)
         if stamp[u] == done:
             continue
         stamp[u] = done
@@ -516,7 +518,7 @@ def layered_search_ws(
                                 * cell
                                 * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
                             )
-                        keys, vals, size = _heap_update(
+                        keys, vals, size = heap_update(
                             keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
                         )
             if takeoff_mask[ui]:
@@ -535,7 +537,7 @@ def layered_search_ws(
                             hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2u
-                        keys, vals, size = _heap_update(
+                        keys, vals, size = heap_update(
                             keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
                         )
             continue
@@ -585,7 +587,7 @@ def layered_search_ws(
                             hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2v
-                        keys, vals, size = _heap_update(
+                        keys, vals, size = heap_update(
                             keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
                         )
         if uk == 0 and landing_mask[ui] and stamp[ui] != done:
@@ -606,7 +608,7 @@ def layered_search_ws(
                     hv = 0.0
                     if not h_zero:
                         hv = hscale * h2u
-                    keys, vals, size = _heap_update(
+                    keys, vals, size = heap_update(
                         keys, vals, pos, size, ui, ng + hv - _TIE * ng, sl != seen
                     )
     return status, end, expansions
