@@ -154,6 +154,19 @@ def _frame(plan: PlannedPath, terrain: Terrain | None) -> Any:
     return MapFrame(math.floor(float(plan.x.min())), math.floor(float(plan.y.min())), plan.crs_wkt)
 
 
+def _path_arrays(path: PlannedPath | RealSamples) -> dict[str, Any]:
+    """The per-waypoint arrays both viewer writers take for a planned or a real path."""
+    return {
+        "t_s": path.t_s,
+        "x": path.x,
+        "y": path.y,
+        "z": path.z,
+        "fly": path.fly,
+        "soc": path.soc,
+        "energy_j": path.energy_j,
+    }
+
+
 def _marker_m(plan: PlannedPath) -> float:
     cell = plan.cell_size_m
     return 2.0 * cell if math.isfinite(cell) and cell > 0 else 2.0
@@ -198,13 +211,7 @@ def write_compare_mcap(
             target,
             "/plan",
             frame=frame,
-            t_s=plan.t_s,
-            x=plan.x,
-            y=plan.y,
-            z=plan.z,
-            fly=plan.fly,
-            soc=plan.soc,
-            energy_j=plan.energy_j,
+            **_path_arrays(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
             start_ns=start_ns,
@@ -213,13 +220,7 @@ def write_compare_mcap(
             target,
             "/real",
             frame=frame,
-            t_s=real.t_s,
-            x=real.x,
-            y=real.y,
-            z=real.z,
-            fly=real.fly,
-            soc=real.soc,
-            energy_j=real.energy_j,
+            **_path_arrays(real),
             marker_size_m=marker,
             start_ns=start_ns,
         )
@@ -289,13 +290,7 @@ def write_compare_rrd(
             rec,
             "plan",
             frame=frame,
-            t_s=plan.t_s,
-            x=plan.x,
-            y=plan.y,
-            z=plan.z,
-            fly=plan.fly,
-            soc=plan.soc,
-            energy_j=plan.energy_j,
+            **_path_arrays(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
         )
@@ -303,13 +298,7 @@ def write_compare_rrd(
             rec,
             "real",
             frame=frame,
-            t_s=real.t_s,
-            x=real.x,
-            y=real.y,
-            z=real.z,
-            fly=real.fly,
-            soc=real.soc,
-            energy_j=real.energy_j,
+            **_path_arrays(real),
             marker_size_m=marker,
         )
         plan_t, plan_p = _power_steps(comparison, plan)
