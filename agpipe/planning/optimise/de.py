@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from agpipe.planning.optimise.protocol import BudgetedFitness
 from agpipe.types import FloatArray
@@ -43,6 +42,9 @@ class DifferentialEvolution:
         # A flat dimension (zero-width bounds) is not allowed by scipy: widen it harmlessly,
         # the wrapper clips it back.
         hi_eff = np.where(hi > lo, hi, lo + 1e-9)
+        # scipy.optimize costs ~0.2 s to import; only runs that use it pay for it.
+        from scipy.optimize import differential_evolution
+
         differential_evolution(
             lambda xs: fitness.many(np.asarray(xs).T),  # scipy passes (dim, members)
             bounds=list(zip(lo.tolist(), hi_eff.tolist(), strict=True)),

@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import dual_annealing
 
 from agpipe.planning.optimise.protocol import BudgetedFitness
 from agpipe.types import FloatArray
@@ -48,6 +47,9 @@ class DualAnnealing:
 
         lo, hi = fitness.lower, fitness.upper
         hi_eff = np.where(hi > lo, hi, lo + 1e-9)
+        # scipy.optimize costs ~0.2 s to import; only runs that use it pay for it.
+        from scipy.optimize import dual_annealing
+
         dual_annealing(
             relative,
             bounds=list(zip(lo.tolist(), hi_eff.tolist(), strict=True)),
