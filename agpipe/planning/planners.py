@@ -32,6 +32,7 @@ __all__ = [
     "plan_hybrid",
     "plan_optimal",
     "plan_path",
+    "trap_landing_mask",
 ]
 
 Cell = tuple[int, int]
@@ -344,6 +345,18 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     return assemble_plan(grid, robot, nodes, planner="hybrid", stats=stats)
 
 
+def trap_landing_mask(
+    grid: PlanningGrid, robot: RobotParams, landable: npt.NDArray[np.uint8], goal: int
+) -> npt.NDArray[np.uint8]:
+    """Where the trap escape may land: landable cells with at least one drivable edge out, and
+    the goal if landable. A landable cell ringed by undrivable edges (a one-cell pit looks flat
+    to central-difference slopes) would only force the next take-off on the spot."""
+    drivable_exit = (grid.drive_table(robot).reshape(-1, 8) >= 0.0).any(axis=1)
+    mask = (landable.astype(bool) & drivable_exit).astype(np.uint8)
+    mask[goal] = landable[goal]
+    return mask
+
+
 def _flight_phase(
     grid: PlanningGrid,
     robot: RobotParams,
@@ -364,7 +377,7 @@ def _flight_phase(
         landing_mask[goal] = 1
         fp = flight_params(robot, cell, trap=False, allow_drive=False)
     else:
-        landing_mask = landable
+        landing_mask = trap_landing_mask(grid, robot, landable, goal)
         kind = K.H_MANHATTAN if robot.planner.heuristic == "manhattan" else K.H_OCTILE
         h2d = cell * K.h2d_cells(tr - gr, tc - gc, kind)
         fp = flight_params(

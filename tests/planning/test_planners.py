@@ -13,7 +13,7 @@ from agpipe.energy.model import drive_edge_energy
 from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
 from agpipe.planning.graph import PlanningGrid, flight_levels, ground_params, prepare
-from agpipe.planning.planners import PLANNERS, plan_path
+from agpipe.planning.planners import PLANNERS, plan_path, trap_landing_mask
 from agpipe.planning.reference import edge_list, table_to_csr
 from agpipe.types import Plan, PlanStatus
 from tests.planning.terrains import flat, lake, make_terrain, plateau, rough_hills
@@ -291,3 +291,21 @@ def test_air_planner_flies_the_whole_way(hills: PlanningGrid) -> None:
     wp = plan.waypoints
     assert wp is not None
     assert wp.level.max() < flight_levels(robot)
+
+
+def test_trap_escape_never_lands_in_a_pit() -> None:
+    """A one-cell pit looks flat to central differences (landable) but has no drivable exit."""
+    z = np.full((30, 30), 100.0)
+    z[10, 10] = 70.0  # pit: 30 m below all eight neighbours
+    grid = prepare(make_terrain(z))
+    landable = grid.landable(ROBOT)
+    pit = grid.node(10, 10)
+    assert landable[pit], "the pit is landable by slope"
+    goal = grid.node(20, 25)
+    mask = trap_landing_mask(grid, ROBOT, landable, goal)
+    assert mask[pit] == 0
+    assert mask[grid.node(5, 5)] == 1 and mask[goal] == 1
+    # Everything else that is landable stays a landing place.
+    others = landable.astype(bool).copy()
+    others[pit] = False
+    assert np.array_equal(mask.astype(bool), others)
