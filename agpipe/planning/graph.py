@@ -76,7 +76,7 @@ class PlanningGrid:
     base: FloatArray
     rows: int
     cols: int
-    _tables: dict[str, FloatArray] = field(default_factory=dict, repr=False)
+    _tables: dict[str, npt.NDArray[Any]] = field(default_factory=dict, repr=False)
     _local: threading.local = field(default_factory=threading.local, repr=False)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -115,6 +115,17 @@ class PlanningGrid:
             table.flags.writeable = False
             self._tables[key] = table
         return table
+
+    def drivable_exit(self, robot: RobotParams) -> npt.NDArray[np.bool_]:
+        """Flat mask of cells with at least one drive edge out that the M-index allows (cached
+        per robot like the table)."""
+        key = "exit:" + repr(sorted(vars(drive_edge_params(robot)).items()))
+        mask = self._tables.get(key)
+        if mask is None:
+            mask = np.asarray((self.drive_table(robot).reshape(-1, 8) >= 0.0).any(axis=1))
+            mask.flags.writeable = False
+            self._tables[key] = mask
+        return np.asarray(mask, dtype=np.bool_)
 
     @property
     def n(self) -> int:

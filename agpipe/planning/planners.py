@@ -351,8 +351,7 @@ def trap_landing_mask(
     """Where the trap escape may land: landable cells with at least one drivable edge out, and
     the goal if landable. A landable cell ringed by undrivable edges (a one-cell pit looks flat
     to central-difference slopes) would only force the next take-off on the spot."""
-    drivable_exit = (grid.drive_table(robot).reshape(-1, 8) >= 0.0).any(axis=1)
-    mask = (landable.astype(bool) & drivable_exit).astype(np.uint8)
+    mask = (landable.astype(bool) & grid.drivable_exit(robot)).astype(np.uint8)
     mask[goal] = landable[goal]
     return mask
 
