@@ -12,56 +12,18 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
-import rasterio.crs
 from rerun.chunk import RrdReader
 
 from agpipe.outputs import _scene
 from agpipe.outputs import rerun as rrw
 from agpipe.terrain.layers import derive_layers
-from agpipe.types import GridSpec, Plan, PlanStatus, SwitchPoint, Terrain, Waypoints
-
-UTM11 = rasterio.crs.CRS.from_epsg(32611).to_wkt()
+from agpipe.types import Plan, PlanStatus, Terrain, Waypoints
+from tests.outputs import scenes
+from tests.outputs.scenes import drive_fly_plan
 
 
 def hill_terrain(rows: int = 60, cols: int = 80, cell: float = 10.0) -> Terrain:
-    """A Gaussian hill on a north-up grid whose north-west corner is at (400000, 3780000)."""
-    r, c = np.mgrid[0:rows, 0:cols]
-    z = 500.0 + 200.0 * np.exp(
-        -(((c - cols / 2) / (cols / 5)) ** 2 + ((r - rows / 2) / (rows / 5)) ** 2)
-    )
-    grid = GridSpec(
-        transform=(cell, 0.0, 400_000.0, 0.0, -cell, 3_780_000.0),
-        shape=(rows, cols),
-        crs=UTM11,
-        cell_size_m=cell,
-    )
-    return Terrain(elevation_m=z, grid=grid, source="synthetic-hill")
-
-
-def drive_fly_plan() -> Plan:
-    """Drive 10 waypoints, take off, fly 10, land, drive 10; irregular times."""
-    n = 30
-    x = 400_105.0 + 13.7 * np.arange(n, dtype=np.float64)
-    y = 3_779_895.0 - 7.3 * np.arange(n, dtype=np.float64)
-    fly = np.zeros(n, dtype=bool)
-    fly[10:20] = True
-    t_s = np.concatenate([[0.0], np.cumsum(np.where(fly[1:], 0.7, 3.1) + 0.013 * np.arange(1, n))])
-    energy = np.concatenate([[0.0], np.cumsum(np.where(fly[1:], 950.3, 120.7))])
-    wp = Waypoints(
-        x=x, y=y, z=520.0 + 40.0 * fly, fly=fly, t_s=t_s, energy_j=energy, soc=1.0 - energy / 3.6e5,
-        row=np.zeros(n, np.int64), col=np.zeros(n, np.int64), level=np.where(fly, 1, -1),
-    )  # fmt: skip
-    switches = (
-        SwitchPoint("takeoff", x[9], y[9], 520.0, x[9], y[9], 520.0),
-        SwitchPoint("landing", x[19], y[19], 520.0, x[19], y[19], 520.0),
-    )
-    return Plan(
-        status=PlanStatus.OK,
-        planner="hybrid",
-        waypoints=wp,
-        switch_points=switches,
-        metadata={"seed": 7},
-    )
+    return scenes.hill_terrain(rows, cols, cell, nodata_corner=False)
 
 
 def chunks_by_entity(path: Path, *, blueprint: bool = False) -> dict[str, list[dict[str, Any]]]:
