@@ -17,6 +17,7 @@ import math
 import os
 import tomllib
 from dataclasses import dataclass, field, fields
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ __all__ = [
     "LimitParams",
     "OptimiserParams",
     "PlannerParams",
+    "RobotKind",
     "RobotParams",
     "load_robot",
     "robot_from_dict",
@@ -142,9 +144,26 @@ class OptimiserParams:
     bas_delta_decay: float = 0.95
 
 
+class RobotKind(StrEnum):
+    """Which modes a robot has: planners plan only those, calibration fits only those."""
+
+    HYBRID = "hybrid"  # drives and flies (the paper's air-ground robot)
+    ROVER = "rover"  # drives only: never takes off
+    MULTIROTOR = "multirotor"  # flies only: drive limits are never learned or used
+
+    @property
+    def drives(self) -> bool:
+        return self is not RobotKind.MULTIROTOR
+
+    @property
+    def flies(self) -> bool:
+        return self is not RobotKind.ROVER
+
+
 @dataclass(frozen=True)
 class RobotParams:
     name: str = "paper-hexacopter"
+    kind: RobotKind = RobotKind.HYBRID
     energy: EnergyParams = field(default_factory=EnergyParams)
     limits: LimitParams = field(default_factory=LimitParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
@@ -247,6 +266,8 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
 
 
 def _validate(robot: RobotParams, source: str) -> None:
+    if not isinstance(robot.kind, RobotKind):
+        raise ConfigError(f"{source}: [robot] kind must be a RobotKind")
     for section, cls in _SECTIONS.items():
         obj = getattr(robot, section)
         if not isinstance(obj, cls):
@@ -326,17 +347,23 @@ def robot_from_dict(data: dict[str, Any], source: str = "<dict>") -> RobotParams
             f"{source}: format_version {version!r} is not supported (expected {FORMAT_VERSION})"
         )
     robot_table = data.get("robot", {})
-    if not isinstance(robot_table, dict) or set(robot_table) - {"name"}:
-        raise ConfigError(f"{source}: [robot] takes only the key name")
+    if not isinstance(robot_table, dict) or set(robot_table) - {"name", "kind"}:
+        raise ConfigError(f"{source}: [robot] takes only the keys name and kind")
     name = robot_table.get("name", RobotParams.name)
     if not isinstance(name, str):
         raise ConfigError(f"{source}: [robot] name must be a string")
+    kind_text = robot_table.get("kind", RobotKind.HYBRID.value)
+    kinds = ", ".join(k.value for k in RobotKind)
+    if not isinstance(kind_text, str) or kind_text not in {k.value for k in RobotKind}:
+        raise ConfigError(f"{source}: [robot] kind = {kind_text!r}: expected one of {kinds}")
+    kind = RobotKind(kind_text)
     sections = {s: _coerce(s, cls, data.get(s, {}), source) for s, cls in _SECTIONS.items()}
     calibration = data.get("calibration", {})
     if not isinstance(calibration, dict):
         raise ConfigError(f"{source}: [calibration] must be a table")
     robot = RobotParams.__new__(RobotParams)
-    for key, value in {"name": name, **sections, "calibration": calibration}.items():
+    fields_in = {"name": name, "kind": kind, **sections, "calibration": calibration}
+    for key, value in fields_in.items():
         object.__setattr__(robot, key, value)
     _validate(robot, source)
     return robot
@@ -360,7 +387,10 @@ def load_robot(path: str | os.PathLike[str] | None) -> RobotParams:
 
 
 def robot_to_dict(robot: RobotParams) -> dict[str, Any]:
-    out: dict[str, Any] = {"format_version": FORMAT_VERSION, "robot": {"name": robot.name}}
+    out: dict[str, Any] = {
+        "format_version": FORMAT_VERSION,
+        "robot": {"name": robot.name, "kind": robot.kind.value},
+    }
     for section in _SECTIONS:
         out[section] = dataclasses.asdict(getattr(robot, section))
     if robot.calibration:

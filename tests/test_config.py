@@ -106,3 +106,15 @@ def test_every_key_is_documented() -> None:
             assert re.search(rf"`{f.name}`", text), (
                 f"docs/robot.md does not document [{section}] {f.name}"
             )
+
+
+def test_robot_kind_round_trips_and_unknown_kind_names_the_key(tmp_path: Path) -> None:
+    from agpipe.config import RobotKind, load_robot, robot_from_dict, save_robot
+
+    rover = robot_from_dict({"robot": {"name": "r", "kind": "rover"}})
+    assert rover.kind is RobotKind.ROVER and rover.kind.drives and not rover.kind.flies
+    path = save_robot(rover, tmp_path / "rover.toml")
+    assert load_robot(path).kind is RobotKind.ROVER
+    assert robot_from_dict({}).kind is RobotKind.HYBRID
+    with pytest.raises(ConfigError, match=r"\[robot\] kind = 'boat'"):
+        robot_from_dict({"robot": {"kind": "boat"}})
