@@ -21,6 +21,8 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from agpipe.errors import ConfigError
 from agpipe.files import atomic_path
 
@@ -370,19 +372,32 @@ def robot_from_dict(data: dict[str, Any], source: str = "<dict>") -> RobotParams
 
 
 def load_robot(path: str | os.PathLike[str] | None) -> RobotParams:
-    """Read a robot TOML file; ``None`` gives the paper's robot."""
+    """Read a robot TOML file; ``None`` gives the paper's robot.
+
+    Raises :class:`~agpipe.errors.ConfigError` naming the file for a missing or unreadable
+    file, one that is not UTF-8 text (a binary file given by mistake), invalid TOML, and any bad
+    key or value.
+    """
     if path is None:
         return RobotParams()
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
+        raw = p.read_bytes()
     except FileNotFoundError as err:
         raise ConfigError(f"robot file {p} does not exist") from err
+    except OSError as err:
+        raise ConfigError(f"could not read robot file {p}: {err.strerror or err}") from err
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"robot file {p} is not UTF-8 text (byte {raw[err.start]:#04x} at offset "
+            f"{err.start}), so not a TOML file"
+        ) from err
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"robot file {p} is not valid TOML: {err}") from err
-    except OSError as err:
-        raise ConfigError(f"could not read robot file {p}: {err}") from err
     return robot_from_dict(data, source=str(p))
 
 
@@ -398,38 +413,13 @@ def robot_to_dict(robot: RobotParams) -> dict[str, Any]:
     return out
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise ConfigError(f"cannot write {value!r} to TOML")
-
-
-def _toml_table(name: str, table: dict[str, Any], lines: list[str]) -> None:
-    scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
-    subtables = {k: v for k, v in table.items() if isinstance(v, dict)}
-    lines.append(f"[{name}]")
-    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
-    lines.append("")
-    for key, sub in subtables.items():
-        _toml_table(f"{name}.{json.dumps(key) if not key.isidentifier() else key}", sub, lines)
-
-
 def robot_to_toml(robot: RobotParams) -> str:
-    data = robot_to_dict(robot)
-    lines = [f"format_version = {FORMAT_VERSION}", ""]
-    for name, table in data.items():
-        if name == "format_version":
-            continue
-        _toml_table(name, table, lines)
-    return "\n".join(lines)
+    """The robot file of ``robot`` as TOML text (written by tomli-w, read back by
+    :func:`load_robot` to the same parameters)."""
+    try:
+        return tomli_w.dumps(robot_to_dict(robot))
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"robot {robot.name!r} cannot be written as TOML: {err}") from err
 
 
 def save_robot(robot: RobotParams, path: str | os.PathLike[str]) -> Path:

@@ -1,19 +1,55 @@
-"""Atomic file replacement, shared by every writer of agpipe.
+"""Every rename agpipe does, and the checks on output folders, in one place.
 
 A file is written under a temporary name in the target's folder and renamed over the target
 only once it is complete, so a crash or an exception never leaves a half-written file and
 never damages the previous one. Files get the usual permissions (umask), not ``mkstemp``'s 0600.
+A folder of results is built in a hidden staging folder beside its target and swapped in with
+:func:`publish_dir`. Staging names carry the writer's process id
+(``.NAME.partial-PID-TOKEN``), so the next run can remove the ones whose writer is dead
+(:func:`clean_stale_staging`) and never touches those of a run still going.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
+import shutil
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+from agpipe.errors import OutputError
+
+__all__ = [
+    "atomic_path",
+    "clean_stale_staging",
+    "ensure_output_dir",
+    "publish_dir",
+    "replace_file",
+    "staging_path",
+]
+
+_STAGING = re.compile(r"^\.(?P<name>.+)\.(?:partial|old|tmp)-(?P<pid>\d+)-[0-9a-f]+(?:\.tmp)?$")
+# Folders that are views of the kernel, never a place for results.
+_VIRTUAL_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
+
+
+def _token() -> str:
+    return f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+
+
+def staging_path(target: Path, kind: str = "partial") -> Path:
+    """A hidden name beside ``target`` for a file or folder being built (``kind``: ``partial``
+    for new content, ``old`` for the content being replaced, ``tmp`` for a single file)."""
+    suffix = ".tmp" if kind == "tmp" else ""  # writers sweep ".*.tmp" files under their lock
+    return target.with_name(f".{target.name}.{kind}-{_token()}{suffix}")
+
+
+def replace_file(source: Path, target: Path) -> None:
+    """Rename ``source`` over ``target`` atomically (both in one folder)."""
+    os.replace(source, target)
 
 
 @contextlib.contextmanager
@@ -25,9 +61,105 @@ def atomic_path(target: Path) -> Iterator[Path]:
     missing.
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
+    tmp = staging_path(target, "tmp")
     try:
         yield tmp
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def publish_dir(staged: Path, final: Path) -> None:
+    """Move the folder ``staged`` to ``final``, replacing what was there.
+
+    The old ``final`` is first renamed aside, so at every moment ``final`` is either the old or
+    the new content, and it is put back if the second rename fails.
+    """
+    old = staging_path(final, "old")
+    moved = False
+    if final.exists() or final.is_symlink():
+        os.replace(final, old)
+        moved = True
+    try:
+        os.replace(staged, final)
+    except OSError:
+        if moved:
+            os.replace(old, final)
+        raise
+    if moved:
+        _remove(old)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def clean_stale_staging(folder: Path) -> list[Path]:
+    """Remove the staging files and folders in ``folder`` left by runs that died (their
+    writer's process id no longer exists); returns what was removed. Those of live processes,
+    and everything that is not a staging name, are left alone."""
+    removed: list[Path] = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        match = _STAGING.match(entry.name)
+        if match is None or _alive(int(match["pid"])):
+            continue
+        _remove(entry)
+        removed.append(entry)
+    return removed
+
+
+def _describe(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def ensure_output_dir(path: Path, option: str = "--out") -> Path:
+    """Create the output folder ``path`` (and its parents) and prove it takes files, before any
+    work starts; raises :class:`~agpipe.errors.OutputError` naming ``option`` and the path when
+    it is an existing file, under /proc, /sys or /dev, or not writable."""
+    where = f"{option} {path}"
+    resolved = path.absolute()
+    with contextlib.suppress(OSError):
+        resolved = path.resolve()
+    if any(resolved == root or root in resolved.parents for root in _VIRTUAL_ROOTS):
+        raise OutputError(f"{where}: is inside a kernel file system; choose a folder on disk")
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{where}: is an existing file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as err:
+        raise OutputError(f"{where}: a part of the path is a file ({err.filename})") from err
+    except NotADirectoryError as err:
+        raise OutputError(f"{where}: a part of the path is a file, not a folder") from err
+    except OSError as err:
+        raise OutputError(f"{where}: cannot create the folder ({_describe(err)})") from err
+    probe = path / f".agpipe-write-test-{_token()}"
+    try:
+        probe.write_bytes(b"")
+    except OSError as err:
+        if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+            raise OutputError(f"{where}: the folder is not writable ({_describe(err)})") from err
+        raise OutputError(f"{where}: cannot write into the folder ({_describe(err)})") from err
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink()
+    clean_stale_staging(path)
+    return path

@@ -3,24 +3,40 @@
 Each command lives in its own module under :mod:`agpipe.cli`, named after the command with
 hyphens as underscores (``plan-batch`` in ``plan_batch.py``), and exposes ``register(app)``.
 Modules are found without importing them and imported only when their command runs, so
-``agpipe plan`` does not pay for importing Dask, Rerun or matplotlib. Domain errors
-(:class:`~agpipe.errors.AgpipeError`) become one ``error: ...`` line on stderr and exit status 2.
+``agpipe plan`` does not pay for importing Dask, Rerun or matplotlib.
+
+:func:`main` is the one place where whatever a command raises becomes an exit status
+(:class:`~agpipe.errors.ExitStatus`), always with one ``error: ...`` line on stderr: domain
+errors (:class:`~agpipe.errors.AgpipeError`) and usage errors (a bad or missing option, named by
+its flag) exit 2, Ctrl-C exits 130, and anything else is a bug: exit 3, with the traceback saved
+to a file whose path the line gives.
 """
 
 from __future__ import annotations
 
+import datetime
 import importlib
+import os
 import pkgutil
 import sys
+import tempfile
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import typer
 from typer.core import TyperGroup
 
-import agpipe
-from agpipe.errors import AgpipeError
+try:
+    from typer._click import exceptions as _cli_errors
+except ImportError:  # typer before 0.26 uses click itself
+    from click import exceptions as _cli_errors  # type: ignore[no-redef]
 
-__all__ = ["app", "command_modules", "run"]
+import agpipe
+from agpipe.errors import AgpipeError, ExitStatus
+
+__all__ = ["app", "command_modules", "main", "run", "save_traceback"]
 
 _NOT_COMMANDS = {"main", "options"}
 
@@ -84,11 +100,73 @@ def _root(
     """agpipe: plan drive/fly paths over DEMs, learn the robot from its logs, replay both."""
 
 
-def run() -> None:
-    """Console-script entry point: domain errors that escape a command become one ``error:``
-    line and exit status 2 (commands normally do this themselves with ``handle_errors``)."""
+def save_traceback(err: BaseException, argv: Sequence[str]) -> Path | None:
+    """Write the traceback of ``err`` to a new file in the temporary folder; its path, or
+    ``None`` when even that folder takes no file."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    text = "".join(
+        [
+            f"agpipe {agpipe.__version__}, python {sys.version.split()[0]}\n",
+            f"command: agpipe {' '.join(argv)}\n\n",
+            *traceback.format_exception(err),
+        ]
+    )
     try:
-        app()
+        fd, name = tempfile.mkstemp(prefix=f"agpipe-crash-{stamp}-", suffix=".txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError:
+        return None
+    return Path(name)
+
+
+def _error(message: str) -> None:
+    # One line: a message that spans lines (a library's) is joined, so scripts can grep it.
+    typer.echo("error: " + " ".join(message.split()), err=True)
+
+
+def _usage_hint(err: _cli_errors.UsageError) -> str:
+    ctx = err.ctx
+    if ctx is None:
+        return ""
+    return f" (see '{ctx.command_path} --help')"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    command = typer.main.get_command(app)
+    try:
+        # Not standalone: Typer then returns the code of an Exit and raises everything else.
+        status = command.main(args=args, prog_name="agpipe", standalone_mode=False)
+    except typer.Exit as done:
+        return int(done.exit_code)
     except AgpipeError as err:
-        typer.echo(f"error: {err}", err=True)
-        sys.exit(2)
+        _error(str(err))
+        return ExitStatus.BAD_INPUT
+    except _cli_errors.NoArgsIsHelpError as err:
+        typer.echo(err.format_message(), err=True)
+        return ExitStatus.BAD_INPUT
+    except _cli_errors.UsageError as err:
+        _error(err.format_message() + _usage_hint(err))
+        return ExitStatus.BAD_INPUT
+    except _cli_errors.ClickException as err:  # e.g. a file option that cannot be opened
+        _error(err.format_message())
+        return ExitStatus.BAD_INPUT
+    except (typer.Abort, KeyboardInterrupt):
+        _error("interrupted")
+        return ExitStatus.INTERRUPTED
+    except Exception as err:
+        saved = save_traceback(err, args)
+        where = f"traceback saved to {saved}" if saved else "the traceback could not be saved"
+        _error(
+            f"internal error, a bug in agpipe {agpipe.__version__}: {type(err).__name__}: {err} "
+            f"({where}; please report it)"
+        )
+        return ExitStatus.INTERNAL
+    return status if isinstance(status, int) and not isinstance(status, bool) else ExitStatus.OK
+
+
+def run() -> None:
+    """Console-script entry point (``agpipe``): :func:`main` and exit with its status."""
+    sys.exit(main())

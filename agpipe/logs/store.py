@@ -1,18 +1,16 @@
 """The ingest output folder: one folder of Parquet tables per run, and ``runs.parquet``.
 
-Every file is written to a temporary name in its final folder and moved into place with
-:func:`os.replace`; a run's tables are first written to a hidden staging folder that replaces
+Every file is written to a temporary name in its final folder and moved into place
+(:mod:`agpipe.files`); a run's tables are first written to a hidden staging folder that replaces
 ``DIR/<run_id>`` in one rename, so a failed ingest leaves neither a half-written table nor a mix
-of old and new tables behind.
+of old and new tables behind. Staging folders of killed ingests are removed by the next run.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 import re
 import shutil
-import uuid
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +19,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from agpipe.errors import LogError
+from agpipe.errors import AgpipeError, LogError, OutputError
+from agpipe.files import atomic_path, publish_dir, staging_path
 from agpipe.outputs.schema import arrow_schema, check_table
 
 __all__ = [
@@ -58,12 +57,11 @@ def write_table(path: Path, columns: Mapping[str, Any], schema_name: str) -> pa.
     problems = check_table(table, schema_name)
     if problems:
         raise ValueError(f"{schema_name} table breaks its schema: {'; '.join(problems)}")
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
     try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
+    except OSError as err:
+        raise OutputError(f"could not write {path}: {err.strerror or err}") from err
     return table
 
 
@@ -71,24 +69,18 @@ def write_table(path: Path, columns: Mapping[str, Any], schema_name: str) -> pa.
 def stage_run(out_dir: Path, run_id: str) -> Iterator[Path]:
     """A hidden staging folder in ``out_dir``; on normal exit it becomes ``out_dir/run_id``
     (replacing an earlier one), on an exception it is removed and nothing else changes."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    token = uuid.uuid4().hex[:12]
-    staging = out_dir / f".{run_id}.partial-{token}"
-    staging.mkdir()
     final = out_dir / run_id
-    old = out_dir / f".{run_id}.old-{token}"
+    staging = staging_path(final)
     try:
+        staging.mkdir(parents=True)
         yield staging
-        if final.exists():
-            final.rename(old)
-        staging.rename(final)
-    except BaseException:
-        if old.exists() and not final.exists():
-            old.rename(final)
+        publish_dir(staging, final)
+    except AgpipeError:
         raise
+    except OSError as err:
+        raise OutputError(f"could not write {final}: {err.strerror or err}") from err
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def read_runs(out_dir: Path) -> pd.DataFrame:

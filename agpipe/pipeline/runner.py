@@ -25,7 +25,6 @@ import json
 import os
 import shutil
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -35,6 +34,7 @@ from typing import Any
 
 from agpipe import __version__
 from agpipe.errors import PipelineError
+from agpipe.files import atomic_path, clean_stale_staging, publish_dir, staging_path
 from agpipe.pipeline.spec import PipelineSpec, StageSpec
 from agpipe.pipeline.stages import StepContext
 
@@ -159,12 +159,8 @@ def _read_state(path: Path) -> dict[str, Any]:
 
 
 def _write_state(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(state, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -213,29 +209,11 @@ def _resolve_inputs(
     return args, hashes
 
 
-def _staging(path: Path) -> Path:
-    return path.with_name(f".{path.name}.partial-{uuid.uuid4().hex[:12]}")
-
-
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)
     else:
         path.unlink(missing_ok=True)
-
-
-def _publish(staged: Path, final: Path) -> None:
-    """Move ``staged`` to ``final``, replacing what was there."""
-    old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:12]}")
-    if final.exists() or final.is_symlink():
-        os.replace(final, old)
-    try:
-        os.replace(staged, final)
-    except OSError:
-        if old.exists():
-            os.replace(old, final)
-        raise
-    _remove(old)
 
 
 def _run_step(spec: PipelineSpec, stage: StageSpec, args: dict[str, Any], force: bool) -> str:
@@ -248,7 +226,7 @@ def _run_step(spec: PipelineSpec, stage: StageSpec, args: dict[str, Any], force:
             args[slot.name] = None
             continue
         final.parent.mkdir(parents=True, exist_ok=True)
-        targets[slot.name] = final if kind.in_place else _staging(final)
+        targets[slot.name] = final if kind.in_place else staging_path(final)
         args[slot.name] = targets[slot.name]
     context = StepContext(stage.name, spec.out_dir / ".agpipe" / stage.name, force)
     try:
@@ -258,7 +236,7 @@ def _run_step(spec: PipelineSpec, stage: StageSpec, args: dict[str, Any], force:
                 raise PipelineError(f"the step did not write its output {name} ({outputs[name]})")
         if not kind.in_place:
             for name, target in targets.items():
-                _publish(target, outputs[name])
+                publish_dir(target, outputs[name])
     finally:
         if not kind.in_place:
             for target in targets.values():
@@ -278,6 +256,9 @@ def run_pipeline(
     state_file = spec.out_dir / STATE_NAME
     outcomes: list[StageOutcome] = []
     with _locked(spec.out_dir):
+        # Staging outputs of a run that was killed (its pid is gone) are never published.
+        for folder in {p.parent for stage in spec.stages for _, p in stage.outputs}:
+            clean_stale_staging(folder)
         state = _read_state(state_file)
         state["pipeline"] = spec.name
         recorded: dict[str, Any] = state["stages"]

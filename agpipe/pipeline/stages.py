@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from agpipe.errors import PipelineError
+from agpipe.files import atomic_path
 
 __all__ = [
     "STAGE_KINDS",
@@ -198,12 +199,11 @@ def _scenarios_with_robot(scenarios: Path, robot: Path, work: Path) -> Path:
         row["robot"] = str(robot.absolute())
     work.mkdir(parents=True, exist_ok=True)
     out = work / "scenarios.csv"
-    tmp = work / ".scenarios.csv.tmp"
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
+    # A name of its own per writer: two runs sharing a work folder must not collide.
+    with atomic_path(out) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=header, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, out)
     return out
 
 

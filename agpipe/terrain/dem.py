@@ -36,6 +36,7 @@ from rasterio.warp import transform as warp_transform
 from rasterio.windows import Window
 
 from agpipe.errors import DemError
+from agpipe.resources import memory_shortfall
 from agpipe.terrain.crs import parse_crs, utm_crs_for
 from agpipe.terrain.grid import bounds as grid_bounds
 from agpipe.terrain.grid import fractional_rowcol
@@ -157,7 +158,8 @@ def _check_arguments(
 ) -> None:
     for key, value in (("cell_size_m", cell_size_m), ("resolution_m", resolution_m)):
         if value is not None and not (math.isfinite(value) and value > 0.0):
-            raise DemError(f"DEM {name}: {key} must be a positive number of metres, got {value}")
+            what = key.removesuffix("_m").replace("_", " ")  # the option, not the argument
+            raise DemError(f"DEM {name}: {what} must be a positive number of metres, got {value}")
     if not (math.isfinite(margin_m) and margin_m >= 0.0):
         raise DemError(f"DEM {name}: margin_m must be >= 0 metres, got {margin_m}")
     if elevation_unit != "auto" and elevation_unit not in ELEVATION_UNITS:
@@ -191,12 +193,13 @@ def _load(
         notes.append(f"read band 1 of {ds.count}")
     horizontal, vertical_unit = _split_compound(ds.crs, notes)
     frame = _frame(ds, name, horizontal, cell_size_m, notes)
-    target = _target(frame, ds, resolution_m, notes)
+    target = _target(name, frame, ds, resolution_m, notes)
     rows, cols = (0, target.shape[0]), (0, target.shape[1])
     if bounds is not None:
         rows, cols = _window(name, frame, target, bounds, bounds_crs, margin_m, notes)
     out_transform = _shift(target.transform, cols[0], rows[0])
     out_shape = (rows[1] - rows[0], cols[1] - cols[0])
+    _check_memory(name, ds, target, out_shape)
     if target.warp:
         z = _read_warped(ds, frame, target, out_transform, out_shape)
     else:
@@ -224,6 +227,28 @@ def _load(
         cell_size_m=target.cell_m,
     )
     return Terrain(elevation_m=z, grid=grid, source=name, notes=tuple(notes))
+
+
+# Bytes per output cell while reading: the float64 elevations, plus a second float64 array
+# (the data mask) while warping; each source pixel read costs its float64 copy and a mask byte.
+_BYTES_PER_CELL = 8
+_BYTES_PER_WARPED_CELL = 16
+_BYTES_PER_SOURCE_PIXEL = 17
+
+
+def _check_memory(name: str, ds: Any, target: _Target, out_shape: tuple[int, int]) -> None:
+    """Refuse, with the numbers, a read whose arrays cannot fit in the available memory."""
+    cells = out_shape[0] * out_shape[1]
+    per_cell = _BYTES_PER_WARPED_CELL if target.warp else _BYTES_PER_CELL
+    source = ds.width * ds.height if target.warp else 0
+    need = cells * per_cell + source * _BYTES_PER_SOURCE_PIXEL
+    problem = memory_shortfall(need)
+    if problem is not None:
+        raise DemError(
+            f"DEM {name}: a grid of {out_shape[0]:,} x {out_shape[1]:,} cells of "
+            f"{target.cell_m:.4g} m ({cells:.3g} cells, {per_cell} bytes per cell to read) "
+            f"{problem}; choose a coarser resolution or smaller bounds"
+        )
 
 
 def _apply(t: Affine, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -407,7 +432,9 @@ def _metre_axes(crs: CRS) -> CRS:
     return CRS.from_dict(pj)
 
 
-def _target(frame: _Frame, ds: Any, resolution_m: float | None, notes: list[str]) -> _Target:
+def _target(
+    name: str, frame: _Frame, ds: Any, resolution_m: float | None, notes: list[str]
+) -> _Target:
     t = frame.src_transform
     px, py = frame.pixel_m
     native = math.sqrt(px * py)
@@ -429,6 +456,13 @@ def _target(frame: _Frame, ds: Any, resolution_m: float | None, notes: list[str]
         f"{resampling.name} resampling"
     )
     xmin, ymin, xmax, ymax = _footprint(frame, ds.width, ds.height)
+    if resolution_m is not None and cell > min(xmax - xmin, ymax - ymin) / 2.0:
+        # Fewer than 2 x 2 cells would have their centres off the DEM, i.e. all nodata.
+        raise DemError(
+            f"DEM {name}: a resolution of {cell:.6g} m is coarser than the DEM itself, which "
+            f"covers {xmax - xmin:.6g} x {ymax - ymin:.6g} m; at most "
+            f"{min(xmax - xmin, ymax - ymin) / 2.0:.6g} m gives a grid of 2 x 2 cells"
+        )
     # Keep a partial cell at the far edges only when its centre lies on the DEM: a cell whose
     # centre is off the footprint would be NaN anyway.
     shape = (

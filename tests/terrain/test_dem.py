@@ -520,8 +520,8 @@ def test_all_nodata_dem(tmp_path: Path) -> None:
     ("kwargs", "match"),
     [
         ({"elevation_unit": "yards"}, "elevation_unit 'yards'"),
-        ({"resolution_m": -1.0}, "resolution_m"),
-        ({"cell_size_m": float("nan")}, "cell_size_m"),
+        ({"resolution_m": -1.0}, "resolution must be a positive"),
+        ({"cell_size_m": float("nan")}, "cell size must be a positive"),
         ({"margin_m": -5.0}, "margin_m"),
         ({"bounds": (10.0, 0.0, 0.0, 10.0)}, "bounds"),
         ({"bounds": (0.0, 0.0, float("inf"), 10.0)}, "bounds"),
