@@ -152,7 +152,7 @@ def assemble(
         data = _numbers(columns[col.base], col.index) if n else np.empty(0)
         values[col.name] = data * col.scale if col.scale != 1.0 else data
     texts: dict[str, tuple[str, ...]] = {name: ("",) * n for name in compiled.request.texts}
-    for col in compiled.texts:
+    for col in compiled.texts if n else ():  # a topic with no message has no columns at all
         seen: dict[str, str] = {}  # one string object per distinct value (frame ids repeat)
         texts[col.name] = tuple(seen.setdefault(str(v), str(v)) for v in columns[col.base])
     stamp = None

@@ -18,9 +18,7 @@ from typing import cast
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag1 import ReaderError as Ros1ReaderError
-from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.rosbag2.metadata import Metadata
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
@@ -37,7 +35,11 @@ __all__ = ["META_TOPIC", "BagSource"]
 META_TOPIC = "/agpipe/meta"
 """ROS1 bags written by agpipe's simulator hold a std_msgs/String JSON document here."""
 
-_READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, AssertionError, KeyError)
+# Not only rosbags' own errors: its storage back-ends raise whatever damaged bytes provoke
+# (sqlite's CorruptError, zstandard's ZstdError, UnicodeDecodeError in an MCAP schema,
+# struct.error, ...). On opening, any of them sends the log to the scanner; while reading, any
+# ends the read with a warning that says how many messages were read.
+_READ_ERRORS = Exception
 
 
 def _ros2_metadata(folder: Path) -> Metadata:
@@ -106,6 +108,8 @@ class BagSource:
             self._reader = reader
         except FileNotFoundError as err:
             raise LogError(f"{log.path}: {err}") from err
+        except LogError:
+            raise
         except _READ_ERRORS as err:
             if "Profile is not ros2" in str(err):
                 raise LogError(
@@ -208,9 +212,14 @@ class BagSource:
         try:
             with _gc_paused():
                 self._loop(buffers)
+        except LogError:
+            raise
         except _READ_ERRORS as err:
             got = sum(len(b) for b in buffers.values())
-            warnings.append(f"{self._log.path.name}: reading stopped after {got} messages: {err}")
+            warnings.append(
+                f"{self._log.path.name}: reading stopped after {got} messages, the rest of the "
+                f"log is lost ({type(err).__name__}: {err})"
+            )
         for topic, buffer in buffers.items():
             if buffer.failed:
                 warnings.append(

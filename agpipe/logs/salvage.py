@@ -224,9 +224,8 @@ def _scan_mcap(path: Path) -> Iterator[_Event]:
             last_end = fh.tell()
             if isinstance(record, Schema):
                 encoding = "idl" if record.encoding == "ros2idl" else "msg"
-                yield SalvageConnection(
-                    -record.id, record.name, record.name, record.data.decode(), encoding
-                )
+                text = record.data.decode("utf-8", errors="replace")  # damage shows when parsed
+                yield SalvageConnection(-record.id, record.name, record.name, text, encoding)
             elif isinstance(record, Channel):
                 yield SalvageConnection(record.id, record.topic, str(record.schema_id), "", "")
             elif isinstance(record, Message):
@@ -259,14 +258,20 @@ def _sqlite_topics(path: Path) -> tuple[list[SalvageConnection], str]:
                     "SELECT topic_type, encoding, encoded_message_definition "
                     "FROM message_definitions"
                 ):
-                    defs[msgtype] = (text, "idl" if encoding == "ros2idl" else "msg")
+                    if isinstance(msgtype, str) and isinstance(text, str):
+                        defs[msgtype] = (text, "idl" if encoding == "ros2idl" else "msg")
             try:
                 rows = con.execute("SELECT id, name, type FROM topics").fetchall()
             except sqlite3.DatabaseError as err:
                 return [], f"its topics table is unreadable: {err}"
         finally:
             con.close()
-    conns = [SalvageConnection(cid, t, m, *defs.get(m, ("", ""))) for cid, t, m in rows]
+    # A damaged page can hand back any SQLite type in any column: keep only well-formed rows.
+    conns = [
+        SalvageConnection(cid, t, m, *defs.get(m, ("", "")))
+        for cid, t, m in rows
+        if isinstance(cid, int) and isinstance(t, str) and isinstance(m, str)
+    ]
     return conns, ""
 
 
@@ -380,10 +385,17 @@ class SalvagedLog:
 
     def _scan(self) -> Iterator[_Event]:
         if self.format is LogFormat.ROS1:
-            return _scan_ros1(self.storage)
-        if self.format is LogFormat.ROS2_SQLITE3:
-            return _scan_sqlite(self.storage)
-        return _scan_mcap(self.storage)
+            scan = _scan_ros1(self.storage)
+        elif self.format is LogFormat.ROS2_SQLITE3:
+            scan = _scan_sqlite(self.storage)
+        else:
+            scan = _scan_mcap(self.storage)
+        try:
+            yield from scan
+        except OSError as err:
+            raise LogError(f"could not read {self.storage}: {err.strerror or err}") from err
+        except Exception as err:  # damaged bytes can break any decoder (zstd, lz4, bz2, sqlite)
+            yield _End(False, f"stopped at a damaged record ({type(err).__name__}: {err})", -1)
 
     def _resolve_mcap(self) -> None:
         """MCAP channels point at schemas (stored with negative ids): give them type and text."""
