@@ -26,9 +26,9 @@ import rasterio
 from rasterio.transform import from_origin
 
 from agpipe.config import load_robot
-from agpipe.logs.simulate import NoiseParams, simulate_run
 from agpipe.outputs.parquet import waypoints_table
 from agpipe.scenario import Scenario, TerrainCache, plan_scenario
+from agpipe.simulate import NoiseParams, simulate_run
 
 HERE = Path(__file__).resolve().parent
 X0, Y0, CELL, SIZE = 396_000.0, 3_797_000.0, 5.0, 120

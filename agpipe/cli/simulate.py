@@ -12,7 +12,7 @@ from rich.progress import Progress
 
 from agpipe.cli.options import handle_errors
 from agpipe.config import load_robot
-from agpipe.logs.simulate import (
+from agpipe.simulate import (
     BagFormat,
     NoiseParams,
     TerrainSampler,

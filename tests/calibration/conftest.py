@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from agpipe.config import RobotParams, load_robot
-from agpipe.logs.simulate import SimulationResult
+from agpipe.simulate import SimulationResult
 from tests.calibration.simulated import PATH_A, PATH_B, PATH_C, simulate_and_ingest, write_dem
 
 REPO = Path(__file__).resolve().parents[2]

@@ -20,7 +20,7 @@ from rasterio.transform import from_origin
 
 from agpipe.config import RobotParams
 from agpipe.logs import ingest_paths
-from agpipe.logs.simulate import NoiseParams, SimulationResult, simulate_run, terrain_sampler
+from agpipe.simulate import NoiseParams, SimulationResult, simulate_run, terrain_sampler
 from agpipe.terrain import load_dem
 
 X0, Y0, CELL, N = 500_000.0, 4_100_000.0, 5.0, 40

@@ -11,8 +11,8 @@ import pytest
 
 from agpipe.compare.runner import CompareResult, compare_run
 from agpipe.config import RobotParams
-from agpipe.logs.simulate import SimulationResult
 from agpipe.scenario import ScenarioResult
+from agpipe.simulate import SimulationResult
 from tests.compare import scenes
 
 

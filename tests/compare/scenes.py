@@ -12,9 +12,9 @@ import rasterio
 from rasterio.transform import from_origin
 
 from agpipe.config import RobotParams, load_robot, save_robot
-from agpipe.logs.simulate import NoiseParams, SimulationResult, simulate_run
 from agpipe.outputs.parquet import waypoints_table, write_results
 from agpipe.scenario import Scenario, ScenarioResult, plan_scenario
+from agpipe.simulate import NoiseParams, SimulationResult, simulate_run
 
 __all__ = [
     "CELL_M",

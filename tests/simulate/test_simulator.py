@@ -23,7 +23,8 @@ from agpipe.cli.main import app
 from agpipe.config import RobotParams, load_robot
 from agpipe.energy.model import drive_edge_energy, fly_edge_energy, hover_power_w
 from agpipe.errors import ConfigError, LogError, ScenarioError
-from agpipe.logs.simulate import (
+from agpipe.outputs.schema import arrow_schema
+from agpipe.simulate import (
     NoiseParams,
     build_timeline,
     read_plan,
@@ -31,7 +32,6 @@ from agpipe.logs.simulate import (
     simulate_run,
     terrain_sampler,
 )
-from agpipe.outputs.schema import arrow_schema
 from agpipe.types import GridSpec, Terrain
 
 REPO = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ model (:mod:`agpipe.energy.model`) turned into an instantaneous power, and the r
 the ``ros`` profile's topics (/battery, /odom, /imu/data, /fix, /mode) plus /agpipe/meta, which
 says the run is simulated. See ``docs/simulate.md`` for every modelling choice.
 
-Layers: :func:`build_timeline` and :func:`sample_kinematics` (in :mod:`agpipe.logs.motion`,
+Layers: :func:`build_timeline` and :func:`sample_kinematics` (in :mod:`agpipe.simulate.motion`,
 re-exported here) are pure (arrays in, records out);
 :func:`simulate_run` adds noise, serialises messages with rosbags and writes the bag atomically;
 :func:`read_plan` reads one scenario of a plan folder.
@@ -40,7 +40,7 @@ from agpipe.energy.model import (
 )
 from agpipe.errors import ConfigError, LogError, ScenarioError
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
-from agpipe.logs.motion import (
+from agpipe.simulate.motion import (
     MODE_NAMES,
     TRANSITION,
     Kinematics,

@@ -3,7 +3,7 @@ sample smooth kinematics from it (pure: arrays in, records out; no I/O).
 
 :func:`build_timeline` turns waypoints into constant-power segments (drive, fly, transition) from
 the true robot's energy model; :func:`sample_kinematics` samples position, velocity, attitude and
-IMU quantities on a regular time grid. :mod:`agpipe.logs.simulate` adds noise and writes bags.
+IMU quantities on a regular time grid. :mod:`agpipe.simulate.simulator` adds noise and writes bags.
 """
 
 from __future__ import annotations
