@@ -1,6 +1,8 @@
-"""The table schemas in the repository's ``schemas/`` folder, as pyarrow schemas.
+"""The table schemas, as pyarrow schemas.
 
-Each ``schemas/<name>.json`` file holds ``{"name": ..., "description": ..., "columns": [{"name",
+The schemas are package data of agpipe (``agpipe/schemas/``, also reachable as ``schemas/`` in
+a checkout), read with :mod:`importlib.resources`, so an installed wheel finds them wherever it
+lives. Each ``<name>.json`` file holds ``{"name": ..., "description": ..., "columns": [{"name",
 "type", "unit", "nullable", "description"}, ...]}`` with ``type`` one of the pyarrow type names
 below. Writers build their tables with :func:`arrow_schema` and tests check what was written with
 :func:`check_table`, so the documentation and the files cannot drift apart.
@@ -10,7 +12,8 @@ from __future__ import annotations
 
 import functools
 import json
-from pathlib import Path
+from importlib import resources
+from importlib.resources.abc import Traversable
 from typing import Any
 
 import pyarrow as pa
@@ -19,7 +22,7 @@ from agpipe.errors import ConfigError
 
 __all__ = ["SCHEMA_DIR", "arrow_schema", "check_table", "load_schema", "schema_names"]
 
-SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
+SCHEMA_DIR: Traversable = resources.files("agpipe") / "schemas"
 
 _TYPES: dict[str, pa.DataType] = {
     "string": pa.string(),
@@ -38,9 +41,9 @@ def schema_names() -> list[str]:
     """Names of the table schemas (JSON files with a ``columns`` list; other JSON documents in
     the folder, such as the MCAP channel list, are not tables)."""
     names = []
-    for path in sorted(SCHEMA_DIR.glob("*.json")):
-        if "columns" in json.loads(path.read_text(encoding="utf-8")):
-            names.append(path.name.removesuffix(".json"))
+    for entry in sorted(SCHEMA_DIR.iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".json") and "columns" in json.loads(entry.read_text("utf-8")):
+            names.append(entry.name.removesuffix(".json"))
     return names
 
 
@@ -49,8 +52,8 @@ def load_schema(name: str) -> dict[str, Any]:
     path = SCHEMA_DIR / f"{name}.json"
     try:
         data: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ConfigError(f"no schema {name!r} in {SCHEMA_DIR}") from err
+    except (FileNotFoundError, NotADirectoryError) as err:
+        raise ConfigError(f"no schema {name!r} in {SCHEMA_DIR} (agpipe's package data)") from err
     for col in data["columns"]:
         if col["type"] not in _TYPES:
             raise ConfigError(f"{path}: column {col['name']} has unknown type {col['type']!r}")
