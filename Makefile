@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck pytest bench clean sample-data
+.PHONY: demo test lint typecheck pytest bench clean sample-data wheel-check
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -19,6 +19,10 @@ test: $(STAMP)
 	$(BIN)/ruff check agpipe tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+
+# Build the wheel, install it in a fresh venv outside the checkout, run the commands there.
+wheel-check: $(STAMP)
+	PYTHON=$(PYTHON) .ci/wheel_check
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_search.py

@@ -15,10 +15,10 @@ from enum import IntEnum
 
 __all__ = [
     "AgpipeError",
-    "ExitStatus",
     "CalibrationError",
     "ConfigError",
     "DemError",
+    "ExitStatus",
     "LogError",
     "OutputError",
     "PipelineError",

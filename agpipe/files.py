@@ -12,12 +12,16 @@ A folder of results is built in a hidden staging folder beside its target and sw
 from __future__ import annotations
 
 import contextlib
+import datetime
 import errno
 import os
 import re
 import shutil
+import sys
+import tempfile
+import traceback
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from agpipe.errors import OutputError
@@ -28,6 +32,7 @@ __all__ = [
     "ensure_output_dir",
     "publish_dir",
     "replace_file",
+    "save_traceback",
     "staging_path",
 ]
 
@@ -163,3 +168,25 @@ def ensure_output_dir(path: Path, option: str = "--out") -> Path:
             probe.unlink()
     clean_stale_staging(path)
     return path
+
+
+def save_traceback(err: BaseException, argv: Sequence[str]) -> Path | None:
+    """Write the traceback of ``err`` (a bug) to a new file in the temporary folder; its path,
+    or ``None`` when even that folder takes no file."""
+    from agpipe import __version__
+
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    text = "".join(
+        [
+            f"agpipe {__version__}, python {sys.version.split()[0]}\n",
+            f"command: agpipe {' '.join(argv)}\n\n",
+            *traceback.format_exception(err),
+        ]
+    )
+    try:
+        fd, name = tempfile.mkstemp(prefix=f"agpipe-crash-{stamp}-", suffix=".txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError:
+        return None
+    return Path(name)

@@ -11,18 +11,27 @@ many tasks to keep in flight.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import multiprocessing
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
 from agpipe.batch.errors import SchedulerError
-from agpipe.batch.tasks import ScenarioTask, TaskOutcome, init_worker, run_scenario_task
+from agpipe.batch.tasks import init_worker, run_scenario_task
+from agpipe.lifeline import clean_stale_mp_folders, die_with_parent, mark_parent
 
 __all__ = ["DaskPool", "ProcessPool", "TaskFunction", "WorkerPool", "local_cores"]
 
-TaskFunction = Callable[[ScenarioTask], TaskOutcome]
+# One task function per kind of work (plan a scenario, ingest a log): it takes one picklable
+# task and returns one picklable outcome.
+TaskFunction = Callable[[Any], Any]
+
+
+def _start_worker(initializer: Callable[[], None]) -> None:
+    die_with_parent()  # no orphan when the batch is killed, even with SIGKILL
+    initializer()
 
 
 def local_cores() -> int:
@@ -46,7 +55,7 @@ class WorkerPool(Protocol):
         """How many tasks to keep in flight: enough to keep every worker busy."""
         ...
 
-    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
+    def submit(self, task: Any) -> cf.Future[Any]:
         """Start ``task`` on some worker."""
         ...
 
@@ -66,7 +75,10 @@ class ProcessPool:
     Workers start from a fork server that has already imported agpipe (``start_method``
     ``"forkserver"``, the default on Linux), so a fresh pool after a crash is ready in
     milliseconds, without forking the batch process and its threads. Each worker runs
-    :func:`~agpipe.batch.tasks.init_worker` once.
+    ``initializer`` (default :func:`~agpipe.batch.tasks.init_worker`) once; ``preload`` names
+    the modules the fork server imports for them (default: the task's module and pandas).
+    Workers and the fork server die with this process (:mod:`agpipe.lifeline`), and the
+    ``pymp-*`` folders of killed runs are removed when a pool starts.
     """
 
     def __init__(
@@ -75,23 +87,29 @@ class ProcessPool:
         *,
         task: TaskFunction = run_scenario_task,
         start_method: str | None = None,
+        initializer: Callable[[], None] = init_worker,
+        preload: Sequence[str] | None = None,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         methods = multiprocessing.get_all_start_methods()
         method = start_method or ("forkserver" if "forkserver" in methods else "spawn")
         self._ctx = multiprocessing.get_context(method)
+        clean_stale_mp_folders()
         if method == "forkserver":
             # pandas: pyarrow imports it on the first Parquet write, ~0.2 s per worker otherwise.
-            self._ctx.set_forkserver_preload(["agpipe.batch.tasks", "pandas", task.__module__])
+            modules = list(preload) if preload is not None else ["agpipe.batch.tasks", "pandas"]
+            mark_parent()
+            self._ctx.set_forkserver_preload(["agpipe.lifeline", *modules, task.__module__])
         self._workers = workers
         self._task = task
+        self._initializer = functools.partial(_start_worker, initializer)
         self._pool = self._new_pool()
         self.restarts = 0
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(
-            max_workers=self._workers, mp_context=self._ctx, initializer=init_worker
+            max_workers=self._workers, mp_context=self._ctx, initializer=self._initializer
         )
 
     @property
@@ -103,7 +121,7 @@ class ProcessPool:
         # One queued task per worker hides the submit latency; more would only delay Ctrl-C.
         return 2 * self._workers
 
-    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
+    def submit(self, task: Any) -> cf.Future[Any]:
         try:
             return self._pool.submit(self._task, task)
         except BrokenProcessPool:
@@ -165,8 +183,8 @@ class DaskPool:
     def capacity(self) -> int:
         return 2 * self._threads
 
-    def submit(self, task: ScenarioTask) -> cf.Future[TaskOutcome]:
-        future: cf.Future[TaskOutcome] = self._executor.submit(self._task, task)
+    def submit(self, task: Any) -> cf.Future[Any]:
+        future: cf.Future[Any] = self._executor.submit(self._task, task)
         return future
 
     def worker_lost(self, err: BaseException) -> bool:

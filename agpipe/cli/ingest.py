@@ -11,6 +11,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.errors import ExitStatus
+from agpipe.files import ensure_output_dir
+from agpipe.logs.fleet import ingest_pool
 from agpipe.logs.formats import LogPath, discover_logs
 from agpipe.logs.ingest import IngestFailure, RunRecord, ingest_paths, resolve_profile
 from agpipe.logs.modes import ModeInference
@@ -46,6 +49,31 @@ def ingest(
             min=0.0,
         ),
     ] = ModeInference.fly_height_m,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            help="Local worker processes, one log per task (default: all cores; 1 reads the "
+            "logs one after the other in one worker).",
+            min=1,
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Read the logs on an existing Dask cluster at this address (tcp://HOST:PORT); "
+            "its workers must see the logs and OUT at the same paths.",
+        ),
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Skip logs already in OUT/runs.parquet with the same content (an interrupted "
+            "ingest keeps every run it finished).",
+        ),
+    ] = False,
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")
     ] = False,
@@ -56,10 +84,16 @@ def ingest(
     Only the topics of the profile are read. Conventions found in the data (battery current
     sign, SOC scale, frames, time stamps) are applied and listed in runs.parquet notes;
     repairs and losses (truncated files, unsorted or missing time stamps) in its warnings.
-    A log that cannot be read is reported and the others are still ingested; the exit status
-    is then 2.
+    Logs are read one per task on local worker processes (or a Dask cluster), with the same
+    results as on one worker. A log that cannot be read is reported and the others are still
+    ingested. Exit status 0 when every log was ingested, 1 when some could not be, 2 when none
+    could (or on bad options), 3 on an internal error, 130 when interrupted (the finished runs
+    are kept; --resume skips them next time).
     """
+    if scheduler is not None and workers is not None:
+        raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
     chosen = resolve_profile(profile)
+    ensure_output_dir(out)
     found = discover_logs(paths)
     console = Console(stderr=True, quiet=quiet)
     done: list[RunRecord] = []
@@ -79,14 +113,23 @@ def ingest(
                 done.append(outcome)
             progress.update(task, advance=1, description=f"ingested {log.path.name}")
 
-        result = ingest_paths(
-            paths,
-            out,
-            chosen if chosen is not None else "auto",
-            inference=ModeInference(fly_height_m=fly_height_m),
-            on_log=advance,
-            logs=found.logs,
-        )
+        try:
+            result = ingest_paths(
+                paths,
+                out,
+                chosen if chosen is not None else "auto",
+                inference=ModeInference(fly_height_m=fly_height_m),
+                on_log=advance,
+                logs=found.logs,
+                pool=ingest_pool(workers, scheduler),
+                resume=resume,
+            )
+        except KeyboardInterrupt:
+            raise fail(
+                f"interrupted after {len(done)} runs; they are in {out / 'runs.parquet'}, run "
+                "again with --resume to finish",
+                ExitStatus.INTERRUPTED,
+            ) from None
     failures = [IngestFailure(p, str(err)) for p, err in found.rejected] + list(result.failures)
     if not quiet:
         for run in done:
@@ -99,11 +142,17 @@ def ingest(
             )
             for warning in run.warnings:
                 typer.echo(f"  warning: {warning}")
-        typer.echo(f"{len(done)} runs in {out / 'runs.parquet'}")
+        skipped = f", {len(result.unchanged)} unchanged (resume)" if result.unchanged else ""
+        typer.echo(f"{len(done)} runs in {out / 'runs.parquet'}{skipped}")
     for failure in failures:
         typer.echo(f"error: {failure.reason}", err=True)
+    if any(f.internal for f in failures):
+        raise typer.Exit(ExitStatus.INTERNAL)
     if failures:
-        raise fail(f"{len(failures)} of {len(failures) + len(done)} logs could not be ingested")
+        total = len(failures) + len(done) + len(result.unchanged)
+        typer.echo(f"{len(failures)} of {total} logs could not be ingested", err=True)
+        ingested_any = bool(done or result.unchanged)
+        raise typer.Exit(ExitStatus.NOT_OK if ingested_any else ExitStatus.BAD_INPUT)
 
 
 def _paragraphs(doc: str) -> str:

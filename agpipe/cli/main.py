@@ -14,15 +14,10 @@ to a file whose path the line gives.
 
 from __future__ import annotations
 
-import datetime
 import importlib
-import os
 import pkgutil
 import sys
-import tempfile
-import traceback
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import typer
@@ -35,8 +30,9 @@ except ImportError:  # typer before 0.26 uses click itself
 
 import agpipe
 from agpipe.errors import AgpipeError, ExitStatus
+from agpipe.files import save_traceback
 
-__all__ = ["app", "command_modules", "main", "run", "save_traceback"]
+__all__ = ["app", "command_modules", "main", "run"]
 
 _NOT_COMMANDS = {"main", "options"}
 
@@ -98,26 +94,6 @@ def _root(
     ),
 ) -> None:
     """agpipe: plan drive/fly paths over DEMs, learn the robot from its logs, replay both."""
-
-
-def save_traceback(err: BaseException, argv: Sequence[str]) -> Path | None:
-    """Write the traceback of ``err`` to a new file in the temporary folder; its path, or
-    ``None`` when even that folder takes no file."""
-    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
-    text = "".join(
-        [
-            f"agpipe {agpipe.__version__}, python {sys.version.split()[0]}\n",
-            f"command: agpipe {' '.join(argv)}\n\n",
-            *traceback.format_exception(err),
-        ]
-    )
-    try:
-        fd, name = tempfile.mkstemp(prefix=f"agpipe-crash-{stamp}-", suffix=".txt")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-    except OSError:
-        return None
-    return Path(name)
 
 
 def _error(message: str) -> None:

@@ -9,14 +9,17 @@ finished. Read the results back with :func:`~agpipe.logs.store.read_runs` and
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import agpipe
-from agpipe.errors import AgpipeError, LogError
+from agpipe.errors import AgpipeError, LogError, OutputError
+from agpipe.files import clean_stale_staging, publish_dir
 from agpipe.logs.formats import LogFormat, LogPath, content_hash, discover_logs
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.profile_file import load_profile
@@ -36,9 +39,12 @@ __all__ = [
     "IngestFailure",
     "IngestResult",
     "RunRecord",
+    "StagedRun",
     "ingest_log",
     "ingest_paths",
+    "publish_run",
     "resolve_profile",
+    "stage_log",
 ]
 
 _LISTED_UNUSED = 12
@@ -105,19 +111,23 @@ class RunRecord:
 
 @dataclass(frozen=True)
 class IngestFailure:
-    """A log that could not be ingested, and why (one line naming the file)."""
+    """A log that could not be ingested, and why (one line naming the file); ``internal``
+    when the cause is a bug in agpipe rather than the log."""
 
     path: Path
     reason: str
+    internal: bool = False
 
 
 @dataclass(frozen=True)
 class IngestResult:
-    """The runs ingested and the logs that failed (the other logs were still ingested)."""
+    """The runs ingested, the logs that failed (the other logs were still ingested) and, with
+    resume, the logs skipped because they were already ingested."""
 
     out_dir: Path
     runs: tuple[RunRecord, ...] = ()
     failures: tuple[IngestFailure, ...] = field(default_factory=tuple)
+    unchanged: tuple[Path, ...] = ()  # skipped by resume: already ingested with this content
 
     def raise_for_failures(self) -> None:
         """Raise one :class:`LogError` listing every failed log, if any failed."""
@@ -171,6 +181,92 @@ def _run_id(log: LogPath, out_dir: Path, digest: str, taken: set[str]) -> str:
     return base if base not in in_use else f"{base}-{digest[:8]}"
 
 
+@dataclass(frozen=True)
+class StagedRun:
+    """A log read and its tables written to a hidden staging folder in the output folder,
+    waiting for :func:`publish_run` to give it a run id (done by one process only, so run ids
+    and ``runs.parquet`` have one writer however many workers read logs)."""
+
+    log: LogPath
+    staging: Path
+    digest: str
+    record: RunRecord  # run_id still empty
+
+
+def _read(
+    log: LogPath, profile: Profile | None, inference: ModeInference
+) -> tuple[Profile, Any, Any, dict[str, StreamTable], bool]:
+    ulog = log.format is LogFormat.ULOG
+    if profile is not None and profile.ulog != ulog:
+        kind = "ULog files" if profile.ulog else "bags and MCAP files"
+        raise LogError(f"{log.path}: profile {profile.name} reads {kind}, not {log.format} logs")
+    try:
+        source = open_log(log, _interest(profile) if ulog else None)
+        try:
+            topics = source.topics()
+            chosen_profile = profile or detect_profile(ulog, topics)
+            selection = select_topics(chosen_profile, topics)
+            if not selection.chosen:
+                raise _none_found(log, chosen_profile, topics)
+            requests = [
+                slot.request(selection.chosen[slot.name])
+                for slot in chosen_profile.slots
+                if slot.name in selection.chosen
+            ]
+            result = source.read(requests)
+            simulated = source.simulated()
+        finally:
+            source.close()
+    except AgpipeError:
+        raise
+    except (MemoryError, RecursionError) as err:
+        raise LogError(f"{log.path}: too large or too deeply nested to read ({err!r})") from err
+    except Exception as err:  # the reader boundary: whatever a reader library raises on a log
+        raise LogError(f"{log.path}: could not be read ({type(err).__name__}: {err})") from err
+    tables = build_streams(chosen_profile, result.topics, inference)
+    if not any(len(t) for t in tables.values()):
+        raise LogError(
+            f"{log.path}: the topics of profile {chosen_profile.name} hold no readable message"
+        )
+    return chosen_profile, selection, result, tables, simulated
+
+
+def stage_log(
+    log: LogPath,
+    out_dir: Path,
+    profile: Profile | None = None,
+    *,
+    inference: ModeInference | None = None,
+    digest: str | None = None,
+) -> StagedRun:
+    """Read ``log`` and write its tables into a staging folder in ``out_dir`` (the part of an
+    ingest that workers do). ``digest``: the log's content hash when already known. Raises
+    :class:`LogError` naming the file; nothing is left behind then."""
+    chosen, selection, result, tables, simulated = _read(log, profile, inference or ModeInference())
+    digest = digest or content_hash(log)
+    name = safe_run_id(log.path.stem if log.path.is_file() else log.path.name)
+    with stage_run(out_dir, name, publish=False) as staging:
+        for stream, table in tables.items():
+            write_table(staging / f"{stream}.parquet", table.columns, stream)
+    record = _record(log, "", digest, chosen, selection, result, tables, simulated)
+    return StagedRun(log, staging, digest, record)
+
+
+def publish_run(staged: StagedRun, out_dir: Path, taken: set[str] | None = None) -> RunRecord:
+    """Give a staged run its run id, move its folder to ``out_dir/<run_id>`` and add it to
+    ``out_dir/runs.parquet``. ``taken`` holds run ids already assigned in this batch."""
+    run_id = _run_id(staged.log, out_dir, staged.digest, taken or set())
+    try:
+        publish_dir(staged.staging, out_dir / run_id)
+    except OSError as err:
+        raise OutputError(f"could not write {out_dir / run_id}: {err.strerror or err}") from err
+    finally:
+        shutil.rmtree(staged.staging, ignore_errors=True)
+    record = dataclasses.replace(staged.record, run_id=run_id)
+    write_index(out_dir, [record.row()])
+    return record
+
+
 def ingest_log(
     log: LogPath,
     out_dir: Path,
@@ -185,40 +281,7 @@ def ingest_log(
     assigned in this batch. Raises :class:`LogError` naming the file when the log cannot be
     read or has none of the profile's topics; nothing is written then.
     """
-    inference = inference or ModeInference()
-    ulog = log.format is LogFormat.ULOG
-    if profile is not None and profile.ulog != ulog:
-        kind = "ULog files" if profile.ulog else "bags and MCAP files"
-        raise LogError(f"{log.path}: profile {profile.name} reads {kind}, not {log.format} logs")
-    source = open_log(log, _interest(profile) if ulog else None)
-    try:
-        topics = source.topics()
-        chosen_profile = profile or detect_profile(ulog, topics)
-        selection = select_topics(chosen_profile, topics)
-        if not selection.chosen:
-            raise _none_found(log, chosen_profile, topics)
-        requests = [
-            slot.request(selection.chosen[slot.name])
-            for slot in chosen_profile.slots
-            if slot.name in selection.chosen
-        ]
-        result = source.read(requests)
-        simulated = source.simulated()
-    finally:
-        source.close()
-    tables = build_streams(chosen_profile, result.topics, inference)
-    if not any(len(t) for t in tables.values()):
-        raise LogError(
-            f"{log.path}: the topics of profile {chosen_profile.name} hold no readable message"
-        )
-    digest = content_hash(log)
-    run_id = _run_id(log, out_dir, digest, taken or set())
-    with stage_run(out_dir, run_id) as staging:
-        for name, table in tables.items():
-            write_table(staging / f"{name}.parquet", table.columns, name)
-    record = _record(log, run_id, digest, chosen_profile, selection, result, tables, simulated)
-    write_index(out_dir, [record.row()])
-    return record
+    return publish_run(stage_log(log, out_dir, profile, inference=inference), out_dir, taken)
 
 
 def _record(
@@ -269,14 +332,20 @@ def ingest_paths(
     inference: ModeInference | None = None,
     on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
     logs: Sequence[LogPath] | None = None,
+    pool: Callable[[], Any] | None = None,
+    resume: bool = False,
 ) -> IngestResult:
     """Ingest every log under ``paths`` into ``out_dir``; one bad log does not stop the others.
 
     ``profile``: ``"auto"``, a built-in name (``ros``, ``px4-ros2``, ``ulog``), a profile TOML
     path, or a :class:`Profile`. ``on_log`` is called after each log (for progress bars).
-    ``logs`` skips discovery (the caller already ran :func:`discover_logs`). Raises
-    :class:`LogError` when the paths hold no log at all or the profile file is bad
-    (:class:`~agpipe.errors.ConfigError`).
+    ``logs`` skips discovery (the caller already ran :func:`discover_logs`). ``pool``: a
+    factory of an :mod:`agpipe.batch` worker pool (``functools.partial(ProcessPool, 4,
+    task=run_ingest_task, ...)``, see :func:`agpipe.logs.fleet.ingest_pool`) to read one log per
+    task on it; ``None`` reads them here, one after the other. Same results either way.
+    ``resume`` skips logs already in ``runs.parquet`` with the same content (listed in
+    ``unchanged``). Raises :class:`LogError` when the paths hold no log at all or the profile
+    file is bad (:class:`~agpipe.errors.ConfigError`).
     """
     chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
     rejected: list[IngestFailure] = []
@@ -284,19 +353,63 @@ def ingest_paths(
         found = discover_logs(list(paths))
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
+    clean_stale_staging(out_dir)
     runs: list[RunRecord] = []
     failures = list(rejected)
-    taken: set[str] = set()
-    for log in logs:
-        outcome: RunRecord | IngestFailure
-        try:
-            outcome = ingest_log(log, out_dir, chosen, inference=inference, taken=taken)
+    unchanged: list[Path] = []
+
+    def record(log: LogPath, outcome: RunRecord | IngestFailure) -> None:
+        if isinstance(outcome, RunRecord):
             runs.append(outcome)
-            taken.add(outcome.run_id)
-        except AgpipeError as err:
-            message = str(err) if str(log.path) in str(err) else f"{log.path}: {err}"
-            outcome = IngestFailure(log.path, message)
+        else:
             failures.append(outcome)
         if on_log is not None:
             on_log(log, outcome)
-    return IngestResult(out_dir, tuple(runs), tuple(failures))
+
+    from agpipe.logs.fleet import (
+        IngestOutcome,
+        IngestTask,
+        ingest_on_pool,
+        run_ingest_task,
+    )
+
+    def published(outcome: IngestOutcome, run: RunRecord | None) -> None:
+        if outcome.unchanged:
+            unchanged.append(outcome.log.path)
+            return
+        if run is not None:
+            record(outcome.log, run)
+        else:
+            record(outcome.log, IngestFailure(outcome.log.path, outcome.error, outcome.internal))
+
+    if pool is not None:
+        ingest_on_pool(
+            logs, out_dir, chosen, pool(), inference=inference, resume=resume, on_outcome=published
+        )
+        return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))
+    index = read_runs(out_dir) if resume else None
+    known = (
+        dict(zip(index["source"], index["content_sha256"], strict=True))
+        if index is not None
+        else {}
+    )
+    taken: set[str] = set()
+    for log in logs:
+
+        task = IngestTask(
+            log,
+            out_dir.absolute(),
+            chosen,
+            inference or ModeInference(),
+            known.get(str(log.path.resolve())),
+        )
+        outcome = run_ingest_task(task)
+        run = None
+        if outcome.staged is not None:
+            try:
+                run = publish_run(outcome.staged, out_dir, taken)
+                taken.add(run.run_id)
+            except AgpipeError as err:
+                outcome = IngestOutcome(log, error=str(err))
+        published(outcome, run)
+    return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))

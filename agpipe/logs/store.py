@@ -66,21 +66,26 @@ def write_table(path: Path, columns: Mapping[str, Any], schema_name: str) -> pa.
 
 
 @contextlib.contextmanager
-def stage_run(out_dir: Path, run_id: str) -> Iterator[Path]:
+def stage_run(out_dir: Path, run_id: str, *, publish: bool = True) -> Iterator[Path]:
     """A hidden staging folder in ``out_dir``; on normal exit it becomes ``out_dir/run_id``
-    (replacing an earlier one), on an exception it is removed and nothing else changes."""
+    (replacing an earlier one), on an exception it is removed and nothing else changes.
+    ``publish`` False keeps the staging folder for the caller to publish (or remove)."""
     final = out_dir / run_id
     staging = staging_path(final)
+    published = False
     try:
         staging.mkdir(parents=True)
         yield staging
-        publish_dir(staging, final)
+        if publish:
+            publish_dir(staging, final)
+        published = True
     except AgpipeError:
         raise
     except OSError as err:
         raise OutputError(f"could not write {final}: {err.strerror or err}") from err
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        if publish or not published:
+            shutil.rmtree(staging, ignore_errors=True)
 
 
 def read_runs(out_dir: Path) -> pd.DataFrame:

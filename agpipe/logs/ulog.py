@@ -35,6 +35,33 @@ _GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
 _UNIX_2001_US = 978_307_200_000_000  # a boot clock never counts this far; a Unix clock does
 
 
+_HEADER_BYTES = 16  # magic, version, start time stamp
+_MESSAGE_HEAD = struct.Struct("<HB")  # payload size, message type
+_MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")  # the ULog message types (ULog file format spec)
+
+
+def _cut_at(path: Any) -> str | None:
+    """Where the file stops mid-message, if it does (a ULog has no stated length, so a cut
+    shows only as a last message that runs past the end of the file); ``None`` when every
+    message is complete."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    size, pos = len(data), _HEADER_BYTES
+    while pos + _MESSAGE_HEAD.size <= size:
+        length, kind = _MESSAGE_HEAD.unpack_from(data, pos)
+        if kind not in _MESSAGE_TYPES:
+            return None  # damaged, not cut: pyulog resynchronises and says so itself
+        end = pos + _MESSAGE_HEAD.size + length
+        if end > size:
+            return f"a {length}-byte message at byte {pos} of {size}"
+        pos = end
+    if pos < size:
+        return f"a message header at byte {pos} of {size}"
+    return None
+
+
 class ULogSource:
     """A ``.ulg`` file parsed once (only the messages of interest) with pyulog."""
 
@@ -57,6 +84,7 @@ class ULogSource:
             if data.multi_id == 0 or data.name not in self._data:
                 self._data[data.name] = data
         self._offset_us, self._utc, self._time_note, self._clock = self._utc_offset()
+        self._cut = _cut_at(log.path)
 
     @property
     def log(self) -> LogPath:
@@ -106,6 +134,12 @@ class ULogSource:
             said = f" ({self._printed})" if self._printed else ""
             warnings.append(
                 f"{self._log.path.name}: pyulog found corrupt data and skipped it{said}"
+            )
+        if self._cut is not None:
+            read_s = max(0, self._ulog.last_timestamp - self._ulog.start_timestamp) / 1e6
+            warnings.append(
+                f"{self._log.path.name}: the file ends inside a message ({self._cut}): the log was "
+                f"cut short; kept the {read_s:.1f} s read, whatever was logged after is lost"
             )
         topics: dict[str, RawTopic] = {}
         for request in requests:

@@ -1,0 +1,200 @@
+"""Ingest a fleet of logs on many cores: one log per task, on the executors of ``plan-batch``.
+
+Workers read a log and write its tables into a hidden staging folder of the output folder
+(:func:`~agpipe.logs.ingest.stage_log`); this process alone gives each staged run its run id,
+moves it into place and updates ``runs.parquet`` (:func:`~agpipe.logs.ingest.publish_run`), in
+the order the logs were found, so the output is the same on one worker or twenty. Every run is
+in ``runs.parquet`` as soon as it is published, so an interrupted ingest keeps what it finished,
+and ``resume`` skips a log whose source and content hash are already indexed.
+
+With a Dask cluster the logs and the output folder must be reachable by the workers at the
+same paths as here.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import functools
+import signal
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from agpipe.errors import AgpipeError
+from agpipe.files import save_traceback
+from agpipe.logs.formats import LogPath, content_hash
+from agpipe.logs.ingest import StagedRun, publish_run, stage_log
+from agpipe.logs.modes import ModeInference
+from agpipe.logs.profiles import Profile
+from agpipe.logs.store import read_runs
+
+__all__ = [
+    "IngestOutcome",
+    "IngestTask",
+    "LogPool",
+    "ingest_on_pool",
+    "ingest_pool",
+    "init_ingest_worker",
+    "run_ingest_task",
+]
+
+# What the fork server imports once so that each worker starts with the readers loaded.
+_READER_MODULES = ("pandas", "pyarrow.parquet", "rosbags.highlevel", "pyulog", "agpipe.logs")
+
+
+class LogPool(Protocol):
+    """The part of :class:`agpipe.batch.WorkerPool` an ingest needs."""
+
+    @property
+    def capacity(self) -> int: ...
+
+    def submit(self, task: Any) -> cf.Future[Any]: ...
+
+    def close(self, *, cancel: bool) -> None: ...
+
+
+@dataclass(frozen=True)
+class IngestTask:
+    """One log to read into a staging folder of ``out_dir`` (an absolute path).
+    ``known_digest``: the content hash ``runs.parquet`` holds for this source (resume)."""
+
+    log: LogPath
+    out_dir: Path
+    profile: Profile | None
+    inference: ModeInference
+    known_digest: str | None = None
+
+
+@dataclass(frozen=True)
+class IngestOutcome:
+    """What a worker did with one log: ``staged`` (to publish), ``unchanged`` (already
+    ingested, resume) or ``error`` (one line naming the file; ``internal`` when it is a bug)."""
+
+    log: LogPath
+    staged: StagedRun | None = None
+    unchanged: bool = False
+    error: str = ""
+    internal: bool = False
+
+
+def known_digests(out_dir: Path) -> dict[str, str]:
+    """Source path -> content hash of every run already in ``out_dir/runs.parquet``."""
+    index = read_runs(out_dir)
+    return {str(k): str(v) for k, v in zip(index["source"], index["content_sha256"], strict=True)}
+
+
+def init_ingest_worker() -> None:
+    """Process-pool initializer: Ctrl-C is for the ingest's own process, which stops
+    submitting and lets running logs finish."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_ingest_task(task: IngestTask) -> IngestOutcome:
+    """Read ``task.log`` into a staging folder (the function every executor runs)."""
+    try:
+        digest = content_hash(task.log)
+        if task.known_digest is not None and task.known_digest == digest:
+            return IngestOutcome(task.log, unchanged=True)
+        staged = stage_log(
+            task.log, task.out_dir, task.profile, inference=task.inference, digest=digest
+        )
+        return IngestOutcome(task.log, staged=staged)
+    except AgpipeError as err:
+        text = str(err)
+        message = text if str(task.log.path) in text else f"{task.log.path}: {text}"
+        return IngestOutcome(task.log, error=message)
+    except Exception as err:  # a bug: say so, keep the traceback, go on with the other logs
+        saved = save_traceback(err, ["ingest", str(task.log.path)])
+        where = f"traceback saved to {saved}" if saved else "".join(traceback.format_exception(err))
+        return IngestOutcome(
+            task.log,
+            error=f"{task.log.path}: internal error, a bug ({type(err).__name__}: {err}; {where})",
+            internal=True,
+        )
+
+
+def ingest_on_pool(
+    logs: Sequence[LogPath],
+    out_dir: Path,
+    profile: Profile | None,
+    pool: LogPool,
+    *,
+    inference: ModeInference | None = None,
+    resume: bool = False,
+    on_outcome: Callable[[IngestOutcome, Any], None] | None = None,
+) -> list[tuple[IngestOutcome, Any]]:
+    """Run one task per log on ``pool`` and publish the staged runs in the order of ``logs``.
+
+    Returns ``(outcome, record)`` per log in that order, ``record`` the published
+    :class:`~agpipe.logs.ingest.RunRecord` (``None`` for an unchanged or failed log);
+    ``on_outcome`` is called with each as it is published. On KeyboardInterrupt the running
+    logs are not waited for; what was published stays.
+    """
+    out_dir = out_dir.absolute()
+    known = known_digests(out_dir) if resume else {}
+    tasks = [
+        IngestTask(
+            log,
+            out_dir,
+            profile,
+            inference or ModeInference(),
+            known.get(str(log.path.resolve())),
+        )
+        for log in logs
+    ]
+    done: dict[int, IngestOutcome] = {}
+    results: list[tuple[IngestOutcome, Any]] = []
+    taken: set[str] = set()
+    running: dict[cf.Future[Any], int] = {}
+    next_task = 0
+    cancel = True
+    try:
+        while next_task < len(tasks) or running:
+            while next_task < len(tasks) and len(running) < pool.capacity:
+                running[pool.submit(tasks[next_task])] = next_task
+                next_task += 1
+            finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for future in finished:
+                position = running.pop(future)
+                try:
+                    done[position] = future.result()
+                except Exception as err:  # the worker died (killed, out of memory)
+                    log = tasks[position].log
+                    done[position] = IngestOutcome(
+                        log, error=f"{log.path}: the worker reading it died ({err!r})"
+                    )
+            while len(results) in done:
+                outcome = done.pop(len(results))
+                record = None
+                if outcome.staged is not None:
+                    try:
+                        record = publish_run(outcome.staged, out_dir, taken)
+                        taken.add(record.run_id)
+                    except AgpipeError as err:
+                        outcome = IngestOutcome(outcome.log, error=str(err))
+                results.append((outcome, record))
+                if on_outcome is not None:
+                    on_outcome(outcome, record)
+        cancel = False
+    finally:
+        pool.close(cancel=cancel)
+    return results
+
+
+def ingest_pool(workers: int | None = None, scheduler: str | None = None) -> Callable[[], Any]:
+    """A factory of the pool ``plan-batch`` would use, running :func:`run_ingest_task`: a Dask
+    cluster at ``scheduler`` (``tcp://HOST:PORT``), else ``workers`` local processes (default:
+    every core this process may use). Pass it to :func:`~agpipe.logs.ingest.ingest_paths`."""
+    from agpipe.batch.executor import DaskPool, ProcessPool, local_cores
+
+    if scheduler is not None:
+        return functools.partial(DaskPool, scheduler, task=run_ingest_task)
+    return functools.partial(
+        ProcessPool,
+        workers or local_cores(),
+        task=run_ingest_task,
+        initializer=init_ingest_worker,
+        preload=_READER_MODULES,
+    )
