@@ -85,7 +85,11 @@ class LimitParams:
 
     max_pitch_deg: float = 25.0  # along-track slope of a drive edge
     max_roll_deg: float = 20.0  # cross slope of a drive edge
-    max_step_m: float = 15.0  # elevation change between adjacent cell centres
+    # A step is a rise over a short distance (a kerb, a ledge): |dh| of a drive move is checked
+    # against max_step_m only on moves no longer than step_span_m, where the DEM resolves it; a
+    # coarser DEM cannot see steps (its moves' rises are slopes, which max_pitch_deg limits).
+    max_step_m: float = 15.0
+    step_span_m: float = 1.0
     max_turn_deg: float = 180.0  # heading change between consecutive drive edges (180: no limit)
     landing_max_slope_deg: float = 15.0  # terrain slope where take-off and landing are allowed
 
@@ -224,6 +228,7 @@ _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
         "max_pitch_deg": _ANGLE,
         "max_roll_deg": _ANGLE,
         "max_step_m": _POSITIVE,
+        "step_span_m": _POSITIVE,
         "max_turn_deg": (0.0, 180.0, True),
         "landing_max_slope_deg": _ANGLE,
     },

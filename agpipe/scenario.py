@@ -2,9 +2,9 @@
 
 :class:`TerrainCache` loads each DEM (and derives its layers) once per process and hands the same
 :class:`PlanningGrid` to every scenario on it; :func:`plan_scenario` converts the scenario's
-coordinates to cells, runs the planner (and, later in the pipeline, the switching-point
-optimiser of the switching points for ``hybrid``, then Bezier smoothing when asked), and returns a
-:class:`ScenarioResult` with everything the writers need.
+coordinates to cells, runs the planner (then the switching-point optimiser for ``hybrid-energy``
+and ``hybrid`` plans, then Bezier smoothing when asked), and returns a :class:`ScenarioResult`
+with everything the writers need.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
 from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
-from agpipe.planning.planners import PLANNERS, plan_path
+from agpipe.planning.planners import plan_path, planner_name
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points
 from agpipe.terrain.crs import points_to_grid_crs
@@ -37,7 +38,8 @@ __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "pla
 class Scenario:
     """One start/goal request. Coordinates are in ``crs`` (default: the DEM's CRS).
 
-    ``optimizer`` (``bas`` by default) moves the switching points of ``hybrid`` plans with
+    ``optimizer`` (``bas`` by default) moves the switching points of the paper-shaped planners'
+    plans (``hybrid-energy``, ``hybrid``) with
     ``evaluations`` fitness evaluations per point and ``seed``; other planners ignore it.
     ``smooth`` Bezier-smooths the plan's mode segments (off by default: the smoothed waypoints
     leave the grid nodes).
@@ -50,8 +52,8 @@ class Scenario:
     goal_x: float
     goal_y: float
     crs: str | None = None
-    planner: str = "hybrid"
-    optimizer: str = "bas"
+    planner: str = DEFAULT_PLANNER
+    optimizer: str = OptimizerName.BAS
     evaluations: int = 200
     seed: int = 0
     robot: Path | None = None
@@ -130,10 +132,7 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     """Plan one scenario. Domain errors (bad DEM, point outside it, bad robot file) propagate as
     :class:`AgpipeError`; an impossible plan is a result with an ``infeasible`` plan."""
     cache = cache if cache is not None else TerrainCache()
-    if scenario.planner not in PLANNERS:
-        raise PlanningError(
-            f"unknown planner {scenario.planner!r} (choose from {', '.join(PLANNERS)})"
-        )
+    planner_name(scenario.planner)  # PlanningError naming the choices
     if scenario.optimizer not in OPTIMIZER_CHOICES:
         raise PlanningError(
             f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
@@ -176,12 +175,13 @@ def _refine(
     goal: tuple[int, int],
     scenario: Scenario,
 ) -> Plan:
-    """Switching-point optimisation (hybrid plans with switches) and optional smoothing."""
+    """Switching-point optimisation (plans of the paper-shaped planners with switches; not a
+    fallback's optimal plan) and optional smoothing."""
     t0 = time.perf_counter()
     refined = plan
     if (
-        scenario.planner == "hybrid"
-        and scenario.optimizer != "none"
+        PlannerName(plan.planner).optimises_switches
+        and scenario.optimizer != OptimizerName.NONE
         and refined.ok
         and refined.switch_points
     ):

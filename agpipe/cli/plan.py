@@ -18,6 +18,7 @@ from agpipe.cli.options import (
     parse_xy,
 )
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
+from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
 from agpipe.scenario import Scenario, plan_scenario
@@ -37,8 +38,15 @@ def plan(
     out: OutDirOpt,
     crs: CrsOpt = None,
     planner: Annotated[
-        str, typer.Option("--planner", help=f"Planner: {' | '.join(PLANNERS)}.")
-    ] = "hybrid",
+        str,
+        typer.Option(
+            "--planner",
+            help=(
+                f"Planner: {' | '.join(PLANNERS)} (hybrid-energy: the default, energy-aware; "
+                "hybrid: the paper's method; optimal: exact)."
+            ),
+        ),
+    ] = DEFAULT_PLANNER.value,
     robot: RobotOpt = None,
     seed: SeedOpt = 0,
     scenario_id: Annotated[
@@ -51,7 +59,8 @@ def plan(
         typer.Option(
             "--optimizer",
             help=(
-                f"Switching-point optimiser for hybrid plans: {' | '.join(OPTIMIZER_CHOICES)} "
+                "Switching-point optimiser for hybrid-energy and hybrid plans: "
+                f"{' | '.join(OPTIMIZER_CHOICES)} "
                 "(bas: the paper's Beetle Antennae Search; none: keep the searches' points)."
             ),
         ),

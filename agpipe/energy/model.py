@@ -94,13 +94,18 @@ def drive_coefficients(p: EnergyParams) -> EdgeCoefficients:
 
 
 def edge_energy(
-    coeffs: EdgeCoefficients, length_m: FloatArray | float, dh_m: FloatArray | float
+    coeffs: EdgeCoefficients,
+    length_m: FloatArray | float,
+    dh_m: FloatArray | float,
+    steps: FloatArray | float = 1.0,
 ) -> FloatArray:
-    """Energy in joules of edges of 3D length ``length_m`` rising ``dh_m``; vectorised."""
+    """Energy in joules of edges of 3D length ``length_m`` rising ``dh_m``; vectorised. The one
+    home of the edge energy formula. ``steps``: how many ``step_j`` each edge pays (1 per grid
+    move; a smoothed curve spreads a run's moves over its pieces)."""
     length = np.asarray(length_m, dtype=np.float64)
     dh = np.asarray(dh_m, dtype=np.float64)
     e = (
-        coeffs.step_j
+        coeffs.step_j * np.asarray(steps, dtype=np.float64)
         + coeffs.per_m_j * length
         + coeffs.up_per_m_j * np.maximum(dh, 0.0)
         + coeffs.down_per_m_j * np.maximum(-dh, 0.0)

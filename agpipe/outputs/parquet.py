@@ -24,6 +24,7 @@ from agpipe import __version__
 from agpipe.errors import ScenarioError
 from agpipe.files import atomic_path
 from agpipe.outputs.schema import arrow_schema
+from agpipe.planning.names import PlannerName
 from agpipe.scenario import ScenarioResult
 
 __all__ = [
@@ -86,6 +87,10 @@ def _finite(v: float) -> float:
     return float(v) if v is not None else math.nan
 
 
+def _optimised(planner: str) -> bool:
+    return planner in (PlannerName.HYBRID, PlannerName.HYBRID_ENERGY)
+
+
 def summary_row(result: ScenarioResult) -> dict[str, Any]:
     sc = result.scenario
     plan = result.plan
@@ -94,9 +99,12 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         "scenario_id": sc.scenario_id,
         "status": plan.status.value,
         "reason": plan.reason,
-        "planner": sc.planner,
-        # Switching-point optimisation applies to hybrid plans only.
-        "optimizer": sc.optimizer if sc.planner == "hybrid" else "none",
+        # The planner that made the plan: "optimal" when hybrid-energy fell back to it (the
+        # fallback column says why), else the one asked for.
+        "planner": plan.planner or sc.planner,
+        "fallback": str(plan.metadata.get("fallback", "")),
+        # Switching-point optimisation applies to the paper-shaped planners' plans only.
+        "optimizer": sc.optimizer if _optimised(plan.planner or sc.planner) else "none",
         "energy_j": _finite(plan.energy_j),
         "duration_s": _finite(plan.duration_s),
         "drive_distance_m": _finite(plan.drive_distance_m),

@@ -6,18 +6,24 @@ the M-index rejects it (pitch, roll or step over its limit) and NaN when there i
 the grid, or either cell is nodata). The search kernels read costs from this table, so the cost
 model is stated once, vectorised, and each search touches one contiguous row per node.
 
-M-index of a drive edge ``u -> v`` with horizontal length ``L`` and rise ``dh``:
-pitch ``atan(|dh|/L)``, roll ``atan(|g x d|)`` with ``g`` the mean terrain gradient of the two
-cells and ``d`` the unit direction of the move, step ``|dh|``.
+M-index of a drive edge ``u -> v`` with horizontal length ``L`` and rise ``dh``
+(:func:`mindex_ok`, the one statement of it): pitch ``atan(|dh|/L)`` (the slope along the move),
+roll ``atan(|g x d|)`` with ``g`` the mean terrain gradient of the two cells and ``d`` the unit
+direction of the move (the slope across it), both in degrees of terrain slope whatever the cell
+size; the step ``|dh|`` only on moves with ``L <= step_span_m``: a step is a rise over a short
+distance, which a move longer than that cannot resolve (its rise is a slope, which the pitch
+limit already judges), so a coarse DEM neither sees nor fakes steps.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
+from agpipe.energy.model import EdgeCoefficients, edge_energy
 from agpipe.types import FloatArray
 
-__all__ = ["DC8", "DR8", "EdgeParams", "drive_edge_table", "generic_edge_table"]
+__all__ = ["DC8", "DR8", "EdgeParams", "drive_edge_table", "generic_edge_table", "mindex_ok"]
 
 DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
@@ -36,6 +42,7 @@ class EdgeParams:
         tan_pitch: float,
         tan_roll: float,
         max_step_m: float,
+        step_span_m: float = 1.0,
         distance_weight_j_per_m: float = 0.0,
     ) -> None:
         self.step_j = step_j
@@ -45,7 +52,28 @@ class EdgeParams:
         self.tan_pitch = tan_pitch
         self.tan_roll = tan_roll
         self.max_step_m = max_step_m
+        self.step_span_m = step_span_m
         self.distance_weight_j_per_m = distance_weight_j_per_m
+
+
+def mindex_ok(
+    lxy_m: FloatArray | float,
+    dh_m: FloatArray | float,
+    cross_tan: FloatArray | float,
+    *,
+    tan_pitch: float,
+    tan_roll: float,
+    max_step_m: float,
+    step_span_m: float,
+) -> npt.NDArray[np.bool_]:
+    """Whether drive moves of horizontal length ``lxy_m`` rising ``dh_m`` with cross slope
+    ``cross_tan`` (m/m) pass the M-index: pitch, roll, and the step where ``lxy_m`` resolves it
+    (``<= step_span_m``). False where any input is NaN."""
+    lxy = np.asarray(lxy_m, dtype=np.float64)
+    adh = np.abs(np.asarray(dh_m, dtype=np.float64))
+    step_ok = (adh <= max_step_m) | (lxy > step_span_m)
+    ok = step_ok & (adh <= tan_pitch * lxy) & (np.asarray(cross_tan) <= tan_roll)
+    return np.asarray(ok, dtype=np.bool_)
 
 
 def _shifted(a: FloatArray, dr: int, dc: int, fill: float) -> FloatArray:
@@ -64,6 +92,7 @@ def drive_edge_table(
     """The flat ``(rows*cols*8,)`` drive-edge table of a ``[row, col]`` elevation grid."""
     rows, cols = elev.shape
     table = np.empty((rows, cols, 8), dtype=np.float64)
+    coeffs = EdgeCoefficients(p.step_j, p.per_m_j, p.up_per_m_j, p.down_per_m_j)
     for k in range(8):
         dr, dc = int(DR8[k]), int(DC8[k])
         zv = _shifted(elev, dr, dc, np.nan)
@@ -72,12 +101,18 @@ def drive_edge_table(
         norm = float(np.hypot(dr, dc))
         lxy = cell_size_m * norm
         dh = zv - elev
-        adh = np.abs(dh)
         cross = np.abs(0.5 * (gx + gxv) * (-dr / norm) - 0.5 * (gy + gyv) * (dc / norm))
-        ok = (adh <= p.max_step_m) & (adh <= p.tan_pitch * lxy) & (cross <= p.tan_roll)
-        e = p.step_j + p.per_m_j * np.sqrt(lxy * lxy + dh * dh)
-        e = e + p.up_per_m_j * np.maximum(dh, 0.0) - p.down_per_m_j * np.minimum(dh, 0.0)
-        e = np.maximum(e, 0.0) + p.distance_weight_j_per_m * lxy
+        ok = mindex_ok(
+            lxy,
+            dh,
+            cross,
+            tan_pitch=p.tan_pitch,
+            tan_roll=p.tan_roll,
+            max_step_m=p.max_step_m,
+            step_span_m=p.step_span_m,
+        )
+        e = edge_energy(coeffs, np.sqrt(lxy * lxy + dh * dh), dh)
+        e = e + p.distance_weight_j_per_m * lxy
         e = np.where(ok, e, -1.0)
         table[:, :, k] = np.where(np.isnan(dh), np.nan, e)
     return table.reshape(-1)

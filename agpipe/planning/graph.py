@@ -201,6 +201,7 @@ def drive_edge_params(robot: RobotParams) -> EdgeParams:
         tan_pitch=math.tan(math.radians(lim.max_pitch_deg)),
         tan_roll=math.tan(math.radians(lim.max_roll_deg)),
         max_step_m=lim.max_step_m,
+        step_span_m=lim.step_span_m,
         distance_weight_j_per_m=robot.planner.distance_weight_j_per_m,
     )
 

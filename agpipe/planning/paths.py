@@ -1,6 +1,7 @@
 """From a node path of the layered graph to a time-parametrised, costed :class:`Plan`.
 
-The energy of every edge is recomputed here from the same affine model the kernels use, so the
+The energy of every edge is recomputed here with :func:`agpipe.energy.model.edge_energy`, the
+formula the drive-edge table and the kernels' affine coefficients come from, so the
 waypoints' cumulative energy is the search cost (without the optional distance weight), and the
 summary energy is by construction the sum along the waypoints.
 """
@@ -15,7 +16,12 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
-from agpipe.energy.model import drive_coefficients, fly_coefficients, joules_per_soc
+from agpipe.energy.model import (
+    drive_coefficients,
+    edge_energy,
+    fly_coefficients,
+    joules_per_soc,
+)
 from agpipe.planning.graph import PlanningGrid, flight_levels
 from agpipe.terrain.grid import xy
 from agpipe.types import FloatArray, Plan, PlanStats, PlanStatus, SwitchPoint, Waypoints
@@ -88,14 +94,8 @@ def edge_costs(
     kind[a & ~b] = EdgeCosts.LANDING
     d = drive_coefficients(e)
     f = fly_coefficients(e)
-    drive_e = np.maximum(
-        d.step_j
-        + d.per_m_j * length
-        + d.up_per_m_j * np.maximum(dz, 0)
-        + d.down_per_m_j * np.maximum(-dz, 0),
-        0.0,
-    )
-    fly_e = f.per_m_j * length + f.up_per_m_j * np.maximum(dz, 0)
+    drive_e = edge_energy(d, length, dz)
+    fly_e = edge_energy(f, length, dz)
     energy = np.where(kind == EdgeCosts.DRIVE, drive_e, fly_e)
     switching = (kind == EdgeCosts.TAKEOFF) | (kind == EdgeCosts.LANDING)
     energy = energy + np.where(switching, e.transform_energy_j, 0.0)

@@ -1,7 +1,11 @@
-"""The planners: ``hybrid`` (the paper's method), ``optimal`` (exact), ``ground``, ``air``.
+"""The planners: ``hybrid-energy`` (the default), ``hybrid`` (the paper's method), ``optimal``
+(exact), ``ground``, ``air``.
 
 Every planner takes a :class:`PlanningGrid`, start and goal cells ``(row, col)`` and the robot,
 and returns a :class:`Plan`; failure is a plan with status ``infeasible`` and a reason.
+:func:`plan_path` plans only the modes the robot's kind has (a rover never takes off, a
+multirotor flies the whole way) and falls back from ``hybrid-energy`` to ``optimal`` when the
+former fails where the latter does not (the plan's metadata says so).
 """
 
 from __future__ import annotations
@@ -15,12 +19,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from agpipe.config import RobotParams
+from agpipe.config import RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
 from agpipe.planning.edges import DC8, DR8
+from agpipe.planning.energy_aware import plan_hybrid_energy
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
+from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.paths import assemble_plan, failed_plan
 from agpipe.types import Plan, PlanStats
 
@@ -30,6 +36,7 @@ __all__ = [
     "plan_air",
     "plan_ground",
     "plan_hybrid",
+    "plan_hybrid_energy",
     "plan_optimal",
     "plan_path",
     "trap_landing_mask",
@@ -88,7 +95,7 @@ def check_endpoints(
     for name, cell, drivable, verb, switch in ends:
         node = grid.node(*cell)
         slope = float(grid.layers.slope_deg[cell])
-        if planner == "air":
+        if planner == PlannerName.AIR:
             if not landable[node]:
                 return (
                     f"{name} is not a {switch} place: slope {slope:.1f} deg exceeds "
@@ -97,7 +104,7 @@ def check_endpoints(
             continue
         if start == goal or drivable > 0:
             continue
-        if planner == "ground":
+        if planner == PlannerName.GROUND:
             return f"{name} is on a cliff: no drivable edge {verb} it within the M-index"
         if not landable[node]:
             return (
@@ -129,14 +136,14 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
             "the search budget ran out" if status == K.GROUND_BUDGET else "no drivable path exists"
         )
         return failed_plan(
-            "ground",
+            PlannerName.GROUND,
             f"goal unreachable on the ground: {what} within the M-index "
             f"(pitch {robot.limits.max_pitch_deg} deg, roll {robot.limits.max_roll_deg} deg, "
             f"step {robot.limits.max_step_m} m); {exp} cells explored",
             stats=stats,
         )
     return assemble_plan(
-        grid, robot, K.reconstruct_path(parent, end), planner="ground", stats=stats
+        grid, robot, K.reconstruct_path(parent, end), planner=PlannerName.GROUND, stats=stats
     )
 
 
@@ -223,9 +230,10 @@ def plan_optimal(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams
             if status == K.LAYER_BUDGET
             else "no path in the layered graph"
         )
-        return failed_plan("optimal", f"goal unreachable: {why}; {exp} nodes expanded", stats=stats)
+        reason = f"goal unreachable: {why}; {exp} nodes expanded"
+        return failed_plan(PlannerName.OPTIMAL, reason, stats=stats)
     return assemble_plan(
-        grid, robot, K.reconstruct_path(parent, end), planner="optimal", stats=stats
+        grid, robot, K.reconstruct_path(parent, end), planner=PlannerName.OPTIMAL, stats=stats
     )
 
 
@@ -242,11 +250,12 @@ def plan_air(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) ->
     stats = _stats(exp, [("flight", time.perf_counter() - t0)])
     if status != K.LAYER_FOUND:
         return failed_plan(
-            "air",
+            PlannerName.AIR,
             f"no flight from start to goal under the ceiling; {exp} nodes expanded",
             stats=stats,
         )
-    return assemble_plan(grid, robot, K.reconstruct_path(parent, end), planner="air", stats=stats)
+    nodes = K.reconstruct_path(parent, end)
+    return assemble_plan(grid, robot, nodes, planner=PlannerName.AIR, stats=stats)
 
 
 def _walk_back_to_landable(parent: ParentArray, node: int, landable: npt.NDArray[np.uint8]) -> int:
@@ -295,7 +304,7 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
             break
         if status == K.GROUND_BUDGET:
             return failed_plan(
-                "hybrid",
+                PlannerName.HYBRID,
                 f"ground search budget of {p.max_expansions} expansions exhausted",
                 stats=stats,
             )
@@ -306,14 +315,16 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
             takeoff = best
         if takeoff < 0:
             return failed_plan(
-                "hybrid",
+                PlannerName.HYBRID,
                 "no landable cell is reachable on the ground from "
                 f"row {current // grid.cols}, col {current % grid.cols} to take off from",
                 stats=stats,
             )
         if switches + 2 > p.max_switches:
             return failed_plan(
-                "hybrid", f"switch cap of {p.max_switches} mode switches reached", stats=stats
+                PlannerName.HYBRID,
+                f"switch cap of {p.max_switches} mode switches reached",
+                stats=stats,
             )
         part = K.reconstruct_path(parent, takeoff)
         path.append(part if not path else part[1:])
@@ -326,7 +337,7 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
         phases.append(("flight", time.perf_counter() - tf))
         if flight is None:
             return failed_plan(
-                "hybrid",
+                PlannerName.HYBRID,
                 f"the flight phase from row {tr}, col {tc} found no landing place under the "
                 f"ceiling ({p.ceiling_agl_m} m above terrain)",
                 stats=_stats(expansions, phases, switches=switches),
@@ -342,7 +353,7 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
         exclusion = landing
     nodes = np.concatenate(path)
     stats = _stats(expansions, phases, switches=switches)
-    return assemble_plan(grid, robot, nodes, planner="hybrid", stats=stats)
+    return assemble_plan(grid, robot, nodes, planner=PlannerName.HYBRID, stats=stats)
 
 
 def trap_landing_mask(
@@ -390,22 +401,78 @@ def _flight_phase(
 
 PlannerFn = Callable[[PlanningGrid, Cell, Cell, RobotParams], Plan]
 
-PLANNERS: dict[str, PlannerFn] = {
-    "hybrid": plan_hybrid,
-    "optimal": plan_optimal,
-    "ground": plan_ground,
-    "air": plan_air,
+PLANNERS: dict[PlannerName, PlannerFn] = {
+    PlannerName.HYBRID_ENERGY: plan_hybrid_energy,
+    PlannerName.HYBRID: plan_hybrid,
+    PlannerName.OPTIMAL: plan_optimal,
+    PlannerName.GROUND: plan_ground,
+    PlannerName.AIR: plan_air,
 }
 
 
-def plan_path(
-    grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams, planner: str = "hybrid"
+def planner_name(planner: str) -> PlannerName:
+    """The :class:`PlannerName` called ``planner``; :class:`PlanningError` naming the choices."""
+    try:
+        return PlannerName(planner)
+    except ValueError:
+        choices = ", ".join(PLANNERS)
+        raise PlanningError(f"unknown planner {planner!r} (choose from {choices})") from None
+
+
+def _for_kind(name: PlannerName, kind: RobotKind) -> tuple[PlannerName, str]:
+    """The planner that plans only ``kind``'s modes in place of ``name`` and a note (empty when
+    ``name`` runs as it is), or ``name`` and the reason it cannot serve this kind."""
+    if kind is RobotKind.ROVER:
+        if name is PlannerName.AIR:
+            return name, "robot kind rover drives only: the air planner needs a robot that flies"
+        if name is not PlannerName.GROUND:
+            return PlannerName.GROUND, "robot kind rover: drive only (never takes off)"
+    if kind is RobotKind.MULTIROTOR:
+        if name is PlannerName.GROUND:
+            return name, (
+                "robot kind multirotor flies only: the ground planner needs a robot that drives"
+            )
+        if name is not PlannerName.AIR:
+            return PlannerName.AIR, "robot kind multirotor: flies the whole way"
+    return name, ""
+
+
+def _run(
+    grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams, name: PlannerName
 ) -> Plan:
-    """Plan with the named planner; bad endpoints give an ``infeasible`` plan with the reason."""
-    fn = PLANNERS.get(planner)
-    if fn is None:
-        raise PlanningError(f"unknown planner {planner!r} (choose from {', '.join(PLANNERS)})")
+    reason = check_endpoints(grid, start, goal, robot, name)
+    return failed_plan(name, reason) if reason else PLANNERS[name](grid, start, goal, robot)
+
+
+def plan_path(
+    grid: PlanningGrid,
+    start: Cell,
+    goal: Cell,
+    robot: RobotParams,
+    planner: str = DEFAULT_PLANNER,
+) -> Plan:
+    """Plan with the named planner in the modes the robot's kind has; bad endpoints give an
+    ``infeasible`` plan with the reason.
+
+    A rover's paper-shaped and optimal planners run as ``ground`` (exact for a robot that only
+    drives), a multirotor's as ``air``; ``metadata["modes"]`` says so and the plan keeps the
+    asked name. When ``hybrid-energy`` is not ok, ``optimal`` runs; if that is ok, it is the
+    plan (``planner`` "optimal") and ``metadata["fallback"]`` holds why.
+    """
+    name = planner_name(planner)
     t0 = time.perf_counter()
-    reason = check_endpoints(grid, start, goal, robot, planner)
-    plan = failed_plan(planner, reason) if reason else fn(grid, start, goal, robot)
+    effective, note = _for_kind(name, robot.kind)
+    if effective is name and note:
+        plan = failed_plan(name, note)
+    else:
+        plan = _run(grid, start, goal, robot, effective)
+        if note:
+            reason = f"{note}; {plan.reason}" if plan.reason else ""
+            meta = {**plan.metadata, "modes": note}
+            plan = replace(plan, planner=name, reason=reason, metadata=meta)
+        elif name is PlannerName.HYBRID_ENERGY and not plan.ok:
+            exact = _run(grid, start, goal, robot, PlannerName.OPTIMAL)
+            if exact.ok:
+                why = f"hybrid-energy was {plan.status.value}: {plan.reason}; planned by optimal"
+                plan = replace(exact, metadata={**exact.metadata, "fallback": why})
     return replace(plan, plan_time_s=time.perf_counter() - t0)

@@ -42,7 +42,8 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
-from agpipe.energy.model import drive_coefficients, fly_coefficients, joules_per_soc
+from agpipe.energy.model import drive_coefficients, edge_energy, fly_coefficients, joules_per_soc
+from agpipe.planning.edges import mindex_ok
 from agpipe.planning.graph import PlanningGrid, flight_levels
 from agpipe.planning.paths import reserve_status
 from agpipe.terrain.grid import fractional_rowcol, rowcol
@@ -129,15 +130,20 @@ def _drive_piece(
     if (lxy <= 0).any():
         return None
     lim = robot.limits
-    if (np.abs(dz) > lim.max_step_m).any():
-        return None
-    if (np.abs(dz) > math.tan(math.radians(lim.max_pitch_deg)) * lxy).any():
-        return None
     mx, my = 0.5 * (xs[1:] + xs[:-1]), 0.5 * (ys[1:] + ys[:-1])
     gxm = _bilinear(grid, grid.layers.gx, mx, my)
     gym = _bilinear(grid, grid.layers.gy, mx, my)
     roll = np.abs(gxm * (dy / lxy) - gym * (dx / lxy))
-    if not (roll <= math.tan(math.radians(lim.max_roll_deg))).all():
+    ok = mindex_ok(
+        lxy,
+        dz,
+        roll,
+        tan_pitch=math.tan(math.radians(lim.max_pitch_deg)),
+        tan_roll=math.tan(math.radians(lim.max_roll_deg)),
+        max_step_m=lim.max_step_m,
+        step_span_m=lim.step_span_m,
+    )
+    if not ok.all():
         return None
     if not _turns_ok(dx, dy, lim.max_turn_deg):
         return None
@@ -146,14 +152,8 @@ def _drive_piece(
     length = np.hypot(lxy, dz)
     moves = b - a
     orig_lxy = float(np.hypot(np.diff(wp.x[a : b + 1]), np.diff(wp.y[a : b + 1])).sum())
-    standby = c.step_j * moves * lxy / orig_lxy  # the run's per-move standby, spread by length
-    energy = np.maximum(
-        standby
-        + c.per_m_j * length
-        + c.up_per_m_j * np.maximum(dz, 0.0)
-        + c.down_per_m_j * np.maximum(-dz, 0.0),
-        0.0,
-    )
+    # The run's per-move standby, spread over the curve's pieces by length.
+    energy = edge_energy(c, length, dz, steps=moves * lxy / orig_lxy)
     xyz = np.column_stack([xs, ys, z])
     return _Piece(a, b, xyz, energy, length / e.v_drive_mps)
 
@@ -186,8 +186,7 @@ def _flight_piece(
         return None
     d = np.diff(pts, axis=0)
     length = np.sqrt((d**2).sum(axis=1))
-    f = fly_coefficients(robot.energy)
-    energy = f.per_m_j * length + f.up_per_m_j * np.maximum(d[:, 2], 0.0)
+    energy = edge_energy(fly_coefficients(robot.energy), length, d[:, 2])
     return _Piece(a, b, pts, energy, length / robot.energy.v_fly_mps)
 
 

@@ -48,10 +48,11 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
-from agpipe.energy.model import fly_coefficients, joules_per_soc
+from agpipe.energy.model import edge_energy, fly_coefficients, joules_per_soc
 from agpipe.errors import PlanningError
 from agpipe.planning.fields import flight_field, follow_links, ground_field
 from agpipe.planning.graph import PlanningGrid, flight_levels
+from agpipe.planning.names import OptimizerName
 from agpipe.planning.optimise import make_optimizer, run_optimizer
 from agpipe.planning.paths import assemble_plan, edge_costs, node_positions
 from agpipe.terrain.grid import xy
@@ -222,10 +223,11 @@ def _context(grid: PlanningGrid, robot: RobotParams, weights: Weights) -> _Conte
         levels=levels,
         r=r,
         usable=(grid.landable(robot) > 0) & np.isfinite(r),
-        lift_j=transform + (f.per_m_j + f.up_per_m_j) * height,
-        drop_j=transform + f.per_m_j * height,
-        climb_j=(f.per_m_j + f.up_per_m_j) * p.dz_m,
-        descend_j=f.per_m_j * p.dz_m,
+        # Vertical flight edges: 3D length = |rise|.
+        lift_j=transform + edge_energy(f, height, height),
+        drop_j=transform + edge_energy(f, height, -height),
+        climb_j=float(edge_energy(f, p.dz_m, p.dz_m)),
+        descend_j=float(edge_energy(f, p.dz_m, -p.dz_m)),
         q_j=joules_per_soc(robot.energy),
     )
 
@@ -461,7 +463,7 @@ def optimise_switch_points(
     start_cell: Cell,
     goal_cell: Cell,
     *,
-    optimizer: str = "bas",
+    optimizer: str = OptimizerName.BAS,
     evaluations: int = 200,
     seed: int = 0,
     alpha: float | None = None,
@@ -491,7 +493,7 @@ def optimise_switch_points(
         math.isfinite(v) and v >= 0.0 for v in w
     ):
         raise PlanningError(f"alpha and weights must be finite and >= 0, got {alpha_v}, {w}")
-    method = None if optimizer == "none" else make_optimizer(optimizer, opt_params)
+    method = None if optimizer == OptimizerName.NONE else make_optimizer(optimizer, opt_params)
     if method is not None and evaluations < 1:
         raise PlanningError(f"evaluations must be at least 1, got {evaluations}")
     nodes = _nodes_of(grid, robot, plan)

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from agpipe.config import OptimiserParams
 from agpipe.errors import PlanningError
+from agpipe.planning.names import OptimizerName
 from agpipe.planning.optimise.bas import BAS, BASParams, BudgetBAS
 from agpipe.planning.optimise.de import DifferentialEvolution
 from agpipe.planning.optimise.ga import GeneticAlgorithm
@@ -34,22 +35,22 @@ def _bas(params: OptimiserParams) -> Optimizer:
     )
 
 
-OPTIMIZERS: dict[str, Callable[[OptimiserParams], Optimizer]] = {
-    "bas": _bas,
-    "bas-budget": lambda params: BudgetBAS(),
-    "pso": lambda params: PSO(),
-    "ga": lambda params: GeneticAlgorithm(),
-    "sa": lambda params: SimulatedAnnealing(),
-    "de": lambda params: DifferentialEvolution(),
-    "gsa": lambda params: DualAnnealing(),
+OPTIMIZERS: dict[OptimizerName, Callable[[OptimiserParams], Optimizer]] = {
+    OptimizerName.BAS: _bas,
+    OptimizerName.BAS_BUDGET: lambda params: BudgetBAS(),
+    OptimizerName.PSO: lambda params: PSO(),
+    OptimizerName.GA: lambda params: GeneticAlgorithm(),
+    OptimizerName.SA: lambda params: SimulatedAnnealing(),
+    OptimizerName.DE: lambda params: DifferentialEvolution(),
+    OptimizerName.GSA: lambda params: DualAnnealing(),
 }
 
-OPTIMIZER_CHOICES: tuple[str, ...] = ("none", *OPTIMIZERS)
+OPTIMIZER_CHOICES: tuple[str, ...] = tuple(OptimizerName)
 
 
 def make_optimizer(name: str, params: OptimiserParams | None = None) -> Optimizer:
     """The optimiser called ``name``, set up from the robot's ``[optimiser]`` section."""
-    factory = OPTIMIZERS.get(name)
+    factory = OPTIMIZERS.get(OptimizerName(name)) if name in OPTIMIZER_CHOICES else None
     if factory is None:
         raise PlanningError(
             f"unknown optimiser {name!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
