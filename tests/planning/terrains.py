@@ -6,7 +6,17 @@ import numpy as np
 
 from agpipe.types import FloatArray, GridSpec, Terrain
 
-__all__ = ["flat", "lake", "make_terrain", "plateau", "rough_hills"]
+__all__ = [
+    "canyon",
+    "closed_lake",
+    "fault_scarp",
+    "flat",
+    "lake",
+    "make_terrain",
+    "plane",
+    "plateau",
+    "rough_hills",
+]
 
 
 def make_terrain(z: FloatArray, cell: float = 10.0, name: str = "synthetic") -> Terrain:
@@ -48,3 +58,34 @@ def rough_hills(rows: int = 80, cols: int = 100, seed: int = 0) -> Terrain:
     )
     z += rng.normal(0.0, 1.5, size=z.shape)
     return make_terrain(z, name="rough_hills")
+
+
+def canyon(rows: int = 60, cols: int = 60, depth: float = 100.0, length: int = 45) -> Terrain:
+    """Flat ground at 100 m cut by a north-south canyon ``depth`` m deep with vertical walls,
+    from the north edge down ``length`` rows (its head is open ground: one can drive round)."""
+    z = np.full((rows, cols), 100.0)
+    z[:length, cols // 2 - 3 : cols // 2 + 3] = 100.0 - depth
+    return make_terrain(z, name="canyon")
+
+
+def closed_lake(rows: int = 40, cols: int = 60) -> Terrain:
+    """Flat ground with a nodata lake from the north to the south edge: no way round."""
+    z = np.full((rows, cols), 100.0)
+    z[:, 25:35] = np.nan
+    return make_terrain(z, name="closed_lake")
+
+
+def fault_scarp(rows: int = 50, cols: int = 70, throw: float = 60.0) -> Terrain:
+    """A gently tilted surface (2 % towards the east) broken by a north-south fault scarp of
+    ``throw`` m across the whole grid: the east block is up."""
+    rr, cc = np.mgrid[0:rows, 0:cols]
+    z = 100.0 + 0.2 * cc + np.where(cc >= cols // 2, throw, 0.0) + 0.0 * rr
+    return make_terrain(z, name="fault_scarp")
+
+
+def plane(slope_deg: float, cell: float, size_m: float = 1000.0) -> Terrain:
+    """A plane rising towards the east at ``slope_deg`` sampled at ``cell`` m."""
+    n = round(size_m / cell)
+    _, cc = np.mgrid[0:n, 0:n]
+    z = 100.0 + np.tan(np.radians(slope_deg)) * cc * cell
+    return make_terrain(z, cell=cell, name=f"plane_{slope_deg}deg_{cell}m")

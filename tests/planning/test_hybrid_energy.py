@@ -1,0 +1,147 @@
+"""``hybrid-energy`` (the default planner) against the exact ``optimal`` on shaped terrain, the
+robot kinds, and the fallback that the summary reports."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agpipe.config import RobotKind, RobotParams
+from agpipe.planning import planners as P
+from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
+from agpipe.planning.planners import plan_path
+from agpipe.types import Plan, PlanStatus
+from tests.planning.terrains import (
+    canyon,
+    closed_lake,
+    fault_scarp,
+    flat,
+    lake,
+    make_terrain,
+    plateau,
+    rough_hills,
+)
+from tests.planning.test_planners import check_plan_invariants
+
+ROBOT = RobotParams()
+Cell = tuple[int, int]
+
+
+def both(
+    grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams = ROBOT
+) -> tuple[Plan, Plan]:
+    """(hybrid-energy, optimal) of one scenario; the default planner's plan is checked against
+    the exact one: feasible where it is, never cheaper, within 2 %."""
+    e = plan_path(grid, start, goal, robot, PlannerName.HYBRID_ENERGY)
+    o = plan_path(grid, start, goal, robot, PlannerName.OPTIMAL)
+    assert o.ok, o.reason
+    assert e.ok, e.reason
+    assert e.planner == PlannerName.HYBRID_ENERGY and "fallback" not in e.metadata
+    assert e.energy_j >= o.energy_j * (1 - 1e-9)
+    assert e.energy_j <= 1.02 * o.energy_j
+    check_plan_invariants(grid, e, robot)
+    return e, o
+
+
+def test_the_default_planner_is_hybrid_energy() -> None:
+    assert DEFAULT_PLANNER is PlannerName.HYBRID_ENERGY
+    assert PlannerName.HYBRID in P.PLANNERS  # the paper's method stays available by name
+
+
+def test_valley_where_driving_round_is_cheaper_than_flying_over() -> None:
+    grid = prepare(canyon())
+    start, goal = (10, 15), (10, 45)
+    e, o = both(grid, start, goal)
+    assert e.n_switches == 0 and o.n_switches == 0, "driving round the canyon head is cheaper"
+    assert e.energy_j == pytest.approx(o.energy_j, rel=1e-9)
+    assert e.waypoints is not None and e.waypoints.row.max() >= 45  # round the head
+    # Flying straight over costs more than the drive round: the decision is by energy.
+    air = plan_path(grid, start, goal, ROBOT, PlannerName.AIR)
+    assert air.ok and air.energy_j > e.energy_j
+
+
+@pytest.mark.parametrize(("start", "goal"), [((30, 5), (30, 30)), ((30, 30), (30, 55))])
+def test_mesa_ringed_by_cliffs_flies_on_and_off(start: Cell, goal: Cell) -> None:
+    grid = prepare(plateau())
+    e, o = both(grid, start, goal)
+    assert e.n_switches == 2 and o.n_switches == 2
+    take_off, landing = e.switch_points
+    assert take_off.kind == "takeoff" and landing.kind == "landing"
+    top = 180.0
+    on_top = [abs(sp.z - top) < 1e-6 for sp in (take_off, landing)]
+    assert on_top == ([False, True] if start == (30, 5) else [True, False])
+
+
+def test_lake_of_nodata_is_driven_round_when_open_and_flown_over_when_closed() -> None:
+    grid = prepare(lake())
+    e, _ = both(grid, (30, 10), (30, 50))
+    assert e.n_switches == 0  # round the north end
+    closed = prepare(closed_lake())
+    e, o = both(closed, (20, 10), (20, 50))
+    assert e.n_switches == 2 and o.n_switches == 2
+    wp = e.waypoints
+    assert wp is not None
+    z = closed.terrain.elevation_m
+    assert np.isfinite(z[wp.row[~wp.fly], wp.col[~wp.fly]]).all()
+    # The ground search alone is cut off: it says so.
+    ground = plan_path(closed, (20, 10), (20, 50), ROBOT, PlannerName.GROUND)
+    assert ground.status is PlanStatus.INFEASIBLE
+
+
+def test_fault_scarp_across_the_map_is_flown_up_once() -> None:
+    grid = prepare(fault_scarp())
+    e, o = both(grid, (25, 10), (25, 60))
+    assert e.n_switches == 2
+    # It drives to the scarp and hops it: the flight is short.
+    assert e.fly_distance_m <= 0.2 * (e.drive_distance_m + e.fly_distance_m)
+    assert e.energy_j <= 1.02 * o.energy_j
+
+
+def test_feasible_wherever_optimal_is_on_rough_hills_with_cliffs() -> None:
+    z = rough_hills().elevation_m.copy()
+    z[20:60, 48:52] += 80.0  # a wall with cliffs on both sides
+    grid = prepare(make_terrain(z))
+    rng = np.random.default_rng(3)
+    landable = np.flatnonzero(grid.landable(ROBOT))
+    for _ in range(8):
+        a, b = (int(v) for v in rng.choice(landable, 2, replace=False))
+        both(grid, divmod(a, grid.cols), divmod(b, grid.cols))
+
+
+def test_fallback_to_optimal_is_said(monkeypatch: pytest.MonkeyPatch) -> None:
+    grid = prepare(plateau())
+
+    def failing(*_: object) -> Plan:
+        return Plan(status=PlanStatus.INFEASIBLE, planner=PlannerName.HYBRID_ENERGY, reason="x")
+
+    monkeypatch.setitem(P.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
+    plan = plan_path(grid, (30, 5), (30, 30), ROBOT)
+    assert plan.ok and plan.planner == PlannerName.OPTIMAL
+    assert plan.metadata["fallback"] == "hybrid-energy was infeasible: x; planned by optimal"
+
+
+def test_rover_never_takes_off_and_says_why_it_cannot_reach_the_mesa() -> None:
+    rover = replace(ROBOT, kind=RobotKind.ROVER)
+    grid = prepare(plateau())
+    for name in (PlannerName.HYBRID_ENERGY, PlannerName.HYBRID, PlannerName.OPTIMAL):
+        plan = plan_path(grid, (30, 5), (30, 30), rover, name)
+        assert plan.status is PlanStatus.INFEASIBLE
+        assert "rover" in plan.reason and "drive only" in plan.reason
+        ok = plan_path(grid, (5, 5), (55, 55), rover, name)
+        assert ok.ok and ok.n_switches == 0 and ok.planner == name
+    air = plan_path(grid, (5, 5), (55, 55), rover, PlannerName.AIR)
+    assert air.status is PlanStatus.INFEASIBLE and "rover drives only" in air.reason
+
+
+def test_multirotor_flies_the_whole_way() -> None:
+    drone = replace(ROBOT, kind=RobotKind.MULTIROTOR)
+    grid = prepare(flat())
+    for name in (PlannerName.HYBRID_ENERGY, PlannerName.OPTIMAL):
+        plan = plan_path(grid, (5, 5), (30, 50), drone, name)
+        assert plan.ok and plan.n_switches == 2
+        assert plan.drive_distance_m == 0.0
+    ground = plan_path(grid, (5, 5), (30, 50), drone, PlannerName.GROUND)
+    assert ground.status is PlanStatus.INFEASIBLE and "multirotor flies only" in ground.reason
