@@ -4,15 +4,18 @@ robot kinds, and the fallback that the summary reports."""
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agpipe.config import RobotKind, RobotParams
+from agpipe.outputs.parquet import summary_row
 from agpipe.planning import planners as P
 from agpipe.planning.graph import PlanningGrid, prepare
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.planners import plan_path
+from agpipe.scenario import Scenario, plan_scenario
 from agpipe.types import Plan, PlanStatus
 from tests.planning.terrains import (
     canyon,
@@ -25,6 +28,7 @@ from tests.planning.terrains import (
     rough_hills,
 )
 from tests.planning.test_planners import check_plan_invariants
+from tests.planning.test_switching import _plateau_tif
 
 ROBOT = RobotParams()
 Cell = tuple[int, int]
@@ -145,3 +149,22 @@ def test_multirotor_flies_the_whole_way() -> None:
         assert plan.drive_distance_m == 0.0
     ground = plan_path(grid, (5, 5), (30, 50), drone, PlannerName.GROUND)
     assert ground.status is PlanStatus.INFEASIBLE and "multirotor flies only" in ground.reason
+
+
+def test_the_summary_says_which_planner_ran_and_why_it_fell_back(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    dem = _plateau_tif(tmp_path / "plateau.tif")
+    x0, y0 = 400_000.0, 3_800_000.0 + 600.0
+    sc = Scenario("s", dem, x0 + 25.0, y0 - 305.0, x0 + 305.0, y0 - 305.0, evaluations=20)
+    row = summary_row(plan_scenario(sc))
+    assert (row["status"], row["planner"], row["fallback"]) == ("ok", "hybrid-energy", "")
+    assert row["optimizer"] == "bas"
+
+    def failing(*_: object) -> Plan:
+        return Plan(status=PlanStatus.INFEASIBLE, planner=PlannerName.HYBRID_ENERGY, reason="x")
+
+    monkeypatch.setitem(P.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
+    row = summary_row(plan_scenario(sc))
+    assert (row["status"], row["planner"], row["optimizer"]) == ("ok", "optimal", "none")
+    assert row["fallback"] == "hybrid-energy was infeasible: x; planned by optimal"
