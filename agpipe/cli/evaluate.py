@@ -13,6 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from agpipe.cli.options import OutDirOpt, ResolutionOpt, RobotOpt, handle_errors
 from agpipe.config import load_robot
 from agpipe.evaluate import ExperimentSpec, evaluate, total_runs
+from agpipe.planning.names import OptimizerName
 from agpipe.planning.optimise import OPTIMIZERS
 
 __all__ = ["evaluate_command", "register"]
@@ -38,7 +39,7 @@ def _optimizers(text: str) -> tuple[str, ...]:
             f"--optimizers: unknown {', '.join(unknown) or '(none given)'}; choose from "
             f"{', '.join(OPTIMIZERS)} (none is always included)"
         )
-    if "bas" not in names:
+    if OptimizerName.BAS not in names:
         raise typer.BadParameter("--optimizers must include bas (the Wilcoxon reference)")
     return names
 

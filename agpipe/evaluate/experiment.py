@@ -37,6 +37,7 @@ import numpy as np
 from agpipe.config import RobotParams
 from agpipe.errors import DemError
 from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.names import OptimizerName, PlannerName
 from agpipe.planning.planners import plan_path
 from agpipe.planning.switching import optimise_switch_points
 from agpipe.terrain.dem import load_dem
@@ -76,7 +77,7 @@ class ExperimentSpec:
     selection_seed: int = 0
     seeds: int = 30
     evaluations: int = 200
-    optimizers: tuple[str, ...] = ("bas", "bas-budget", "pso", "ga", "sa", "de", "gsa")
+    optimizers: tuple[str, ...] = tuple(o for o in OptimizerName if o is not OptimizerName.NONE)
     robot: RobotParams = field(default_factory=RobotParams)
 
 
@@ -199,7 +200,7 @@ def _pairs(
             continue
         g = land[near[rng.integers(len(near))]]
         start, goal = (int(s[0]), int(s[1])), (int(g[0]), int(g[1]))
-        plan = plan_path(grid, start, goal, robot, "hybrid")
+        plan = plan_path(grid, start, goal, robot, PlannerName.HYBRID)
         if not plan.ok:
             key = f"{plan.status.value}: {plan.reason.split(':')[0]}"
         elif plan.n_switches < spec.min_switches:
@@ -210,7 +211,7 @@ def _pairs(
             key = "kept"
             sx, sy = xy(grid.terrain.grid, start[0], start[1])
             gx, gy = xy(grid.terrain.grid, goal[0], goal[1])
-            best = plan_path(grid, start, goal, robot, "optimal")
+            best = plan_path(grid, start, goal, robot, PlannerName.OPTIMAL)
             pairs.append(
                 Pair(start, goal, (float(sx), float(sy)), (float(gx), float(gy)), plan, best)
             )
@@ -331,18 +332,18 @@ def run_experiment(spec: ExperimentSpec, progress: Progress | None = None) -> Ex
             none_j = searched.energy_j
             tr = time.perf_counter()
             rerouted = optimise_switch_points(
-                grid, robot, searched, pair.start, pair.goal, optimizer="none"
+                grid, robot, searched, pair.start, pair.goal, optimizer=OptimizerName.NONE
             )
             again = _record(
                 region.kind, i, "none (re-routed)", 0, rerouted, none_j, time.perf_counter() - tr
             )
             # R at the searched points is R at the re-routed plan's (unmoved) points.
-            none = replace(_record(region.kind, i, "none", 0, searched, none_j, 0.0),
+            none = replace(_record(region.kind, i, OptimizerName.NONE, 0, searched, none_j, 0.0),
                            mean_r=again.mean_r, mean_initial_r=again.mean_r)  # fmt: skip
             records.extend(replace_seed(none, s) for s in range(spec.seeds))
             records.extend(replace_seed(again, s) for s in range(spec.seeds))
             if i == 0:
-                showcase[(region.kind, "none")] = searched
+                showcase[(region.kind, OptimizerName.NONE)] = searched
             for name in spec.optimizers:
                 for seed in range(spec.seeds):
                     tp = time.perf_counter()

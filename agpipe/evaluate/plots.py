@@ -23,6 +23,7 @@ from matplotlib.colors import LightSource
 from matplotlib.lines import Line2D
 
 from agpipe.evaluate.experiment import ExperimentResult, Region
+from agpipe.planning.names import OptimizerName
 from agpipe.terrain.layers import fill_nodata_nearest
 from agpipe.types import FloatArray, Plan
 
@@ -68,8 +69,8 @@ def plot_paths(result: ExperimentResult, path: Path) -> Path:
     fig, axes = plt.subplots(1, len(regions), figsize=(5.2 * len(regions), 5.0), squeeze=False)
     for ax, region in zip(axes[0], regions, strict=True):
         _hillshade(ax, region)
-        none = result.showcase.get((region.kind, "none"))
-        bas = result.showcase.get((region.kind, "bas"))
+        none = result.showcase.get((region.kind, OptimizerName.NONE))
+        bas = result.showcase.get((region.kind, OptimizerName.BAS))
         if none is not None and none.waypoints is not None:
             ax.plot(*_km(region, none.waypoints.x, none.waypoints.y), color="0.3", lw=0.8, ls="--")
         if bas is not None:
@@ -107,7 +108,7 @@ def plot_paths(result: ExperimentResult, path: Path) -> Path:
 def plot_soc(result: ExperimentResult, path: Path) -> Path:
     """Write ``soc.png`` and return its path."""
     regions = result.regions
-    names = ["none", *result.spec.optimizers]
+    names = [OptimizerName.NONE, *result.spec.optimizers]
     fig, axes = plt.subplots(1, len(regions), figsize=(5.2 * len(regions), 4.0), squeeze=False)
     colours = plt.get_cmap("tab10")
     for ax, region in zip(axes[0], regions, strict=True):
@@ -121,7 +122,7 @@ def plot_soc(result: ExperimentResult, path: Path) -> Path:
                 wp.soc,
                 color=colours(k),
                 linewidth=1.2,
-                ls="--" if name == "none" else "-",
+                ls="--" if name == OptimizerName.NONE else "-",
                 label=f"{name} ({plan.soc_final:.3f})",
             )
         ax.set_title(f"{region.kind}: pair 0, seed 0", fontsize=10)

@@ -18,10 +18,11 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from agpipe.evaluate.experiment import ExperimentResult, RunRecord
+from agpipe.planning.names import OptimizerName
 
 __all__ = ["comparison_rows", "markdown_report", "wilcoxon_vs"]
 
-REFERENCE = "bas"
+REFERENCE = OptimizerName.BAS
 
 
 def wilcoxon_vs(records: Sequence[RunRecord], name: str, ref: str = REFERENCE) -> str:
@@ -103,7 +104,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
 def markdown_report(result: ExperimentResult, command: str, images: Sequence[str]) -> str:
     """The whole report: set-up, regions and pairs, the tables, the overhead figures."""
     spec = result.spec
-    names = ["none", "none (re-routed)", *spec.optimizers]
+    names = [OptimizerName.NONE, "none (re-routed)", *spec.optimizers]
     lines = [
         "# Switching-point optimisation: the paper's comparison reproduced",
         "",

@@ -101,7 +101,7 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         "reason": plan.reason,
         # The planner that made the plan: "optimal" when hybrid-energy fell back to it (the
         # fallback column says why), else the one asked for.
-        "planner": plan.planner or sc.planner,
+        "planner": str(plan.planner or sc.planner),
         "fallback": str(plan.metadata.get("fallback", "")),
         # Switching-point optimisation applies to the paper-shaped planners' plans only.
         "optimizer": sc.optimizer if _optimised(plan.planner or sc.planner) else "none",
