@@ -36,7 +36,9 @@ def metrics_line(scenario_id: str, m: CompareMetrics | Mapping[str, Any]) -> str
         return values[key]
 
     state = (
-        "complete" if get("complete") else f"incomplete ({100 * get('completed_fraction'):.0f}%)"
+        "complete"
+        if get("complete")
+        else f"incomplete ({math.floor(100 * get('completed_fraction'))}%)"
     )
     return (
         f"{scenario_id}: {state}, energy error {_pct(get('energy_error_pct'))} "
@@ -125,8 +127,10 @@ def compare(
     with plots.
 
     One pair: --plan DIR --scenario ID --run PATH. Many: --batch DIR --runs RUNS.csv (one
-    folder per pair under OUTDIR, and one table). Exit status 0 when every pair was compared,
-    1 when some pair failed (its row says why), 2 on bad input.
+    folder per pair under OUTDIR, and one table). A run that does not overlap the plan in space
+    or time (after the alignment) is a mismatch: no metrics, its reason on the terminal and in
+    the files. Exit status 0 when every pair was compared, 1 when some pair is a mismatch or
+    failed (its row says why), 2 on bad input.
     """
     single = plan is not None or scenario is not None or run is not None
     if batch is not None or runs is not None:
@@ -158,15 +162,19 @@ def compare(
         def on_pair(pair: RunPair, row: dict[str, Any]) -> None:
             progress.advance(task)
             if row["status"] != "ok":
-                console.print(f"{pair.scenario_id}: error: {row['reason']}", markup=False)
+                console.print(
+                    f"{pair.scenario_id}: {row['status']}: {row['reason']}", markup=False
+                )
             else:
                 console.print(metrics_line(pair.scenario_id, row), markup=False)
 
         with progress:
             result = compare_batch(batch, runs, out, options=options, on_pair=on_pair)
+        n_mismatch = sum(r["status"] == "mismatch" for r in result.rows)
         typer.echo(
             f"compared {len(result.rows) - result.n_failed} of {len(result.rows)} pairs "
-            f"({result.n_failed} failed); wrote {out / 'metrics.parquet'} and {out / 'report.md'}"
+            f"({n_mismatch} mismatched, {result.n_failed - n_mismatch} failed); wrote "
+            f"{out / 'metrics.parquet'} and {out / 'report.md'}"
         )
         if result.n_failed:
             raise typer.Exit(1)
@@ -181,6 +189,10 @@ def compare(
     ) as bar:
         bar.add_task(f"comparing {scenario} with {run.name}", total=None)
         result_one = compare_run(plan, scenario, run, out, dem=dem, options=options)
+    if result_one.metrics is None:
+        typer.echo(f"{scenario}: mismatch: {result_one.reason}")
+        typer.echo(f"wrote {', '.join(str(f) for f in result_one.files)}")
+        raise typer.Exit(1)
     typer.echo(metrics_line(scenario, result_one.metrics))
     typer.echo(f"wrote {', '.join(str(f) for f in result_one.files)}")
 

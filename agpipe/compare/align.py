@@ -7,7 +7,8 @@ simulator and a map-localised robot publish it), else GNSS fixes projected into 
 its drift stays, its frame's heading and origin do not). GNSS altitude is shifted by one constant
 so that the run starts at the plan's start elevation (ellipsoid versus DEM heights).
 
-Time: plan time ``t_s = 0`` is put at a run time ``t0_ns`` (UTC ns), and every run sample gets
+Time: plan time ``t_s = 0`` is put at a run time ``t0_ns`` (ns on the run's clock: UTC, or
+sim time near 1970, see :attr:`TimeAlignment.clock`), and every run sample gets
 ``t_s = (t_ns - t0_ns) / 1e9``. ``start`` puts it at the first position sample, ``OFFSET`` (s)
 that many seconds after it, and ``auto`` matches the motion onsets: the first time the run is
 more than ``onset_distance_m`` (GNSS: ``gnss_onset_distance_m``, after a running median over
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from enum import StrEnum
 
 import numpy as np
@@ -29,6 +31,7 @@ from agpipe.errors import ConfigError, LogError
 from agpipe.types import FloatArray
 
 __all__ = [
+    "UTC_AFTER_NS",
     "AlignMode",
     "AlignParams",
     "AlignedRun",
@@ -42,6 +45,10 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
+
+UTC_AFTER_NS = 631_152_000 * 1_000_000_000
+"""1990-01-01T00:00:00Z in ns: a run clock earlier than this is a simulator's clock or time
+since boot (a ROS sim-time bag, a ULog without GPS time), not UTC."""
 
 
 class AlignMode(StrEnum):
@@ -114,7 +121,8 @@ class AlignParams:
 
 @dataclass(frozen=True, eq=False)
 class RunPositions:
-    """Run positions before time alignment: UTC ns and metres in the plan CRS (``z`` up)."""
+    """Run positions before time alignment: ns on the run's clock and metres in the plan CRS
+    (``z`` up)."""
 
     t_ns: IntArray
     x: FloatArray
@@ -126,15 +134,30 @@ class RunPositions:
 
 @dataclass(frozen=True)
 class TimeAlignment:
-    """Plan ``t_s = 0`` is at run time ``t0_ns`` (UTC ns), ``offset_s`` seconds after the run's
-    first position sample. ``run_onset_s``/``plan_onset_s``: motion onsets found (``auto``),
-    seconds from the run's first sample and from the plan's start."""
+    """Plan ``t_s = 0`` is at run time ``t0_ns`` (ns on the run's clock), ``offset_s``
+    seconds after the run's first position sample. ``run_onset_s``/``plan_onset_s``: motion
+    onsets found (``auto``), seconds from the run's first sample and from the plan's start."""
 
     mode: AlignMode
     t0_ns: int
     offset_s: float
     run_onset_s: float = math.nan
     plan_onset_s: float = math.nan
+
+    @property
+    def clock(self) -> str:
+        """``utc`` when the run's clock reads a date (after :data:`UTC_AFTER_NS`), else
+        ``sim-time``: a simulator's clock or time since boot, which starts near 1970 and
+        must not be shown as a date."""
+        return "utc" if self.t0_ns >= UTC_AFTER_NS else "sim-time"
+
+    @property
+    def t0_iso(self) -> str:
+        """``t0_ns`` as an ISO 8601 UTC time, or '' on a sim-time clock."""
+        if self.clock != "utc":
+            return ""
+        stamp = datetime.fromtimestamp(self.t0_ns // 1_000_000_000, tz=UTC)
+        return stamp.strftime("%Y-%m-%dT%H:%M:%S") + f".{self.t0_ns % 1_000_000_000:09d}Z"
 
 
 @dataclass(frozen=True, eq=False)

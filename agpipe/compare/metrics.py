@@ -53,16 +53,19 @@ _CHUNK = 2048
 
 @dataclass(frozen=True)
 class MetricParams:
-    """``goal_tolerance_m`` (None: one plan cell) and ``match_window_m`` (None: five cells, at
-    least 20 m) in metres; ``match_step_s``: spacing of the samples the progress is tracked
-    on, seconds."""
+    """``goal_tolerance_m`` (None: one plan cell), ``match_window_m`` (None: five cells, at
+    least 20 m) and ``overlap_tolerance_m`` (None: the match window; how far from the plan a
+    run may be before it is a mismatch, see :mod:`agpipe.compare.overlap`) in metres;
+    ``match_step_s``: spacing of the samples the progress is tracked on, seconds."""
 
     goal_tolerance_m: float | None = None
     match_window_m: float | None = None
     match_step_s: float = 0.5
+    overlap_tolerance_m: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("goal_tolerance_m", "match_window_m", "match_step_s"):
+        names = ("goal_tolerance_m", "match_window_m", "match_step_s", "overlap_tolerance_m")
+        for name in names:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"MetricParams.{name} = {value!r}: expected > 0")
@@ -77,6 +80,11 @@ class MetricParams:
             return self.match_window_m
         cell = cell_size_m if math.isfinite(cell_size_m) and cell_size_m > 0 else 4.0
         return max(5.0 * cell, 20.0)
+
+    def overlap_m(self, cell_size_m: float) -> float:
+        if self.overlap_tolerance_m is not None:
+            return self.overlap_tolerance_m
+        return self.window_m(cell_size_m)
 
 
 @dataclass(frozen=True)
@@ -409,10 +417,16 @@ def compute_metrics(
     end_plan = plan.duration_s if complete else _time_at_progress(plan, s_v, float(progress[-1]))
     fraction = 1.0 if complete else float(progress[-1] / s_v[-1]) if s_v[-1] > 0 else 0.0
     if not complete:
+        # Floored, so an incomplete run never reads "100%".
+        pct = math.floor(100.0 * fraction)
+        where = (
+            f"after {pct}% of the planned path"
+            if s_v[-1] - progress[-1] > tol
+            else f"beside the end of the planned path ({pct}%) but not at the goal"
+        )
         notes.append(
-            f"incomplete: the run ends {goal_dist:.1f} m from the goal after "
-            f"{100 * fraction:.0f}% of the planned path; metrics cover the part flown "
-            f"(plan up to t = {end_plan:.1f} s)"
+            f"incomplete: the run ends {goal_dist:.1f} m from the goal {where}; metrics cover "
+            f"the part flown (plan up to t = {end_plan:.1f} s)"
         )
     xy_verts = np.column_stack([plan.x, plan.y])
     cross = _masked_cross_track(xy_verts, s_v, pts[:, :2], progress, window)

@@ -18,6 +18,7 @@ from agpipe import __version__
 from agpipe.compare.align import AlignedRun
 from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import CompareMetrics, Comparison, SwitchMatch
+from agpipe.compare.overlap import Overlap
 from agpipe.outputs.parquet import atomic_write_bytes, atomic_write_table
 from agpipe.outputs.schema import arrow_schema
 
@@ -25,8 +26,10 @@ __all__ = [
     "PLOTS",
     "error_row",
     "metrics_row",
+    "mismatch_row",
     "write_batch_report",
     "write_metrics",
+    "write_mismatch_report",
     "write_report",
 ]
 
@@ -42,20 +45,41 @@ def _finite_or_none(value: Any) -> Any:
 def metrics_row(
     scenario_id: str, run_label: str, plan: PlannedPath, run: AlignedRun, metrics: CompareMetrics
 ) -> dict[str, Any]:
-    """The ``compare_metrics`` row of a compared pair."""
+    """The ``compare_metrics`` row of a compared pair; an incomplete run's ``reason`` is its
+    ``incomplete:`` note."""
+    incomplete = [n for n in metrics.notes if n.startswith("incomplete:")]
     row: dict[str, Any] = {
         "scenario_id": scenario_id,
         "run": run_label,
         "status": "ok",
-        "reason": "",
+        "reason": "" if metrics.complete else (incomplete[0] if incomplete else "incomplete"),
         "align": run.time.mode.value,
         "time_offset_s": run.time.offset_s,
         "position_source": run.source.value,
+        "run_clock": run.time.clock,
         **metrics.scalars(),
         "cell_size_m": plan.cell_size_m,
         "notes": json.dumps(list(metrics.notes)),
         "agpipe_version": __version__,
     }
+    return row
+
+
+def mismatch_row(
+    scenario_id: str, run_label: str, plan: PlannedPath, run: AlignedRun, overlap: Overlap
+) -> dict[str, Any]:
+    """The ``compare_metrics`` row of a run that does not overlap its plan: status
+    ``mismatch``, the reason, the alignment, and no metric (NaN, ``complete`` False)."""
+    row = error_row(scenario_id, run_label, overlap.reason)
+    row.update(
+        status="mismatch",
+        align=run.time.mode.value,
+        time_offset_s=run.time.offset_s,
+        position_source=run.source.value,
+        run_clock=run.time.clock,
+        cell_size_m=plan.cell_size_m,
+        notes=json.dumps([*run.notes, overlap.reason]),
+    )
     return row
 
 
@@ -244,7 +268,7 @@ def write_report(
         f"Status: **{'complete' if m.complete else 'incomplete'}** "
         f"({100 * m.completed_fraction:.0f}% of the planned path). Position from "
         f"{run.source.value}; aligned in time by {run.time.mode.value} (plan starts "
-        f"{run.time.offset_s:.2f} s into the run).",
+        f"{run.time.offset_s:.2f} s into the run). {_clock_line(run)}",
         "",
         "| metric | value |",
         "| --- | --- |",
@@ -303,6 +327,51 @@ def write_report(
     return atomic_write_bytes(text.encode("utf-8"), out_dir / "report.md")
 
 
+def _clock_line(run: AlignedRun) -> str:
+    if run.time.clock == "utc":
+        return f"Run clock: UTC; the plan starts at {run.time.t0_iso} on it."
+    return (
+        f"Run clock: {run.time.clock}, not a date (the plan starts "
+        f"{run.time.t0_ns / 1e9:.3f} s after the clock's zero)."
+    )
+
+
+def write_mismatch_report(
+    out_dir: Path,
+    plan: PlannedPath,
+    run: AlignedRun,
+    overlap: Overlap,
+    *,
+    run_label: str,
+    files: Sequence[str] = (),
+) -> Path:
+    """Write ``report.md`` for a run that does not overlap its plan: the reason, the distances
+    measured and the notes; no metrics and no plots."""
+    lines = [
+        f"# Plan {plan.scenario_id} against run {run_label}",
+        "",
+        f"Status: **mismatch**. This run was not compared with the plan: {overlap.reason}.",
+        "",
+        f"Position from {run.source.value}; aligned in time by {run.time.mode.value} (plan "
+        f"starts {run.time.offset_s:.2f} s into the run). {_clock_line(run)}",
+        "",
+        "| check | value |",
+        "| --- | --- |",
+        f"| tolerance | {_fmt(overlap.tolerance_m, ' m')} |",
+        f"| start to the plan at that time | {_fmt(overlap.start_distance_m, ' m')} |",
+        f"| end to the planned path | {_fmt(overlap.end_distance_m, ' m')} |",
+        f"| share of the track within the tolerance | {_fmt(overlap.track_share)} |",
+        "",
+        "## Notes",
+        "",
+        *[f"- {n}" for n in run.notes],
+    ]
+    if files:
+        lines += ["", "## Files", ""] + [f"- `{f}`" for f in files]
+    text = "\n".join(lines) + "\n"
+    return atomic_write_bytes(text.encode("utf-8"), out_dir / "report.md")
+
+
 def write_batch_report(
     out_dir: Path, rows: Sequence[Mapping[str, Any]], folders: Sequence[str]
 ) -> Path:
@@ -311,7 +380,8 @@ def write_batch_report(
         "# Plans against runs",
         "",
         f"{len(rows)} pairs: {sum(r['status'] == 'ok' for r in rows)} compared, "
-        f"{sum(r['status'] != 'ok' for r in rows)} failed.",
+        f"{sum(r['status'] == 'mismatch' for r in rows)} mismatched (not a run of the plan), "
+        f"{sum(r['status'] == 'error' for r in rows)} failed.",
         "",
         "| scenario | run | complete | energy error | fly energy error | SOC RMSE | "
         "cross-track RMSE / max | duration error | switch distance |",
@@ -319,7 +389,9 @@ def write_batch_report(
     ]
     for r, folder in zip(rows, folders, strict=True):
         if r["status"] != "ok":
-            lines.append(f"| {r['scenario_id']} | {r['run']} | error: {r['reason']} | | | | | | |")
+            lines.append(
+                f"| {r['scenario_id']} | {r['run']} | {r['status']}: {r['reason']} | | | | | | |"
+            )
             continue
         link = f"[{r['scenario_id']}]({folder}/report.md)"
         lines.append(

@@ -27,16 +27,20 @@ from typing import Any
 from agpipe.compare.align import AlignedRun, AlignParams, TimeRequest, align_run
 from agpipe.compare.inputs import PlannedPath, load_run_streams, read_planned_path
 from agpipe.compare.metrics import CompareMetrics, Comparison, MetricParams, compute_metrics
+from agpipe.compare.overlap import Overlap, check_overlap
 from agpipe.compare.report import (
     error_row,
     metrics_row,
+    mismatch_row,
     write_batch_report,
     write_metrics,
+    write_mismatch_report,
     write_report,
 )
 from agpipe.compare.viewers import write_compare_mcap, write_compare_rrd
 from agpipe.errors import AgpipeError, DemError, ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.types import Terrain
 
 __all__ = [
@@ -60,7 +64,8 @@ RUNS_OPTIONAL_COLUMNS = ("align", "dem", "format", "duration_s")
 @dataclass(frozen=True)
 class CompareOptions:
     """How to compare: alignment and metric settings, the ingest profile of recorded runs,
-    which files to write, and the highest sample rate (Hz) of the run in the viewer files."""
+    which files to write, and the playback rate (Hz) of the viewer files: the plan and the run
+    are both sampled on one grid at ``rate_hz``."""
 
     align: TimeRequest = field(default_factory=TimeRequest)
     align_params: AlignParams = field(default_factory=AlignParams)
@@ -69,30 +74,47 @@ class CompareOptions:
     write_mcap: bool = True
     write_rrd: bool = True
     write_report: bool = True
-    max_viewer_rate_hz: float = 10.0
+    rate_hz: float = DEFAULT_RATE_HZ
 
 
 @dataclass(frozen=True, eq=False)
 class PairOutcome:
-    """A compared pair in memory (nothing written): the plan, the aligned run, the metrics and
-    the terrain for the viewers (``None`` when no DEM could be read, with a note)."""
+    """A compared pair in memory (nothing written): the plan, the aligned run, its overlap
+    with the plan, the metrics (``None`` for a mismatch: a run that is not a run of this plan
+    gets no metrics) and the terrain for the viewers (``None`` when no DEM could be read,
+    with a note, or for a mismatch)."""
 
     plan: PlannedPath
     run: AlignedRun
-    comparison: Comparison
+    overlap: Overlap
+    comparison: Comparison | None
     terrain: Terrain | None
+
+    @property
+    def status(self) -> str:
+        """``ok`` or ``mismatch``."""
+        return "ok" if self.comparison is not None else "mismatch"
 
 
 @dataclass(frozen=True)
 class CompareResult:
-    """What :func:`compare_run` wrote: the metrics row and the files, in ``out_dir``."""
+    """What :func:`compare_run` wrote: the metrics row and the files, in ``out_dir``.
+    ``metrics`` is ``None`` for a mismatch (``status`` ``mismatch``, ``reason`` says why)."""
 
     scenario_id: str
     run: str
     out_dir: Path
-    metrics: CompareMetrics
+    metrics: CompareMetrics | None
     row: dict[str, Any]
     files: tuple[Path, ...]
+
+    @property
+    def status(self) -> str:
+        return str(self.row["status"])
+
+    @property
+    def reason(self) -> str:
+        return str(self.row["reason"])
 
 
 def _load_terrain(
@@ -133,25 +155,47 @@ def compare_pair(
     options: CompareOptions = CompareOptions(),
     ingested: Path | None = None,
 ) -> PairOutcome:
-    """Read, align and compare one pair without writing anything."""
+    """Read, align and compare one pair without writing anything; a run that does not
+    overlap the plan (:mod:`agpipe.compare.overlap`) gets no metrics."""
     plan = read_planned_path(plan_dir, scenario_id)
     streams = load_run_streams(run_path, profile=options.profile, ingested=ingested)
     run = align_run(plan, streams, options.align, options.align_params)
+    overlap = check_overlap(plan, run, options.metric_params.overlap_m(plan.cell_size_m))
+    if not overlap.ok:
+        return PairOutcome(plan, run, overlap, None, None)
     comparison = compute_metrics(plan, run, options.metric_params)
     terrain, note = _load_terrain(plan, run, dem, plan_dir)
     if note:
         m = comparison.metrics
         metrics = dataclasses.replace(m, notes=(*m.notes, note))
         comparison = dataclasses.replace(comparison, metrics=metrics)
-    return PairOutcome(plan, run, comparison, terrain)
+    return PairOutcome(plan, run, overlap, comparison, terrain)
+
+
+def _write_mismatch(
+    out_dir: Path, pair: PairOutcome, run_label: str, options: CompareOptions
+) -> tuple[dict[str, Any], list[Path]]:
+    row = mismatch_row(pair.plan.scenario_id, run_label, pair.plan, pair.run, pair.overlap)
+    files = list(write_metrics(out_dir, [row], [()], {"alignment": str(options.align)}))
+    if options.write_report:
+        names = [f.name for f in files]
+        files.append(
+            write_mismatch_report(
+                out_dir, pair.plan, pair.run, pair.overlap, run_label=run_label, files=names
+            )
+        )
+    return row, files
 
 
 def _write_pair(
     out_dir: Path, pair: PairOutcome, run_label: str, options: CompareOptions
 ) -> tuple[dict[str, Any], list[Path]]:
+    if pair.comparison is None:
+        return _write_mismatch(out_dir, pair, run_label, options)
+    comparison = pair.comparison
     files: list[Path] = []
     meta = {"run": run_label}
-    rate = options.max_viewer_rate_hz
+    rate = options.rate_hz
     for wanted, writer, name in (
         (options.write_mcap, write_compare_mcap, "compare.mcap"),
         (options.write_rrd, write_compare_rrd, "compare.rrd"),
@@ -162,24 +206,20 @@ def _write_pair(
                     out_dir / name,
                     plan=pair.plan,
                     run=pair.run,
-                    comparison=pair.comparison,
+                    comparison=comparison,
                     terrain=pair.terrain,
                     metadata=meta,
-                    max_rate_hz=rate,
+                    rate_hz=rate,
                 )
             )
-    row = metrics_row(
-        pair.plan.scenario_id, run_label, pair.plan, pair.run, pair.comparison.metrics
-    )
+    row = metrics_row(pair.plan.scenario_id, run_label, pair.plan, pair.run, comparison.metrics)
     files += write_metrics(
-        out_dir, [row], [pair.comparison.metrics.switches], {"alignment": str(options.align)}
+        out_dir, [row], [comparison.metrics.switches], {"alignment": str(options.align)}
     )
     if options.write_report:
         names = [f.name for f in files]
         files.append(
-            write_report(
-                out_dir, pair.plan, pair.run, pair.comparison, run_label=run_label, files=names
-            )
+            write_report(out_dir, pair.plan, pair.run, comparison, run_label=run_label, files=names)
         )
     return row, files
 
@@ -203,7 +243,8 @@ def compare_run(
     label = run_label or str(run_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     row, files = _write_pair(out_dir, pair, label, options)
-    return CompareResult(scenario_id, label, out_dir, pair.comparison.metrics, row, tuple(files))
+    metrics = pair.comparison.metrics if pair.comparison is not None else None
+    return CompareResult(scenario_id, label, out_dir, metrics, row, tuple(files))
 
 
 @dataclass(frozen=True)
@@ -341,7 +382,8 @@ def compare_batch(
                     ingested=ingested,
                     run_label=pair.run_label,
                 )
-                row, sw = result.row, result.metrics.switches
+                row = result.row
+                sw = result.metrics.switches if result.metrics is not None else ()
             except AgpipeError as err:
                 row = error_row(pair.scenario_id, pair.run_label, f"line {pair.line}: {err}")
         rows.append(row)

@@ -2,12 +2,20 @@
 
 Both files reuse the plan writers' helpers (:mod:`agpipe.outputs.foxglove`,
 :mod:`agpipe.outputs.rerun`): the plan's channels under ``/plan`` (``plan``), the run's under
-``/real`` (``real``), each a path coloured by mode with SOC and cumulative energy series, plus
-power (``/plan/power``, ``/real/power``; ``plots/power_w/*``) and the run's cross-track error
-(``/real/cross_track``; ``plots/cross_track_m/real``). Time: MCAP log time is the run's UTC
-clock, ``t0_ns + round(t_s * 1e9)`` with ``t0_ns`` the run time at which the plan starts; the
-Rerun timeline ``time`` is ``t_s`` as a duration. Only the compared part of the run (plan
-``t_s`` 0 to the run's end) is written, at most ``max_rate_hz`` samples per second.
+``/real`` (``real``), each a path coloured by mode with SOC, cumulative energy and mode series,
+plus power (``/plan/power``, ``/real/power``; ``plots/power_w/*``), the run's cross-track error
+(``/real/cross_track``) and the differences real minus plan at the same plan time
+(``/diff/position``, ``/diff/soc``, ``/diff/energy``; ``plots/error/*``).
+
+Both robots are on one playback grid: plan time ``k / rate_hz`` s. The plan is sampled along
+its path (:mod:`agpipe.outputs.timeline`), the run interpolated between its aligned position
+samples (so its pose rate is the plan's, whatever the log's rate; gaps of more than
+:data:`MAX_GAP_S` are not bridged). Measured power stays at the battery samples.
+
+Time: MCAP log time is the run's clock (UTC, or sim time near 1970:
+``time_origin_clock`` in the metadata), ``t0_ns + round(t_s * 1e9)`` with ``t0_ns`` the run
+time at which the plan starts; the Rerun timeline ``time`` is ``t_s`` as a duration. Only the
+compared part of the run (plan ``t_s`` 0 to the run's end) is written.
 """
 
 from __future__ import annotations
@@ -26,48 +34,55 @@ import numpy.typing as npt
 from agpipe.compare.align import AlignedRun
 from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import Comparison
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PlanTrack, path_knots, plan_track
 from agpipe.types import FloatArray, Terrain
 
 __all__ = [
+    "COMPARE_ERROR_PLOTS",
     "COMPARE_PLOTS",
-    "POWER_SCHEMA",
+    "Differences",
     "RealSamples",
+    "differences",
     "real_samples",
     "write_compare_mcap",
     "write_compare_rrd",
 ]
 
-POWER_SCHEMA: dict[str, Any] = {
-    "title": "agpipe.Power",
-    "type": "object",
-    "properties": {"power_w": {"type": ["number", "null"], "description": "electrical power in W"}},
-    "required": ["power_w"],
+SERIES_TITLES = {
+    "power_w": "Power",
+    "cross_track_m": "CrossTrack",
+    "position_error_m": "PositionError",
+    "soc_error": "SocError",
+    "energy_error_j": "EnergyError",
 }
-CROSS_TRACK_SCHEMA: dict[str, Any] = {
-    "title": "agpipe.CrossTrack",
-    "type": "object",
-    "properties": {
-        "cross_track_m": {
-            "type": ["number", "null"],
-            "description": "horizontal distance to the planned path in m",
-        }
-    },
-    "required": ["cross_track_m"],
+SERIES_DOCS = {
+    "power_w": "electrical power in W (positive discharging)",
+    "cross_track_m": "horizontal distance to the planned path in m",
+    "position_error_m": "distance from the real to the planned robot at the same plan time, m",
+    "soc_error": "real minus planned SOC at the same plan time",
+    "energy_error_j": "real minus planned cumulative energy at the same plan time, J",
 }
 COMPARE_PLOTS: tuple[tuple[str, str], ...] = (
     ("plots/soc", "SOC: plan and real"),
     ("plots/power_w", "Power (W): plan and real"),
+    ("plots/mode", "Mode (1 = flying): plan and real"),
     ("plots/energy_j", "Energy (J): plan and real"),
+)
+COMPARE_ERROR_PLOTS: tuple[tuple[str, str], ...] = (
+    ("plots/error/position_m", "Position error (m): real - plan"),
     ("plots/cross_track_m", "Cross-track error (m)"),
+    ("plots/error/soc", "SOC error: real - plan"),
+    ("plots/error/energy_j", "Energy error (J): real - plan"),
 )
 _VERSIONED = ("agpipe", "foxglove-sdk", "rerun-sdk", "mcap")
 
 
 @dataclass(frozen=True, eq=False)
 class RealSamples:
-    """The run's compared part at most ``max_rate_hz``: plan time (s), CRS metres, mode (True
-    flying or folding), measured SOC and energy (J, from plan start; NaN without a battery) and
-    cross-track (m), all interpolated onto the position samples."""
+    """The run's compared part on the playback grid (plan time ``k / rate_hz`` s): CRS metres
+    interpolated between position samples (grid points inside a gap of more than
+    :data:`MAX_GAP_S` between samples are left out), mode (True flying or folding), measured SOC
+    and energy (J, from plan start; NaN without a battery) and cross-track (m)."""
 
     t_s: FloatArray
     x: FloatArray
@@ -79,14 +94,20 @@ class RealSamples:
     cross_track_m: FloatArray
 
 
-def real_samples(run: AlignedRun, comparison: Comparison, max_rate_hz: float) -> RealSamples:
-    """Position samples of the compared part, thinned to at most ``max_rate_hz``."""
+MAX_GAP_S = 2.0
+"""Longest gap (s) between two run positions across which the playback grid interpolates."""
+
+
+def real_samples(run: AlignedRun, comparison: Comparison, rate_hz: float) -> RealSamples:
+    """The compared part of the run on the plan's playback grid at ``rate_hz``."""
     series = comparison.series
     keep = (run.t_s >= 0.0) & (run.t_s <= run.end_s)
     t = run.t_s[keep]
-    grid = np.arange(t[0], t[-1], 1.0 / max_rate_hz)
-    pick = np.unique(np.concatenate([np.searchsorted(t, grid), [len(t) - 1]]))
-    ts = t[pick]
+    k0, k1 = math.ceil(float(t[0]) * rate_hz - 1e-9), math.floor(float(t[-1]) * rate_hz + 1e-9)
+    grid = np.arange(k0, k1 + 1, dtype=np.float64) / rate_hz
+    after = np.clip(np.searchsorted(t, grid, side="left"), 1, len(t) - 1)
+    gap = t[after] - t[after - 1]
+    ts = grid[gap <= max(MAX_GAP_S, 2.0 / rate_hz)]
     if run.mode is not None and run.mode_t_s is not None:
         idx = np.clip(np.searchsorted(run.mode_t_s, ts, side="right") - 1, 0, len(run.mode) - 1)
         fly = np.isin(np.array(run.mode, dtype=object)[idx], ["fly", "transition"])
@@ -101,13 +122,46 @@ def real_samples(run: AlignedRun, comparison: Comparison, max_rate_hz: float) ->
 
     return RealSamples(
         t_s=ts,
-        x=run.x[keep][pick],
-        y=run.y[keep][pick],
-        z=run.z[keep][pick],
+        x=np.interp(ts, t, run.x[keep]),
+        y=np.interp(ts, t, run.y[keep]),
+        z=np.interp(ts, t, run.z[keep]),
         fly=np.asarray(fly, dtype=bool),
         soc=battery(series.soc_measured),
         energy_j=battery(series.energy_measured_j),
         cross_track_m=np.interp(ts, series.t_s, series.cross_track_m),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Differences:
+    """Real minus planned at the same plan time, on the real samples inside the plan's time:
+    ``position_m`` the distance between the two robots (3D for map odometry, else horizontal),
+    ``soc`` and ``energy_j`` (NaN without a battery)."""
+
+    t_s: FloatArray
+    position_m: FloatArray
+    soc: FloatArray
+    energy_j: FloatArray
+
+
+def differences(plan: PlanTrack, real: RealSamples, use_z: bool) -> Differences:
+    """The difference series of the real samples within the plan's time span."""
+    inside = real.t_s <= plan.t_s[-1] + 1e-9
+    t = real.t_s[inside]
+    dx = real.x[inside] - np.interp(t, plan.t_s, plan.x)
+    dy = real.y[inside] - np.interp(t, plan.t_s, plan.y)
+    dz = real.z[inside] - np.interp(t, plan.t_s, plan.z) if use_z else np.zeros(len(t))
+    return Differences(
+        t_s=t,
+        position_m=np.sqrt(dx**2 + dy**2 + dz**2),
+        soc=real.soc[inside] - np.interp(t, plan.t_s, plan.soc),
+        energy_j=real.energy_j[inside] - np.interp(t, plan.t_s, plan.energy_j),
+    )
+
+
+def _plan_track(plan: PlannedPath, rate_hz: float) -> PlanTrack:
+    return plan_track(
+        plan.t_s, plan.x, plan.y, plan.z, plan.fly, plan.soc, plan.energy_j, rate_hz=rate_hz
     )
 
 
@@ -140,6 +194,8 @@ def _record(
         "align_offset_s": repr(run.time.offset_s),
         "position_source": run.source.value,
         "time_origin_ns": str(run.time.t0_ns),
+        "time_origin_clock": run.time.clock,
+        "time_origin_utc": run.time.t0_iso,
         "time_convention": "log_time_ns = time_origin_ns + round(t_s * 1e9), t_s = plan time",
         "versions": json.dumps(_versions(), sort_keys=True),
         **extra,
@@ -154,8 +210,8 @@ def _frame(plan: PlannedPath, terrain: Terrain | None) -> Any:
     return MapFrame(math.floor(float(plan.x.min())), math.floor(float(plan.y.min())), plan.crs_wkt)
 
 
-def _path_arrays(path: PlannedPath | RealSamples) -> dict[str, Any]:
-    """The per-waypoint arrays both viewer writers take for a planned or a real path."""
+def _path_arrays(path: PlanTrack | RealSamples) -> dict[str, Any]:
+    """The per-sample arrays both viewer writers take for a planned or a real path."""
     return {
         "t_s": path.t_s,
         "x": path.x,
@@ -172,13 +228,34 @@ def _marker_m(plan: PlannedPath) -> float:
     return 2.0 * cell if math.isfinite(cell) and cell > 0 else 2.0
 
 
-def _power_steps(comparison: Comparison, plan: PlannedPath) -> tuple[FloatArray, FloatArray]:
-    """The plan's power as points at each edge's start and just before its end (steps)."""
-    t0 = comparison.series.plan_power_t_s
-    p = comparison.series.plan_power_w
-    t1 = np.append(t0[1:], plan.duration_s) - 1e-6
-    t = np.column_stack([t0, np.maximum(t1, t0)]).ravel()
-    return t, np.repeat(p, 2)
+def _series(
+    comparison: Comparison, real: RealSamples, diff: Differences
+) -> list[tuple[str, str, str, FloatArray, FloatArray]]:
+    """(MCAP topic, Rerun entity, JSON key, plan time s, values) of the series beyond the
+    paths: measured power, cross-track and the three differences."""
+    s = comparison.series
+    return [
+        ("/real/power", "plots/power_w/real", "power_w", s.battery_t_s, s.power_measured_w),
+        (
+            "/real/cross_track",
+            "plots/cross_track_m/real",
+            "cross_track_m",
+            real.t_s,
+            real.cross_track_m,
+        ),
+        ("/diff/position", "plots/error/position_m", "position_error_m", diff.t_s, diff.position_m),
+        ("/diff/soc", "plots/error/soc", "soc_error", diff.t_s, diff.soc),
+        ("/diff/energy", "plots/error/energy_j", "energy_error_j", diff.t_s, diff.energy_j),
+    ]
+
+
+def _schema(key: str) -> dict[str, Any]:
+    return {
+        "title": f"agpipe.{SERIES_TITLES[key]}",
+        "type": "object",
+        "properties": {key: {"type": ["number", "null"], "description": SERIES_DOCS[key]}},
+        "required": [key],
+    }
 
 
 def write_compare_mcap(
@@ -189,7 +266,7 @@ def write_compare_mcap(
     comparison: Comparison,
     terrain: Terrain | None,
     metadata: Mapping[str, str] = {},
-    max_rate_hz: float = 10.0,
+    rate_hz: float = DEFAULT_RATE_HZ,
 ) -> Path:
     """Write the comparison as a Foxglove MCAP at ``path`` (atomically) and return ``path``."""
     from agpipe.outputs.foxglove import (
@@ -199,7 +276,9 @@ def write_compare_mcap(
         open_mcap_atomic,
     )
 
-    real = real_samples(run, comparison, max_rate_hz)
+    track = _plan_track(plan, rate_hz)
+    real = real_samples(run, comparison, rate_hz)
+    diff = differences(track, real, run.z_reliable)
     start_ns = run.time.t0_ns
     scene = build_terrain_scene(terrain) if terrain is not None else None
     frame = scene.frame if scene is not None else _frame(plan, None)
@@ -211,7 +290,9 @@ def write_compare_mcap(
             target,
             "/plan",
             frame=frame,
-            **_path_arrays(plan),
+            **_path_arrays(track),
+            power_w=track.power_w,
+            line=_plan_line(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
             start_ns=start_ns,
@@ -224,31 +305,21 @@ def write_compare_mcap(
             marker_size_m=marker,
             start_ns=start_ns,
         )
-        series: list[tuple[str, dict[str, Any], str, FloatArray, FloatArray]] = [
-            ("/plan/power", POWER_SCHEMA, "power_w", *_power_steps(comparison, plan)),
-            (
-                "/real/power",
-                POWER_SCHEMA,
-                "power_w",
-                comparison.series.battery_t_s,
-                comparison.series.power_measured_w,
-            ),
-            (
-                "/real/cross_track",
-                CROSS_TRACK_SCHEMA,
-                "cross_track_m",
-                real.t_s,
-                real.cross_track_m,
-            ),
-        ]
-        for topic, schema, key, t_s, values in series:
-            channel = target.channel(topic, schema=schema)
+        for topic, _, key, t_s, values in _series(comparison, real, diff):
+            channel = target.channel(topic, schema=_schema(key))
             log_ns = (start_ns + np.rint(t_s * 1e9).astype(np.int64)).tolist()
             for tns, v in zip(log_ns, values.tolist(), strict=True):
                 payload = {key: v if math.isfinite(v) else None}
                 channel.log(json.dumps(payload).encode("utf-8"), log_time=tns)
-        target.writer.write_metadata("agpipe", _record(plan, run, comparison, metadata))
+        record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
+        target.writer.write_metadata("agpipe", record)
     return path
+
+
+def _plan_line(plan: PlannedPath) -> tuple[FloatArray, FloatArray, FloatArray, Any]:
+    """The planned path as drawn (with vertical take-offs and landings), CRS metres."""
+    _, knots, fly = path_knots(plan.t_s, plan.x, plan.y, plan.z, plan.fly)
+    return knots[:, 0], knots[:, 1], knots[:, 2], fly
 
 
 def write_compare_rrd(
@@ -259,10 +330,11 @@ def write_compare_rrd(
     comparison: Comparison,
     terrain: Terrain | None,
     metadata: Mapping[str, str] = {},
-    max_rate_hz: float = 10.0,
+    rate_hz: float = DEFAULT_RATE_HZ,
 ) -> Path:
     """Write the comparison as a Rerun recording at ``path`` (atomically), with a blueprint of
-    the 3D view beside SOC, power, energy and cross-track plots, and return ``path``."""
+    the 3D view beside the SOC, power, mode and energy plots and the error plots, and return
+    ``path``."""
     import rerun as rr
 
     from agpipe.outputs.rerun import (
@@ -273,15 +345,18 @@ def write_compare_rrd(
         plan_blueprint,
     )
 
-    real = real_samples(run, comparison, max_rate_hz)
+    track = _plan_track(plan, rate_hz)
+    real = real_samples(run, comparison, rate_hz)
+    diff = differences(track, real, run.z_reliable)
     frame = _frame(plan, terrain)
     marker = _marker_m(plan)
-    blueprint = plan_blueprint(plots=COMPARE_PLOTS)
+    blueprint = plan_blueprint(plots=COMPARE_PLOTS, errors=COMPARE_ERROR_PLOTS)
     with open_rrd_atomic(
         path, recording_name=f"compare {plan.scenario_id}", blueprint=blueprint
     ) as rec:
         values = rr.AnyValues()
-        for key, value in _record(plan, run, comparison, metadata).items():
+        record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
+        for key, value in record.items():
             values.with_component_from_data(key, [value])
         rec.send_property("agpipe", values)
         if terrain is not None:
@@ -290,27 +365,14 @@ def write_compare_rrd(
             rec,
             "plan",
             frame=frame,
-            **_path_arrays(plan),
+            **_path_arrays(track),
+            power_w=track.power_w,
+            line=_plan_line(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
         )
-        log_path_entities(
-            rec,
-            "real",
-            frame=frame,
-            **_path_arrays(real),
-            marker_size_m=marker,
-        )
-        plan_t, plan_p = _power_steps(comparison, plan)
-        for entity, t_s, scalars in (
-            ("plots/power_w/plan", plan_t, plan_p),
-            (
-                "plots/power_w/real",
-                comparison.series.battery_t_s,
-                comparison.series.power_measured_w,
-            ),
-            ("plots/cross_track_m/real", real.t_s, real.cross_track_m),
-        ):
+        log_path_entities(rec, "real", frame=frame, **_path_arrays(real), marker_size_m=marker)
+        for _, entity, _, t_s, scalars in _series(comparison, real, diff):
             if len(t_s) == 0:
                 continue
             offsets = np.rint(t_s * 1e9).astype(np.int64).astype("timedelta64[ns]")

@@ -30,21 +30,25 @@ from agpipe.outputs import _scene
 from agpipe.outputs._files import json_safe, run_metadata
 from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, path_knots, plan_track
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, SwitchPoint, Terrain
+from agpipe.types import Plan, SwitchPoint, Terrain, Waypoints
 
 __all__ = [
     "ENERGY_SCHEMA",
     "MODE_SCHEMA",
     "PLAN_EPOCH_NS",
+    "POWER_SCHEMA",
     "SOC_SCHEMA",
     "McapTarget",
+    "PathLine",
     "TerrainScene",
     "add_path_channels",
     "add_terrain_channels",
     "build_terrain_scene",
     "child_frame_id",
     "open_mcap_atomic",
+    "plan_line",
     "topic_name",
     "write_plan_mcap",
 ]
@@ -65,6 +69,17 @@ ENERGY_SCHEMA: dict[str, Any] = {
         "energy_j": {"type": ["number", "null"], "description": "cumulative energy in J"}
     },
     "required": ["energy_j"],
+}
+POWER_SCHEMA: dict[str, Any] = {
+    "title": "agpipe.Power",
+    "type": "object",
+    "properties": {
+        "power_w": {
+            "type": ["number", "null"],
+            "description": "electrical power in W (positive discharging)",
+        }
+    },
+    "required": ["power_w"],
 }
 MODE_SCHEMA: dict[str, Any] = {
     "title": "agpipe.Mode",
@@ -214,30 +229,38 @@ def add_path_channels(
     marker_size_m: float,
     switch_points: Sequence[SwitchPoint] = (),
     start_ns: int = PLAN_EPOCH_NS,
+    power_w: npt.ArrayLike | None = None,
+    line: PathLine | None = None,
 ) -> dict[str, int]:
     """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``target``.
 
-    ``x``/``y`` are metres in the terrain CRS (shifted into ``frame`` here), ``z`` absolute
-    metres, ``t_s`` seconds from the start, ``fly`` the mode of each sample, ``soc`` in [0, 1]
-    and ``energy_j`` cumulative joules (NaN is written as JSON null). ``marker_size_m`` sizes
-    switch-point spheres and the robot body. The robot moves along the path through
-    ``map -> child_frame_id(prefix)`` transforms. LocationFix messages are written only when
-    ``frame.crs`` is set. Returns the number of messages written per topic.
+    The arrays are the samples of the robot's timeline (for a plan, from
+    :func:`agpipe.outputs.timeline.plan_track`): ``x``/``y`` metres in the terrain CRS
+    (shifted into ``frame`` here), ``z`` absolute metres, ``t_s`` seconds from the start,
+    ``fly`` the mode of each sample, ``soc`` in [0, 1], ``energy_j`` cumulative joules and,
+    when given, ``power_w`` watts (NaN is written as JSON null). ``line`` (x, y, z, fly in the
+    terrain CRS) is the path drawn in ``path`` and ``path/poses``; default: the samples.
+    ``marker_size_m`` sizes switch-point spheres and the robot body. The robot moves along the
+    samples through ``map -> child_frame_id(prefix)`` transforms, heading along its motion.
+    LocationFix messages are written only when ``frame.crs`` is set. Returns the number of
+    messages written per topic.
     """
     path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
+    shape = path if line is None else _line_arrays(frame, line)
     ctx = target.context
     base = child_frame_id(prefix)
     stamp0 = msg.timestamp(start_ns)
     poses, quats = msg.path_poses(path)
+    shape_poses = poses if line is None else msg.path_poses(shape)[0]
 
     def topic(name: str) -> str:
         return topic_name(prefix, name)
 
     fch.SceneUpdateChannel(topic("path"), context=ctx).log(
-        msg.path_scene(path, frame.frame_id, stamp0), log_time=start_ns
+        msg.path_scene(shape, frame.frame_id, stamp0), log_time=start_ns
     )
     fch.PosesInFrameChannel(topic("path/poses"), context=ctx).log(
-        fm.PosesInFrame(timestamp=stamp0, frame_id=frame.frame_id, poses=poses),
+        fm.PosesInFrame(timestamp=stamp0, frame_id=frame.frame_id, poses=shape_poses),
         log_time=start_ns,
     )
     fch.SceneUpdateChannel(topic("switch_points"), context=ctx).log(
@@ -251,6 +274,8 @@ def add_path_channels(
     soc_ch = target.channel(topic("soc"), schema=SOC_SCHEMA)
     energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
     mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
+    power_ch = target.channel(topic("power"), schema=POWER_SCHEMA) if power_w is not None else None
+    power_l = np.asarray(power_w, np.float64).tolist() if power_w is not None else []
     lonlat = _lon_lat(path, frame)
     fix_ch = fch.LocationFixChannel(topic("location"), context=ctx) if lonlat else None
 
@@ -276,6 +301,8 @@ def add_path_channels(
         soc_ch.log(_json({"soc": soc_l[i]}), log_time=tns)
         energy_ch.log(_json({"energy_j": energy_l[i]}), log_time=tns)
         mode_ch.log(_json({"mode": "fly" if fly else "drive", "fly": int(fly)}), log_time=tns)
+        if power_ch is not None:
+            power_ch.log(_json({"power_w": power_l[i]}), log_time=tns)
         if fix_ch is not None and lonlat is not None:
             fix_ch.log(
                 fm.LocationFix(
@@ -293,7 +320,27 @@ def add_path_channels(
     counts |= {topic(k): n for k in ("robot/pose", "tf", "soc", "energy", "mode")}
     if fix_ch is not None:
         counts[topic("location")] = n
+    if power_ch is not None:
+        counts[topic("power")] = n
     return counts
+
+
+PathLine = tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike, npt.ArrayLike]
+"""A path's shape as drawn: x, y (terrain CRS, m), z (m) and fly of each corner."""
+
+
+def _line_arrays(frame: MapFrame, line: PathLine) -> PathArrays:
+    x, y, z, fly = line
+    nan = np.full(np.shape(fly), np.nan)
+    return PathArrays.build(
+        frame, t_s=np.zeros(np.shape(fly)), x=x, y=y, z=z, fly=fly, soc=nan, energy_j=nan
+    )
+
+
+def plan_line(wp: Waypoints) -> PathLine:
+    """The corners of a plan's path as drawn (vertical take-offs and landings)."""
+    _, knots, fly = path_knots(wp.t_s, wp.x, wp.y, wp.z, wp.fly)
+    return knots[:, 0], knots[:, 1], knots[:, 2], fly
 
 
 def write_plan_mcap(
@@ -307,8 +354,13 @@ def write_plan_mcap(
     topic_prefix: str = "",
     scene: TerrainScene | None = None,
     start_ns: int = PLAN_EPOCH_NS,
+    rate_hz: float = DEFAULT_RATE_HZ,
 ) -> Path:
     """Write ``plan`` over ``terrain`` as a Foxglove MCAP at ``path`` (atomically) and return it.
+
+    The robot, SOC, energy, power and mode are the plan's timeline sampled at ``rate_hz``
+    (:func:`agpipe.outputs.timeline.plan_track`); the path drawn has one corner per waypoint
+    (plus the corners of vertical take-offs and landings).
 
     Terrain topics carry no prefix; path topics are under ``topic_prefix``. Pass ``scene``
     (from :func:`build_terrain_scene`) to reuse terrain messages across plans on one DEM;
@@ -326,13 +378,14 @@ def write_plan_mcap(
     wp = plan.waypoints
     has_path = wp is not None and len(wp) > 0
     location = (
-        "written: one foxglove.LocationFix per waypoint, EPSG:4326 from the terrain CRS"
+        "written: one foxglove.LocationFix per sample, EPSG:4326 from the terrain CRS"
         if terrain.grid.crs is not None and has_path
         else ("omitted: the terrain has no CRS" if terrain.grid.crs is None else "omitted: no path")
     )
     facts = scene.facts() | {
         "time_origin_ns": str(start_ns),
         "time_convention": "log_time_ns = time_origin_ns + round(t_s * 1e9)",
+        "rate_hz": repr(rate_hz),
         "topic_prefix": topic_prefix,
         "location_fix": location,
     }
@@ -342,17 +395,22 @@ def write_plan_mcap(
     with open_mcap_atomic(path) as target:
         add_terrain_channels(target, scene, start_ns=start_ns)
         if wp is not None and has_path:
+            track = plan_track(
+                wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j, rate_hz=rate_hz
+            )
             add_path_channels(
                 target,
                 topic_prefix,
                 frame=scene.frame,
-                t_s=wp.t_s,
-                x=wp.x,
-                y=wp.y,
-                z=wp.z,
-                fly=wp.fly,
-                soc=wp.soc,
-                energy_j=wp.energy_j,
+                t_s=track.t_s,
+                x=track.x,
+                y=track.y,
+                z=track.z,
+                fly=track.fly,
+                soc=track.soc,
+                energy_j=track.energy_j,
+                power_w=track.power_w,
+                line=plan_line(wp),
                 marker_size_m=2.0 * terrain.grid.cell_size_m,
                 switch_points=plan.switch_points,
                 start_ns=start_ns,

@@ -12,7 +12,9 @@ out) are documented in ``docs/outputs.md``:
 - ``world/P/path`` (static): ``LineStrips3D``, one strip per run of one mode.
 - ``world/P/switch_points`` (static): ``Points3D`` with labels.
 - ``world/P/robot``: ``Points3D``, one row per sample on ``time``.
-- ``plots/soc/P``, ``plots/energy_j/P``: ``Scalars``, one row per sample on ``time``.
+- ``plots/soc/P``, ``plots/energy_j/P``, ``plots/power_w/P``, ``plots/mode/P`` (1 flying,
+  0 driving): ``Scalars``, one row per sample on ``time``. A plan's samples are its timeline
+  at the playback rate (:mod:`agpipe.outputs.timeline`).
 
 ``time`` is a duration timeline in seconds from the start (``t_s``), so a real run aligned to
 the same start shares it. The run metadata is the recording property ``agpipe``.
@@ -37,11 +39,14 @@ from rerun.error_utils import catch_and_log_exceptions
 from agpipe.outputs import _scene
 from agpipe.outputs._files import atomic_path, run_metadata
 from agpipe.outputs._scene import MapFrame, PathArrays, Rgba
+from agpipe.outputs.foxglove import PathLine, plan_line
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, plan_track
 from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import Plan, SwitchPoint, Terrain
 
 __all__ = [
     "APPLICATION_ID",
+    "PLAN_PLOTS",
     "TIMELINE",
     "entity_path",
     "log_path_entities",
@@ -69,22 +74,37 @@ def entity_path(root: str, name: str, prefix: str) -> str:
     return f"{root}/{name}/{stem}" if root == "plots" else f"{root}/{stem}/{name}"
 
 
+PLAN_PLOTS: tuple[tuple[str, str], ...] = (
+    ("plots/soc", "SOC"),
+    ("plots/power_w", "Power (W)"),
+    ("plots/mode", "Mode (1 = flying)"),
+    ("plots/energy_j", "Energy (J)"),
+)
+
+
 def plan_blueprint(
-    plots: Sequence[tuple[str, str]] = (("plots/soc", "SOC"), ("plots/energy_j", "Energy (J)")),
+    plots: Sequence[tuple[str, str]] = PLAN_PLOTS,
     hidden: Sequence[str] = ("world/terrain_slope",),
+    errors: Sequence[tuple[str, str]] = (),
 ) -> rrb.Blueprint:
     """The 3D view of ``world`` on the left (entities ``hidden`` switched off until the user
     turns them on), one time-series view per ``(origin, title)`` of ``plots`` stacked on the
-    right."""
+    right, and, when given, a third column of ``errors`` views."""
     overrides: dict[EntityPathLike, VisualizerLike] = {
         entity: rrb.EntityBehavior(visible=False) for entity in hidden
     }
+    columns: list[rrb.Container | rrb.View] = [
+        rrb.Spatial3DView(origin="/world", name="Terrain and path", overrides=overrides),
+        rrb.Vertical(*(rrb.TimeSeriesView(origin=f"/{o}", name=n) for o, n in plots)),
+    ]
+    shares = [2.0, 1.0]
+    if errors:
+        columns.append(
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=f"/{o}", name=n) for o, n in errors))
+        )
+        shares = [2.0, 1.0, 1.0]
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="Terrain and path", overrides=overrides),
-            rrb.Vertical(*(rrb.TimeSeriesView(origin=f"/{o}", name=n) for o, n in plots)),
-            column_shares=[2.0, 1.0],
-        ),
+        rrb.Horizontal(*columns, column_shares=shares),
         collapse_panels=True,
     )
 
@@ -195,22 +215,33 @@ def log_path_entities(
     energy_j: npt.ArrayLike,
     marker_size_m: float,
     switch_points: Sequence[SwitchPoint] = (),
+    power_w: npt.ArrayLike | None = None,
+    line: PathLine | None = None,
 ) -> dict[str, int]:
     """Log one path under ``prefix`` (``""`` or e.g. ``"plan"``); see the module docstring.
 
-    ``x``/``y`` are metres in the terrain CRS (shifted into ``frame`` here), ``z`` absolute
-    metres, ``t_s`` seconds from the start, ``soc`` in [0, 1], ``energy_j`` cumulative joules.
-    ``marker_size_m`` is the diameter of switch points and the robot (m). Returns the number of
-    rows logged per entity.
+    The arrays are the samples of the robot's timeline: ``x``/``y`` metres in the terrain CRS
+    (shifted into ``frame`` here), ``z`` absolute metres, ``t_s`` seconds from the start,
+    ``soc`` in [0, 1], ``energy_j`` cumulative joules, ``power_w`` watts (optional). ``line``
+    (x, y, z, fly) is the path drawn; default: the samples. ``marker_size_m`` is the diameter
+    of switch points and the robot (m). Returns the number of rows logged per entity.
     """
     path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
     points = path.points().astype(np.float32)
-    runs = [(a, b, f) for a, b, f in _scene.mode_runs(path.fly) if b > a]
+    shape = path
+    if line is not None:
+        lx, ly, lz, lf = line
+        nan = np.full(np.shape(lf), np.nan)
+        shape = PathArrays.build(
+            frame, t_s=np.zeros(np.shape(lf)), x=lx, y=ly, z=lz, fly=lf, soc=nan, energy_j=nan
+        )
+    shape_points = shape.points().astype(np.float32)
+    runs = [(a, b, f) for a, b, f in _scene.mode_runs(shape.fly) if b > a]
     path_entity = entity_path("world", "path", prefix)
     rec.log(
         path_entity,
         rr.LineStrips3D(
-            [points[a : b + 1] for a, b, _ in runs],
+            [shape_points[a : b + 1] for a, b, _ in runs],
             colors=[_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for _, _, f in runs],
             radii=rr.components.Radius.ui_points(_LINE_UI_POINTS),
             labels=["fly" if f else "drive" for _, _, f in runs],
@@ -263,14 +294,28 @@ def log_path_entities(
     rec.send_columns(
         energy_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.energy_j)
     )
+    mode_entity = entity_path("plots", "mode", prefix)
+    rec.send_columns(
+        mode_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.fly.astype(float))
+    )
     n = len(path)
-    return {
+    counts = {
         path_entity: 1,
         switch_entity: 1,
         robot_entity: n,
         soc_entity: n,
         energy_entity: n,
+        mode_entity: n,
     }
+    if power_w is not None:
+        power_entity = entity_path("plots", "power_w", prefix)
+        rec.send_columns(
+            power_entity,
+            indexes=times,
+            columns=rr.Scalars.columns(scalars=np.asarray(power_w, np.float64)),
+        )
+        counts[power_entity] = n
+    return counts
 
 
 def write_plan_rrd(
@@ -281,9 +326,11 @@ def write_plan_rrd(
     terrain: Terrain,
     layers: TerrainLayers | None = None,
     metadata: Mapping[str, str] = {},
+    rate_hz: float = DEFAULT_RATE_HZ,
 ) -> Path:
     """Write ``plan`` over ``terrain`` as a Rerun recording at ``path`` (atomically), with
-    :func:`plan_blueprint` as its default blueprint, and return ``path``.
+    :func:`plan_blueprint` as its default blueprint, and return ``path``. The robot, SOC,
+    energy, power and mode are the plan's timeline sampled at ``rate_hz``.
 
     With ``layers``, a second terrain mesh coloured by slope is logged (hidden at first). The
     recording property ``agpipe`` holds the same run metadata as the MCAP ``agpipe``
@@ -296,6 +343,7 @@ def write_plan_rrd(
         "map_origin_x_m": repr(frame.origin_x_m),
         "map_origin_y_m": repr(frame.origin_y_m),
         "time_convention": f"timeline '{TIMELINE}' = t_s as a duration in seconds",
+        "rate_hz": repr(rate_hz),
     }
     record = run_metadata(
         scenario_id=scenario_id, plan=plan, terrain=terrain, extra=metadata, facts=facts
@@ -308,17 +356,22 @@ def write_plan_rrd(
         rec.send_property("agpipe", values)
         log_terrain_entities(rec, terrain, frame=frame, layers=layers)
         if wp is not None and len(wp) > 0:
+            track = plan_track(
+                wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j, rate_hz=rate_hz
+            )
             log_path_entities(
                 rec,
                 "",
                 frame=frame,
-                t_s=wp.t_s,
-                x=wp.x,
-                y=wp.y,
-                z=wp.z,
-                fly=wp.fly,
-                soc=wp.soc,
-                energy_j=wp.energy_j,
+                t_s=track.t_s,
+                x=track.x,
+                y=track.y,
+                z=track.z,
+                fly=track.fly,
+                soc=track.soc,
+                energy_j=track.energy_j,
+                power_w=track.power_w,
+                line=plan_line(wp),
                 marker_size_m=2.0 * terrain.grid.cell_size_m,
                 switch_points=plan.switch_points,
             )

@@ -42,7 +42,7 @@ def test_batch_keeps_going_past_a_bad_pair(
     args = ["compare", "--batch", str(scene.plan_dir), "--runs", str(runs), "--out", str(out)]
     result = runner.invoke(app, [*args, "--no-mcap", "--no-rrd"])
     assert result.exit_code == 1, result.output
-    assert "compared 2 of 3 pairs (1 failed)" in result.stdout
+    assert "compared 2 of 3 pairs (0 mismatched, 1 failed)" in result.stdout
     table = pq.read_table(out / "metrics.parquet")
     assert check_table(table, "compare_metrics") == []
     rows = table.to_pylist()

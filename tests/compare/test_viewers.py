@@ -69,10 +69,34 @@ def test_compare_mcap_has_plan_and_real_channels_on_one_time_line(
     assert wp is not None
     record = metadata["agpipe"]
     t0 = int(record["time_origin_ns"])
-    # Plan SOC: one message per waypoint at t0 + t_s.
+    # Plan SOC: the plan's timeline at 10 Hz from t0, the waypoints interpolated in time.
     t, soc = json_series(messages["/plan/soc"], "soc")
-    assert t.tolist() == (t0 + np.rint(wp.t_s * 1e9).astype(np.int64)).tolist()
-    assert soc == pytest.approx(wp.soc)
+    t_s = (t - t0) / 1e9
+    np.testing.assert_allclose(np.diff(t_s)[:-1], 0.1, atol=1e-9)
+    assert t_s[-1] == pytest.approx(wp.t_s[-1], abs=1e-9)
+    assert soc == pytest.approx(np.interp(t_s, wp.t_s, wp.soc))
+    # Both robots on one playback grid: pose rates within a factor of 2 (here equal).
+    rates = {}
+    for who in ("plan", "real"):
+        stamps = np.array([ts for ts, _ in messages[f"/{who}/robot/pose"]], dtype=np.int64)
+        rates[who] = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
+    print(f"pose rates in compare.mcap: {rates}")
+    assert 0.5 < rates["plan"] / rates["real"] < 2.0
+    # The differences: the same robot stays within a cell of the plan at the same time.
+    _, position_error = json_series(messages["/diff/position"], "position_error_m")
+    print(
+        f"position error: median {np.median(position_error):.2f} m, "
+        f"max {position_error.max():.2f} m"
+    )
+    assert (
+        np.median(position_error) < 2.0
+        and position_error.max() < 2 * scene.planned.grid.cell_size_m
+    )
+    _, energy_error = json_series(messages["/diff/energy"], "energy_error_j")
+    m = same_robot.result.metrics
+    assert abs(energy_error[-1]) < 0.02 * m.energy_predicted_j
+    _, soc_error = json_series(messages["/diff/soc"], "soc_error")
+    assert np.max(np.abs(soc_error)) < 0.01
     # Real SOC and power: measured values over the same span of time.
     t_real, soc_real = json_series(messages["/real/soc"], "soc")
     assert t_real[0] >= t0 and abs(t_real[-1] - t[-1]) < 2e9
@@ -129,12 +153,18 @@ def test_compare_rrd_has_terrain_both_paths_and_both_series(
         "/plots/energy_j/plan",
         "/plots/energy_j/real",
         "/plots/cross_track_m/real",
+        "/plots/mode/plan",
+        "/plots/mode/real",
+        "/plots/error/position_m",
+        "/plots/error/soc",
+        "/plots/error/energy_j",
     ):
         assert entity in entities, entity
     wp = scene.planned.plan.waypoints
     assert wp is not None
     t_plan, soc_plan = scalars(entities["/plots/soc/plan"])
-    assert soc_plan == pytest.approx(wp.soc.tolist())
+    assert soc_plan == pytest.approx(np.interp(np.array(t_plan) / 1e9, wp.t_s, wp.soc))
+    assert len(t_plan) > 10 * len(wp)
     t_real, soc_real = scalars(entities["/plots/soc/real"])
     assert t_real[0] >= 0 and abs(t_real[-1] - t_plan[-1]) < 2e9
     assert soc_real[-1] == pytest.approx(same_robot.result.metrics.soc_final_measured, abs=1e-4)
@@ -152,6 +182,10 @@ def test_compare_rrd_has_terrain_both_paths_and_both_series(
         ("3D", "/world"),
         ("TimeSeries", "/plots/cross_track_m"),
         ("TimeSeries", "/plots/energy_j"),
+        ("TimeSeries", "/plots/error/energy_j"),
+        ("TimeSeries", "/plots/error/position_m"),
+        ("TimeSeries", "/plots/error/soc"),
+        ("TimeSeries", "/plots/mode"),
         ("TimeSeries", "/plots/power_w"),
         ("TimeSeries", "/plots/soc"),
     ]

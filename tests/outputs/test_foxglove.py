@@ -193,36 +193,66 @@ def test_every_channel_is_a_documented_foxglove_or_json_schema(plan_file: Writte
             assert schema.name in ProtoDecoder(schema.data).types
 
 
+def _track(wp: Waypoints) -> Any:
+    from agpipe.outputs.timeline import plan_track
+
+    return plan_track(wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j)
+
+
 def test_message_counts(plan_file: Written) -> None:
     path, wp = plan_file.path, plan_file.wp
     data = read_mcap(path)
-    n = len(wp)
+    # The timeline at the default 10 Hz: every 0.1 s from 0 to the end, plus the end.
+    ticks = int(np.floor(wp.t_s[-1] * 10.0 + 1e-9)) + 1
+    n = ticks + int(wp.t_s[-1] - (ticks - 1) / 10.0 > 1e-9)
+    assert n > 10 * len(wp)
     counts = {t: len(m) for t, m in data["messages"].items()}
-    per_waypoint = {"/robot/pose", "/tf", "/soc", "/energy", "/mode", "/location"}
-    assert counts == {t: (n if t in per_waypoint else 1) for t in data["channels"]}
+    per_sample = {"/robot/pose", "/tf", "/soc", "/energy", "/power", "/mode", "/location"}
+    assert counts == {t: (n if t in per_sample else 1) for t in data["channels"]}
 
 
-def test_series_equal_waypoints_exactly(plan_file: Written) -> None:
+def test_series_follow_the_waypoints_at_the_playback_rate(plan_file: Written) -> None:
+    """SOC and energy are the waypoints' values interpolated in time (np.interp as the
+    oracle), power is each edge's energy over its time, the pose moves along the path at the
+    planned times, and the take-off edge climbs vertically first."""
     path, wp = plan_file.path, plan_file.wp
     data = read_mcap(path)
-    expected_ns = [fx.PLAN_EPOCH_NS + round(t * 1e9) for t in wp.t_s.tolist()]
-    for topic, key, values in (("/soc", "soc", wp.soc), ("/energy", "energy_j", wp.energy_j)):
-        got = data["messages"][topic]
-        assert [t for t, _ in got] == expected_ns
-        assert [json.loads(d)[key] for _, d in got] == values.tolist()
+    got = data["messages"]["/soc"]
+    t = (np.array([ns for ns, _ in got]) - fx.PLAN_EPOCH_NS) / 1e9
+    np.testing.assert_allclose(np.diff(t)[:-1], 0.1, atol=1e-9)
+    assert t[0] == 0.0 and t[-1] == pytest.approx(wp.t_s[-1], abs=1e-9)
+    soc = [json.loads(d)["soc"] for _, d in got]
+    np.testing.assert_allclose(soc, np.interp(t, wp.t_s, wp.soc), atol=1e-12)
+    energy = [json.loads(d)["energy_j"] for _, d in data["messages"]["/energy"]]
+    np.testing.assert_allclose(energy, np.interp(t, wp.t_s, wp.energy_j), atol=1e-9)
+    power = np.array([json.loads(d)["power_w"] for _, d in data["messages"]["/power"]])
+    edge = np.clip(np.searchsorted(wp.t_s, t, side="right") - 1, 0, len(wp) - 2)
+    expected = np.diff(wp.energy_j)[edge] / np.diff(wp.t_s)[edge]
+    np.testing.assert_allclose(power, expected, rtol=1e-12)
     modes = [json.loads(d) for _, d in data["messages"]["/mode"]]
-    assert [m["mode"] for m in modes] == wp.modes
-    assert [m["fly"] for m in modes] == wp.fly.astype(int).tolist()
+    assert [m["fly"] for m in modes] == wp.fly[edge + 1].astype(int).tolist()
     poses = decode(data, "/robot/pose")
     stamps = [
         p["timestamp"].get("seconds", 0) * 10**9 + p["timestamp"].get("nanos", 0) for p in poses
     ]
-    assert stamps == expected_ns
+    assert stamps == [ns for ns, _ in got]
     tfs = decode(data, "/tf")
     assert {(t["parent_frame_id"], t["child_frame_id"]) for t in tfs} == {("map", "base_link")}
     origin = _scene.MapFrame.of_grid(plan_file.terrain.grid)
-    xs = [t["translation"].get("x", 0.0) for t in tfs]
-    np.testing.assert_allclose(xs, wp.x - origin.origin_x_m, atol=1e-9)
+    xs = np.array([t["translation"].get("x", 0.0) for t in tfs]) + origin.origin_x_m
+    zs = np.array([t["translation"].get("z", 0.0) for t in tfs])
+    takeoff = (t > wp.t_s[9]) & (t < wp.t_s[10])
+    np.testing.assert_allclose(xs[~takeoff], np.interp(t, wp.t_s, wp.x)[~takeoff], atol=1e-6)
+    # Vertical take-off: above the take-off waypoint until the flight height is reached.
+    climbing = takeoff & (zs < wp.z[10] - 1e-6)
+    assert np.any(climbing)
+    np.testing.assert_allclose(xs[climbing], wp.x[9], atol=1e-6)
+    # Heading from the direction of motion: the path runs east-south-east throughout.
+    yaw = [
+        2 * np.arctan2(p["pose"]["orientation"].get("z", 0.0), p["pose"]["orientation"]["w"])
+        for p in poses
+    ]
+    np.testing.assert_allclose(yaw, np.arctan2(-7.3, 13.7), atol=1e-6)
 
 
 def test_metadata_record(plan_file: Written) -> None:
@@ -277,20 +307,22 @@ def test_mesh_path_and_switch_points_decode(plan_file: Written) -> None:
     colours = [(round(ln["color"]["r"], 2), round(ln["color"]["g"], 2)) for ln in lines]
     drive, fly = _scene.DRIVE_RGBA, _scene.FLY_RGBA
     assert colours == [(round(c[0], 2), round(c[1], 2)) for c in (drive, fly, drive)]
-    assert [len(ln["points"]) for ln in lines] == [10, 11, 11]
+    # The take-off is drawn vertical: one more corner, above the take-off waypoint.
+    assert [len(ln["points"]) for ln in lines] == [10, 12, 11]
     (switch,) = decode(data, "/switch_points")
     entities = {e["id"]: e for e in switch["entities"]}
     assert set(entities) == {"takeoff_1", "landing_1"}
     assert entities["takeoff_1"]["texts"][0]["text"] == "takeoff 1"
     assert "cubes" in entities["takeoff_1"] and "cubes" not in entities["landing_1"]
     (poses,) = decode(data, "/path/poses")
-    assert len(poses["poses"]) == len(wp)
+    assert len(poses["poses"]) == len(wp) + 1
 
 
 def test_location_fix_matches_rasterio_projection(plan_file: Written) -> None:
     path, _, wp, terrain = plan_file
     fixes = decode(read_mcap(path), "/location")
-    lon, lat = rasterio.warp.transform(terrain.grid.crs, "EPSG:4326", wp.x, wp.y)
+    track = _track(wp)
+    lon, lat = rasterio.warp.transform(terrain.grid.crs, "EPSG:4326", track.x, track.y)
     np.testing.assert_allclose([f["longitude"] for f in fixes], lon, atol=1e-9)
     np.testing.assert_allclose([f["latitude"] for f in fixes], lat, atol=1e-9)
     assert 34.0 < lat[0] < 34.2 and -118.2 < lon[0] < -118.0
@@ -347,6 +379,7 @@ def test_prefixed_plan_and_real_in_one_file(tmp_path: Path) -> None:
             counts = fx.add_path_channels(
                 target, prefix, frame=scene.frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z,
                 fly=wp.fly, soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
+                power_w=np.gradient(wp.energy_j, wp.t_s),
             )  # fmt: skip
             assert counts[f"{prefix}/soc"] == len(wp)
     data = read_mcap(path)

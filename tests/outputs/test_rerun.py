@@ -83,11 +83,21 @@ def test_entities_and_one_recording(rrd_file: Written) -> None:
     assert expected <= set(entities)
 
 
-def test_soc_and_energy_series_equal_waypoints(rrd_file: Written) -> None:
+def test_series_are_the_plan_timeline_at_10_hz(rrd_file: Written) -> None:
+    """SOC, energy, power and mode on the 10 Hz playback grid, against the waypoints
+    interpolated in time (np.interp) and each edge's energy over its time."""
     path, wp = rrd_file.path, rrd_file.wp
     entities = chunks_by_entity(path)
-    expected_ns = [round(t * 1e9) for t in wp.t_s.tolist()]
-    for entity, values in (("/plots/soc", wp.soc), ("/plots/energy_j", wp.energy_j)):
+    ticks = int(np.floor(wp.t_s[-1] * 10.0 + 1e-9)) + 1
+    t = np.append(np.arange(ticks) / 10.0, wp.t_s[-1])
+    edge = np.clip(np.searchsorted(wp.t_s, t, side="right") - 1, 0, len(wp) - 2)
+    power = np.diff(wp.energy_j)[edge] / np.diff(wp.t_s)[edge]
+    for entity, values in (
+        ("/plots/soc", np.interp(t, wp.t_s, wp.soc)),
+        ("/plots/energy_j", np.interp(t, wp.t_s, wp.energy_j)),
+        ("/plots/power_w", power),
+        ("/plots/mode", wp.fly[edge + 1].astype(float)),
+    ):
         chunks = entities[entity]
         rows = sorted(
             zip(
@@ -96,11 +106,10 @@ def test_soc_and_energy_series_equal_waypoints(rrd_file: Written) -> None:
                 strict=True,
             )
         )
-        assert len(rows) == len(wp)
-        assert [t for t, _ in rows] == expected_ns
-        assert [v for _, (v,) in rows] == values.tolist()
+        assert [ns for ns, _ in rows] == np.rint(t * 1e9).astype(np.int64).tolist(), entity
+        np.testing.assert_allclose([v for _, (v,) in rows], values, rtol=1e-12, atol=1e-12)
     robot = entities["/world/robot"]
-    assert len(column(robot, "Points3D:positions")) == len(wp)
+    assert len(column(robot, "Points3D:positions")) == len(t)
 
 
 def test_terrain_path_and_switch_points(rrd_file: Written) -> None:
@@ -113,7 +122,7 @@ def test_terrain_path_and_switch_points(rrd_file: Written) -> None:
     assert len(mesh["Mesh3D:triangle_indices"][0]) == 2 * 59 * 79
     (lines,) = entities["/world/path"]
     strips = lines["LineStrips3D:strips"][0]
-    assert [len(s) for s in strips] == [10, 11, 11]
+    assert [len(s) for s in strips] == [10, 12, 11]  # the take-off drawn vertical
     assert lines["LineStrips3D:labels"][0] == ["drive", "fly", "drive"]
     to_rgb = [round(255 * c) for c in _scene.FLY_RGBA[:3]]
     fly_colour = lines["LineStrips3D:colors"][0][1]
@@ -156,6 +165,8 @@ def test_blueprint_puts_3d_view_beside_plots(rrd_file: Written) -> None:
     assert sorted(views.values()) == [
         ("3D", "/world"),
         ("TimeSeries", "/plots/energy_j"),
+        ("TimeSeries", "/plots/mode"),
+        ("TimeSeries", "/plots/power_w"),
         ("TimeSeries", "/plots/soc"),
     ]
     containers = {e[1:]: c[0] for e, c in bp.items() if e.startswith("/container/")}

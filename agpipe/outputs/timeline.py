@@ -1,0 +1,169 @@
+"""A plan as a playback timeline: samples at a fixed rate along the planned path (pure numpy).
+
+A plan's waypoints are one per grid cell (or per smoothed point, where smoothing ran: the
+waypoints *are* the smoothed path then), so on a DEM with 30-80 m cells a driving robot's
+waypoints are tens of seconds apart. The viewers get samples at ``rate_hz`` instead
+(:data:`DEFAULT_RATE_HZ`, 10 Hz): position interpolated along the path at the planned speeds
+(each edge takes its planned time), mode and power of the edge being travelled, energy and SOC
+linear in time along each edge (the planner's own model: constant power per edge), so all
+series are continuous in playback.
+
+Take-off and landing are drawn as the robot does them. A take-off edge (the first flown edge
+after driving, or of the plan) first waits on the ground for the fold, then climbs vertically
+to its flight height, then flies level to the edge's end; a landing edge (the last flown edge
+before driving, or of the plan, going down) flies level to above its end, descends vertically,
+then waits on the ground for the unfold. The fold time is not in the waypoint table: it is the
+edge's time minus its length at the plan's flight speed (the median speed of its level or
+climbing flight edges); a plan without such an edge gets no wait. Energy and SOC stay linear
+in time over the whole edge (the planner charges the fold to the edge).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agpipe.errors import ConfigError
+from agpipe.types import FloatArray
+
+__all__ = ["DEFAULT_RATE_HZ", "PlanTrack", "check_rate", "path_knots", "plan_track"]
+
+DEFAULT_RATE_HZ = 10.0
+"""Playback rate (samples per second) of the plan and run timelines in the viewer files."""
+
+MAX_RATE_HZ = 1000.0
+
+
+def check_rate(rate_hz: float) -> float:
+    """``rate_hz`` if it is a usable playback rate (0 < rate <= 1000 Hz), else ConfigError."""
+    if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= MAX_RATE_HZ):
+        raise ConfigError(f"--rate {rate_hz!r}: expected a rate in Hz above 0 and at most 1000")
+    return float(rate_hz)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanTrack:
+    """A path sampled in time. ``t_s`` seconds from the plan's start, ``x``/``y`` metres in
+    the plan CRS, ``z`` absolute metres, ``fly`` the mode of the edge being travelled,
+    ``soc`` in [0, 1], ``energy_j`` cumulative joules, ``power_w`` the edge's power (W)."""
+
+    t_s: FloatArray
+    x: FloatArray
+    y: FloatArray
+    z: FloatArray
+    fly: npt.NDArray[np.bool_]
+    soc: FloatArray
+    energy_j: FloatArray
+    power_w: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+def _fold_time_s(length: FloatArray, dt: FloatArray, edge_fly: npt.NDArray[np.bool_]) -> FloatArray:
+    """Per edge, the time a take-off/landing edge spends folding (s): its time minus its
+    length at the plan's flight speed; 0 for other edges or without a level flight edge."""
+    level = edge_fly & (length > 0.0) & (dt > 0.0)
+    switching = np.zeros(len(dt), dtype=bool)
+    n = len(dt)
+    for e in np.flatnonzero(edge_fly):
+        before = e > 0 and edge_fly[e - 1]
+        after = e < n - 1 and edge_fly[e + 1]
+        switching[e] = not (before and after)
+    plain = level & ~switching
+    if not np.any(plain):
+        return np.zeros(n)
+    v = float(np.median(length[plain] / dt[plain]))
+    fold = np.where(switching & (dt > 0.0), dt - length / v, 0.0)
+    return np.clip(fold, 0.0, dt)
+
+
+def path_knots(
+    t_s: FloatArray,
+    x: FloatArray,
+    y: FloatArray,
+    z: FloatArray,
+    fly: npt.NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """The corners of the path as drawn: times (s, strictly increasing), points ``(n, 3)``
+    and the mode of the segment that arrives at each (see the module docstring)."""
+    pts = np.column_stack([x, y, z]).astype(np.float64)
+    dt = np.diff(t_s)
+    d = np.diff(pts, axis=0)
+    lxy = np.hypot(d[:, 0], d[:, 1])
+    length = np.hypot(lxy, d[:, 2])
+    edge_fly = np.asarray(fly[1:], dtype=bool)
+    fold = _fold_time_s(length, dt, edge_fly)
+    n = len(dt)
+    times: list[float] = [float(t_s[0])]
+    knots: list[FloatArray] = [pts[0]]
+    modes: list[bool] = [bool(fly[0])]
+    for e in range(n):
+        t0, t1, p0, p1, f = float(t_s[e]), float(t_s[e + 1]), pts[e], pts[e + 1], bool(edge_fly[e])
+        takeoff = f and (e == 0 or not edge_fly[e - 1]) and d[e, 2] > 0.0
+        landing = f and (e == n - 1 or not edge_fly[e + 1]) and d[e, 2] < 0.0 and not takeoff
+        inner: list[tuple[float, FloatArray]] = []
+        if takeoff or landing:
+            motion = (t1 - t0) - float(fold[e])
+            vertical = abs(float(d[e, 2]))
+            share = vertical / (vertical + float(lxy[e])) if vertical + lxy[e] > 0 else 1.0
+            if takeoff:
+                up = np.array([p0[0], p0[1], p1[2]])
+                inner = [(t0 + float(fold[e]), p0), (t0 + float(fold[e]) + motion * share, up)]
+            else:
+                above = np.array([p1[0], p1[1], p0[2]])
+                inner = [(t0 + motion * (1.0 - share), above), (t0 + motion, p1)]
+        for tk, pk in [*inner, (t1, p1)]:
+            if tk > times[-1]:
+                times.append(tk)
+                knots.append(pk)
+                modes.append(f)
+            else:  # a zero-length step in time: the later point wins
+                knots[-1] = pk
+    return np.asarray(times, np.float64), np.asarray(knots, np.float64), np.asarray(modes, bool)
+
+
+def plan_track(
+    t_s: npt.ArrayLike,
+    x: npt.ArrayLike,
+    y: npt.ArrayLike,
+    z: npt.ArrayLike,
+    fly: npt.ArrayLike,
+    soc: npt.ArrayLike,
+    energy_j: npt.ArrayLike,
+    rate_hz: float = DEFAULT_RATE_HZ,
+) -> PlanTrack:
+    """The plan's waypoints (one entry each, edge ``i-1 -> i`` in mode ``fly[i]``) sampled
+    every ``1 / rate_hz`` s from 0 to the plan's end (the end included); see the module
+    docstring. A plan of one waypoint gives that one sample."""
+    rate = check_rate(rate_hz)
+    t = np.asarray(t_s, np.float64)
+    xa, ya, za = (np.asarray(a, np.float64) for a in (x, y, z))
+    f = np.asarray(fly, dtype=bool)
+    s = np.asarray(soc, np.float64)
+    e = np.asarray(energy_j, np.float64)
+    if len(t) < 2 or not t[-1] > t[0]:
+        zero = np.zeros(min(len(t), 1))
+        return PlanTrack(t[:1], xa[:1], ya[:1], za[:1], f[:1], s[:1], e[:1], zero)
+    kt, kp, kf = path_knots(t, xa, ya, za, f)
+    n = math.floor((t[-1] - t[0]) * rate + 1e-9)
+    grid = t[0] + np.arange(n + 1, dtype=np.float64) / rate
+    if grid[-1] < t[-1] - 1e-9:
+        grid = np.append(grid, t[-1])
+    seg = np.clip(np.searchsorted(kt, grid, side="right") - 1, 0, len(kt) - 2)
+    dt = np.diff(t)
+    power = np.divide(np.diff(e), dt, out=np.zeros(len(dt)), where=dt > 0.0)
+    edge = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(dt) - 1)
+    return PlanTrack(
+        t_s=grid,
+        x=np.interp(grid, kt, kp[:, 0]),
+        y=np.interp(grid, kt, kp[:, 1]),
+        z=np.interp(grid, kt, kp[:, 2]),
+        fly=kf[seg + 1],
+        soc=np.interp(grid, t, s),
+        energy_j=np.interp(grid, t, e),
+        power_w=np.asarray(power[edge], np.float64),
+    )
