@@ -11,7 +11,9 @@
    the whole default of ``agpipe plan`` (the switching-point optimiser after the planner).
 2. Resolution study: on a central window of each DEM, ``--study-pairs`` pairs fixed in map
    coordinates, the exact optimum at the native cell size, 2x finer and 2x coarser: the spread
-   ``max/min - 1`` of its energy per pair where all three are feasible.
+   ``max/min - 1`` of its energy per pair where all three are feasible, for all pairs and for
+   the pairs whose optimum switches the same number of times at all three cell sizes, with the
+   paper's per-move standby and with an equivalent per-second standby.
 
 The machine is shared and loaded: read time ratios (same run, same pairs), not absolute values.
 """
@@ -120,21 +122,40 @@ def bench_dem(name: str, cell: float | None, pairs: int, seed: int) -> dict[str,
     }
 
 
+def _spread(rows: list[dict[str, Any]], key: str) -> list[float]:
+    """``max/min - 1`` of the energies of ``key`` over the three cell sizes, per pair."""
+    return [max(r[k][key][1] for k in r) / min(r[k][key][1] for k in r) - 1 for r in rows]
+
+
 def resolution_study(name: str, cell: float | None, pairs: int, seed: int) -> dict[str, Any]:
     """Exact optimum of the same map-coordinate pairs at native, 2x finer and 2x coarser cells,
-    on a central window of at most 8 km (so the finer grid stays small)."""
-    robot = RobotParams()
+    on a central window of at most 8 km (so the finer grid stays small).
+
+    Two robots: the paper's (standby charged per grid move, so that term scales with 1/cell),
+    and the same robot with a per-second standby equal to the paper's per-move charge at the
+    native cell size (a resolution-independent standby), which shows what is left of the
+    spread when that one term is taken out. "Same modes" are the pairs whose optimum has the
+    same number of switches at all three cell sizes (the terrain the three DEMs show agrees
+    on whether a flight is needed)."""
+    paper = RobotParams()
     full = load_dem(DEM_DIR / name, cell_size_m=cell)
     x0, y0, x1, y1 = bounds(full.grid)
     cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, min(4000.0, (x1 - x0) / 2, (y1 - y0) / 2)
     box = (cx - half, cy - half, cx + half, cy + half)
     native = full.grid.cell_size_m
+    watts = paper.energy.standby_energy_j * paper.energy.v_drive_mps / native
+    robots = {
+        "per_step": paper,
+        "per_second": paper.with_overrides(
+            "energy", standby_mode="per_second", standby_energy_j=watts
+        ),
+    }
     grids = {
         label: prepare(load_dem(DEM_DIR / name, cell_size_m=cell, bounds=box, resolution_m=res))
         for label, res in (("native", None), ("finer", native / 2), ("coarser", native * 2))
     }
     base = grids["native"]
-    cases = random_pairs(base, robot, pairs, seed, 1000.0, 4000.0)
+    cases = random_pairs(base, paper, pairs, seed, 1000.0, 4000.0)
     out: list[dict[str, Any]] = []
     for s, g in cases:
         sx, sy = (float(v) for v in xy(base.terrain.grid, s[0], s[1]))
@@ -142,11 +163,17 @@ def resolution_study(name: str, cell: float | None, pairs: int, seed: int) -> di
         row: dict[str, Any] = {}
         for label, grid in grids.items():
             spec = grid.terrain.grid
-            p = plan_path(grid, cell_of(spec, sx, sy), cell_of(spec, gx, gy), robot, "optimal")
-            row[label] = (p.status.value, p.energy_j, p.n_switches)
+            a, b = cell_of(spec, sx, sy), cell_of(spec, gx, gy)
+            row[label] = {}
+            for rname, robot in robots.items():
+                p = plan_path(grid, a, b, robot, PlannerName.OPTIMAL)
+                row[label][rname] = (p.status.value, p.energy_j, p.n_switches)
         out.append(row)
-    feasible = [r for r in out if all(v[0] == "ok" for v in r.values())]
-    spread = [max(v[1] for v in r.values()) / min(v[1] for v in r.values()) - 1 for r in feasible]
+    feasible = [r for r in out if all(v[k][0] == "ok" for v in r.values() for k in robots)]
+    same = [r for r in feasible if len({v["per_step"][2] for v in r.values()}) == 1]
+    spread = _spread(feasible, "per_step")
+    same_spread = _spread(same, "per_step")
+    same_ps = _spread(same, "per_second")
     return {
         "dem": name,
         "cells_m": {k: round(v.cell_size_m, 1) for k, v in grids.items()},
@@ -155,8 +182,15 @@ def resolution_study(name: str, cell: float | None, pairs: int, seed: int) -> di
         "spread_median": _pct(spread, 50),
         "spread_worst": max(spread) if spread else float("nan"),
         "within_25pct": sum(v <= 0.25 for v in spread),
+        "same_modes": len(same),
+        "same_spread_median": _pct(same_spread, 50),
+        "same_spread_worst": max(same_spread) if same_spread else float("nan"),
+        "same_within_25pct": sum(v <= 0.25 for v in same_spread),
+        "same_per_second_median": _pct(same_ps, 50),
+        "same_per_second_worst": max(same_ps) if same_ps else float("nan"),
         "ratio_to_native_median": {
-            k: _pct([r[k][1] / r["native"][1] for r in feasible], 50) for k in ("finer", "coarser")
+            k: _pct([r[k]["per_step"][1] / r["native"]["per_step"][1] for r in feasible], 50)
+            for k in ("finer", "coarser")
         },
         "rows": out,
     }
@@ -182,8 +216,10 @@ def table(results: list[dict[str, Any]], study: list[dict[str, Any]]) -> str:
     lines += [
         "",
         "| DEM | cells (native, finer, coarser) | pairs | feasible at all three "
-        "| spread median, worst | within 25 % | finer / native, coarser / native (median) |",
-        "|---|---|---|---|---|---|---|",
+        "| spread median, worst (within 25 %) | same modes at all three "
+        "| their spread median, worst (within 25 %) | same, per-second standby "
+        "| finer / native, coarser / native (median) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in study:
         c = s["cells_m"]
@@ -191,7 +227,10 @@ def table(results: list[dict[str, Any]], study: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {s['dem']} | {c['native']}, {c['finer']}, {c['coarser']} m | {s['pairs']} "
             f"| {s['all_feasible']} | {s['spread_median']:.3f}, {s['spread_worst']:.3f} "
-            f"| {s['within_25pct']} of {s['all_feasible']} "
+            f"({s['within_25pct']}) | {s['same_modes']} "
+            f"| {s['same_spread_median']:.3f}, {s['same_spread_worst']:.3f} "
+            f"({s['same_within_25pct']}) "
+            f"| {s['same_per_second_median']:.3f}, {s['same_per_second_worst']:.3f} "
             f"| {rat['finer']:.3f}, {rat['coarser']:.3f} |"
         )
     return "\n".join(lines) + "\n"
@@ -203,6 +242,7 @@ def main() -> int:
     ap.add_argument("--study-pairs", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", default="", help="comma-separated DEM file names")
+    ap.add_argument("--study-only", action="store_true", help="only the resolution study")
     ap.add_argument("--out", type=Path, default=None, help="write the tables (markdown) here")
     ap.add_argument("--json", type=Path, default=None, help="write every number here")
     args = ap.parse_args()
@@ -211,7 +251,7 @@ def main() -> int:
         return 0
     names = [n for n in DEMS if not args.only or n in args.only.split(",")]
     results, study = [], []
-    for name in names:
+    for name in [] if args.study_only else names:
         results.append(bench_dem(name, DEMS[name], args.pairs, args.seed))
         print(json.dumps(results[-1]), flush=True)
     for name in names if args.study_pairs > 0 else []:
