@@ -10,3 +10,10 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
 __all__ = ["__version__"]
+
+# Before numba is imported anywhere: a read-only install without a writable home still plans.
+from pathlib import Path as _Path  # noqa: E402
+
+from agpipe.resources import ensure_numba_cache as _ensure_numba_cache  # noqa: E402
+
+_ensure_numba_cache(_Path(__file__).parent / "planning")

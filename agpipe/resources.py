@@ -7,9 +7,10 @@ available) instead of failing inside numpy with a multi-terabyte allocation erro
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
-__all__ = ["available_memory_bytes", "format_bytes", "memory_shortfall"]
+__all__ = ["available_memory_bytes", "ensure_numba_cache", "format_bytes", "memory_shortfall"]
 
 _MEMINFO = Path("/proc/meminfo")
 
@@ -49,3 +50,29 @@ def memory_shortfall(need_bytes: float, available: int | None = None) -> str | N
     if need_bytes <= have:
         return None
     return f"needs {format_bytes(need_bytes)} of memory but {format_bytes(have)} is available"
+
+
+def _writable(folder: Path) -> bool:
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return os.access(probe, os.W_OK | os.X_OK)
+
+
+def ensure_numba_cache(package_dir: Path) -> None:
+    """Give numba a cache folder it can write when neither of its own can be written.
+
+    numba caches compiled kernels beside their source (``__pycache__`` in ``package_dir``),
+    else in the user's cache folder; with a read-only install and no writable home it refuses
+    to compile a ``cache=True`` function at all. Then this points ``NUMBA_CACHE_DIR`` at a
+    folder in the temporary folder (set before numba is imported; an explicit setting wins).
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    if _writable(package_dir / "__pycache__"):
+        return
+    home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    if _writable(Path(home)):
+        return
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"agpipe-numba-{uid}")

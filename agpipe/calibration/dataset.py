@@ -185,6 +185,7 @@ def collect_runs(
     work_dir: Path,
     profile: str = "auto",
     on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
+    pool: Callable[[], Any] | None = None,
 ) -> tuple[list[RunStreams], list[str]]:
     """The runs under ``paths``: ingested folders are read as they are, every other path is
     ingested into ``work_dir`` first. Returns the runs and one line per log that failed; raises
@@ -201,7 +202,9 @@ def collect_runs(
             raise CalibrationError(str(err)) from err
         failures += [str(err) for _, err in found.rejected]
         if found.logs:
-            result = ingest_paths(raw, work_dir, profile, on_log=on_log, logs=found.logs)
+            result = ingest_paths(
+                raw, work_dir, profile, on_log=on_log, logs=found.logs, pool=pool
+            )
             failures += [f.reason for f in result.failures]
             if result.runs:
                 runs += load_ingested(work_dir, [r.run_id for r in result.runs])

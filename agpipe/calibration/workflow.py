@@ -12,6 +12,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from agpipe.calibration.calibrate import CalibrationResult, calibrate_runs
 from agpipe.calibration.dataset import collect_runs
@@ -47,6 +48,7 @@ def calibrate_paths(
     resolution_m: float | None = None,
     on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
     on_stage: Callable[[str], None] | None = None,
+    pool: Callable[[], Any] | None = None,
 ) -> CalibrationOutput:
     """Calibrate from ``paths`` (logs, folders of logs, or ingest output folders) and write the
     robot TOML ``out`` and, with ``report``, the report folder.
@@ -64,7 +66,7 @@ def calibrate_paths(
         terrain = load_dem(dem, cell_size_m=cell_size_m, resolution_m=resolution_m)
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
-        runs, failures = collect_runs(paths, Path(work), profile, on_log=on_log)
+        runs, failures = collect_runs(paths, Path(work), profile, on_log=on_log, pool=pool)
         stage(f"fitting {len(runs)} runs")
         result = calibrate_runs(
             runs,

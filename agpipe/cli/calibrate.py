@@ -12,7 +12,9 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from agpipe.calibration import CalibrationOptions, calibrate_paths
 from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
+from agpipe.files import ensure_output_dir
 from agpipe.logs import IngestFailure, LogPath, RunRecord
+from agpipe.logs.fleet import ingest_pool
 
 __all__ = ["calibrate", "register"]
 
@@ -97,6 +99,14 @@ def calibrate(
         ),
     ] = CalibrationOptions.limit_percentile,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", help="Local processes reading logs (default: all cores).", min=1),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Read logs on the Dask cluster at tcp://HOST:PORT."),
+    ] = None,
 ) -> None:
     """Fit the energy model (motor efficiency, drag, rolling friction, standby, switch energy)
     by robust least squares on the measured power of every run, and the M-index limits (pitch,
@@ -106,6 +116,7 @@ def calibrate(
 
     A parameter the logs cannot identify keeps its prior value and the report says why.
     """
+    ensure_output_dir(out.parent)  # before any log is read
     options = CalibrationOptions(
         drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
     )
@@ -137,6 +148,7 @@ def calibrate(
             resolution_m=resolution,
             on_log=on_log,
             on_stage=on_stage,
+            pool=ingest_pool(workers, scheduler),
         )
     for failure in output.failures:
         typer.echo(f"warning: {failure}", err=True)

@@ -93,8 +93,8 @@ def ingest(
     if scheduler is not None and workers is not None:
         raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
     chosen = resolve_profile(profile)
-    ensure_output_dir(out)
     found = discover_logs(paths)
+    ensure_output_dir(out)  # before any log is read
     console = Console(stderr=True, quiet=quiet)
     done: list[RunRecord] = []
 

@@ -17,6 +17,7 @@ from agpipe.cli.options import (
     handle_errors,
     parse_xy,
 )
+from agpipe.files import ensure_output_dir
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
@@ -30,11 +31,14 @@ __all__ = ["plan", "register"]
 def plan(
     dem: Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")],
     start: Annotated[
-        str, typer.Option("--start", help="Start as X,Y (in the DEM's CRS unless --crs).")
+        str,
+        typer.Option(
+            "--start",
+            help="Start as X,Y: easting,northing in the DEM's CRS, or lon,lat with --crs "
+            "EPSG:4326 (any CRS with --crs).",
+        ),
     ],
-    goal: Annotated[
-        str, typer.Option("--goal", help="Goal as X,Y (in the DEM's CRS unless --crs).")
-    ],
+    goal: Annotated[str, typer.Option("--goal", help="Goal as X,Y, in the same CRS as --start.")],
     out: OutDirOpt,
     crs: CrsOpt = None,
     planner: Annotated[
@@ -96,6 +100,7 @@ def plan(
             f"unknown optimizer {optimizer!r}; choose from {', '.join(OPTIMIZER_CHOICES)}"
         )
     safe_scenario_dir(out, scenario_id)
+    ensure_output_dir(out)  # an unusable --out fails now, not after planning
     scenario = Scenario(
         scenario_id=scenario_id,
         dem=dem,

@@ -29,6 +29,7 @@ from agpipe.batch import (
     run_batch,
 )
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.files import ensure_output_dir
 
 __all__ = ["ProgressDisplay", "plan_batch", "register", "report_line"]
 
@@ -156,6 +157,7 @@ def plan_batch(
         factory = partial(DaskPool, scheduler)
     else:
         factory = partial(ProcessPool, workers or local_cores())
+    ensure_output_dir(out)  # an unusable --out fails now, not after planning
     options = BatchOptions(resume=resume, write_mcap=not no_mcap, write_rrd=rerun)
     console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:

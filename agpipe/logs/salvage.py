@@ -18,6 +18,7 @@ Each scan runs twice: once for the topics and counts, once for the requested mes
 from __future__ import annotations
 
 import bz2
+import functools
 import mmap
 import shutil
 import sqlite3
@@ -314,9 +315,16 @@ def _scan_sqlite(path: Path) -> Iterator[_Event]:
     yield _End(False, detail, -1)
 
 
+@functools.cache
+def _latest_types() -> Typestore:
+    """rosbags' bundled definitions of the latest ROS 2 release (parsed once: ~0.4 s; only
+    read from, never registered into)."""
+    return get_typestore(Stores.LATEST)
+
+
 def _typestore(connections: Collection[SalvageConnection]) -> Typestore:
     types: dict[str, object] = {}
-    fallback = get_typestore(Stores.LATEST)
+    fallback = _latest_types()
     for conn in connections:
         if conn.encoding == "msg" and conn.msgdef:
             types.update(get_types_from_msg(conn.msgdef, conn.msgtype))

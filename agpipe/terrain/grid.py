@@ -104,9 +104,13 @@ def cell_of(grid: GridSpec, x: float, y: float) -> tuple[int, int]:
     """
     if not (math.isfinite(x) and math.isfinite(y)) or not bool(contains(grid, x, y)):
         xmin, ymin, xmax, ymax = bounds(grid)
+        hint = ""
+        looks_lonlat = abs(x) <= 180.0 and abs(y) <= 90.0
+        if looks_lonlat and max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) > 1000.0:
+            hint = "; the point looks like lon,lat: give it with --crs EPSG:4326"
         raise PlanningError(
             f"point ({x:.3f}, {y:.3f}) is outside the DEM bounds "
-            f"x {xmin:.3f} .. {xmax:.3f}, y {ymin:.3f} .. {ymax:.3f}"
+            f"x {xmin:.3f} .. {xmax:.3f}, y {ymin:.3f} .. {ymax:.3f}{hint}"
         )
     r, c = rowcol(grid, x, y)
     return int(r), int(c)

@@ -58,18 +58,19 @@ def test_bad_options(tmp_path: Path, truth: Truth, args: list[str], message: str
     assert "Traceback" not in result.output
 
 
-def test_bad_inputs_exit_2_and_keep_the_good_runs(tmp_path: Path, truth: Truth) -> None:
+def test_bad_logs_in_a_folder_exit_1_and_keep_the_good_runs(tmp_path: Path, truth: Truth) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
     write_run(logs, "ros1", truth)
     (logs / "broken.ulg").write_bytes(b"ULog\x01\x12\x35" + b"\0" * 10)
     (logs / "empty.mcap").write_bytes(b"")
     out = tmp_path / "out"
-    result = runner.invoke(app, ["ingest", str(logs), "--out", str(out)])
-    assert result.exit_code == 2
-    assert "broken.ulg: not a readable PX4 ULog" in result.output
+    result = runner.invoke(app, ["ingest", str(logs), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 1  # some logs not ok; 2 only when no log could be ingested
+    assert "error: " in result.output and "broken.ulg: not a readable PX4 ULog" in result.output
     assert "empty.mcap: the file is empty" in result.output
-    assert "error: 2 of 3 logs could not be ingested" in result.output
+    assert "2 of 3 logs could not be ingested" in result.output
+    assert result.output.count("error: ") == 2  # one error line per failure
     assert read_runs(out)["run_id"].tolist() == ["run"]
 
 
