@@ -12,8 +12,8 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = ["__version__"]
 
 # Before numba is imported anywhere: a read-only install without a writable home still plans.
-from pathlib import Path as _Path  # noqa: E402
+from pathlib import Path as _Path
 
-from agpipe.resources import ensure_numba_cache as _ensure_numba_cache  # noqa: E402
+from agpipe.resources import ensure_numba_cache as _ensure_numba_cache
 
 _ensure_numba_cache(_Path(__file__).parent / "planning")

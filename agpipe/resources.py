@@ -53,10 +53,20 @@ def memory_shortfall(need_bytes: float, available: int | None = None) -> str | N
 
 
 def _writable(folder: Path) -> bool:
+    """True when a file can be created in ``folder`` or its nearest existing parent (tried,
+    since permission bits do not tell for root or a read-only mount)."""
     probe = folder
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
-    return os.access(probe, os.W_OK | os.X_OK)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return False
+    try:
+        fd, name = tempfile.mkstemp(dir=probe, prefix=".agpipe-probe-")
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True
 
 
 def ensure_numba_cache(package_dir: Path) -> None:
