@@ -178,7 +178,12 @@ def _run_id(log: LogPath, out_dir: Path, digest: str, taken: set[str]) -> str:
     in_use = taken | set(index["run_id"])
     if out_dir.exists():
         in_use |= {p.name for p in out_dir.iterdir()}
-    return base if base not in in_use else f"{base}-{digest[:8]}"
+    if base not in in_use:
+        return base
+    candidate, n = f"{base}-{digest[:8]}", 2
+    while candidate in in_use:  # the same bytes at another path (a copied log)
+        candidate, n = f"{base}-{digest[:8]}-{n}", n + 1
+    return candidate
 
 
 @dataclass(frozen=True)

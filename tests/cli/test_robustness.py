@@ -312,3 +312,16 @@ def _running(pid: int) -> bool:
     except (OSError, IndexError):
         return False
     return state != "Z"  # a zombie is gone, only not yet reaped by its (new) parent
+
+
+def test_copies_of_one_log_get_distinct_run_ids(tmp_path: Path) -> None:
+    from agpipe.logs import ingest_paths
+
+    (tmp_path / "a").mkdir()
+    first = write_run(tmp_path / "a", "ros1", ground_truth(seconds=1.0))
+    for name in "bcd":
+        (tmp_path / name).mkdir()
+        (tmp_path / name / first.name).write_bytes(first.read_bytes())
+    result = ingest_paths([tmp_path], tmp_path / "out")
+    ids = [r.run_id for r in result.runs]
+    assert len(set(ids)) == 4 and len(read_runs(tmp_path / "out")) == 4

@@ -124,7 +124,11 @@ TABLES = st.recursive(
 )
 
 
-@settings(max_examples=min(EXAMPLES, 40), deadline=None, derandomize=EXAMPLES <= 100)
+@settings(
+    max_examples=EXAMPLES if EXAMPLES > 100 else min(EXAMPLES, 40),
+    deadline=None,
+    derandomize=EXAMPLES <= 100,
+)
 @given(
     name=st.text(alphabet=st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=20),
     calibration=TABLES,

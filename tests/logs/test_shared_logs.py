@@ -29,8 +29,9 @@ def ulog_runs(
     tmp_path_factory: pytest.TempPathFactory, shared_data: Path
 ) -> tuple[Path, dict[str, RunRecord]]:
     out = tmp_path_factory.mktemp("ulog_out")
-    logs = sorted((shared_data / "logs").glob("*.ulg"))
-    assert len(logs) == 3
+    names = ("px4_quad_flight_9s.ulg", "px4_sitl_takeoff_land.ulg", "px4_bench_small.ulg")
+    logs = [shared_data / "logs" / name for name in names]
+    assert all(p.is_file() for p in logs)
     result = ingest_paths(logs, out)
     assert not result.failures
     return out, {r.run_id: r for r in result.runs}
