@@ -136,10 +136,12 @@ def _describe(err: OSError) -> str:
     return err.strerror or str(err)
 
 
-def ensure_output_dir(path: Path, option: str = "--out") -> Path:
-    """Create the output folder ``path`` (and its parents) and prove it takes files, before any
-    work starts; raises :class:`~agpipe.errors.OutputError` naming ``option`` and the path when
-    it is an existing file, under /proc, /sys or /dev, or not writable."""
+def ensure_output_dir(path: Path, option: str = "--out", *, create: bool = False) -> Path:
+    """Prove, before any work starts, that the output folder ``path`` can take files: it is a
+    folder, or can be created as one, on a writable, real file system. Raises
+    :class:`~agpipe.errors.OutputError` naming ``option`` and the path when it is an existing
+    file, lies under /proc, /sys or /dev, or is not writable. Nothing is left behind unless
+    ``create`` (then the folder is made, and stale staging folders of dead runs removed)."""
     where = f"{option} {path}"
     resolved = path.absolute()
     with contextlib.suppress(OSError):
@@ -148,25 +150,32 @@ def ensure_output_dir(path: Path, option: str = "--out") -> Path:
         raise OutputError(f"{where}: is inside a kernel file system; choose a folder on disk")
     if path.exists() and not path.is_dir():
         raise OutputError(f"{where}: is an existing file, not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError as err:
-        raise OutputError(f"{where}: a part of the path is a file ({err.filename})") from err
-    except NotADirectoryError as err:
-        raise OutputError(f"{where}: a part of the path is a file, not a folder") from err
-    except OSError as err:
-        raise OutputError(f"{where}: cannot create the folder ({_describe(err)})") from err
-    probe = path / f".agpipe-write-test-{_token()}"
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputError(f"{where}: {existing} is a file, not a folder")
+    if create:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputError(f"{where}: cannot create the folder ({_describe(err)})") from err
+        existing = path
+    probe = existing / f".agpipe-write-test-{_token()}"
     try:
         probe.write_bytes(b"")
     except OSError as err:
+        what = "create the folder" if existing != path else "write into the folder"
         if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-            raise OutputError(f"{where}: the folder is not writable ({_describe(err)})") from err
-        raise OutputError(f"{where}: cannot write into the folder ({_describe(err)})") from err
+            raise OutputError(
+                f"{where}: cannot {what}, {existing} is not writable ({_describe(err)})"
+            ) from err
+        raise OutputError(f"{where}: cannot {what} ({_describe(err)})") from err
     finally:
         with contextlib.suppress(OSError):
             probe.unlink()
-    clean_stale_staging(path)
+    if existing == path:
+        clean_stale_staging(path)
     return path
 
 

@@ -126,7 +126,9 @@ def test_unwritable_out_and_no_writable_home(tmp_path: Path) -> None:
     env.pop("NUMBA_CACHE_DIR", None)
     denied = _as_nobody([*PLAN, "--out", str(locked / "plan")], env)
     assert denied.returncode == ExitStatus.BAD_INPUT, denied.stderr
-    assert f"--out {locked / 'plan'}: cannot create the folder" in denied.stderr
+    assert f"--out {locked / 'plan'}: cannot create the folder, {locked} is not writable" in (
+        denied.stderr
+    )
     assert "Traceback" not in denied.stderr
     # Planning itself with no writable home and a read-only package: numba gets a temp cache.
     writable = tmp_path / "open"
@@ -325,3 +327,25 @@ def test_copies_of_one_log_get_distinct_run_ids(tmp_path: Path) -> None:
     result = ingest_paths([tmp_path], tmp_path / "out")
     ids = [r.run_id for r in result.runs]
     assert len(set(ids)) == 4 and len(read_runs(tmp_path / "out")) == 4
+
+
+def test_pymp_folders_of_dead_runs_are_removed(tmp_path: Path) -> None:
+    import socket
+
+    from agpipe.lifeline import clean_stale_mp_folders
+
+    dead, fresh, live = (tmp_path / f"pymp-{name}" for name in ("dead", "fresh", "live"))
+    for folder in (dead, fresh, live):
+        folder.mkdir()
+    (dead / "listener-1").write_bytes(b"")  # a socket file whose server is gone
+    listener = socket.socket(socket.AF_UNIX)
+    listener.bind(str(live / "listener-2"))
+    listener.listen()
+    try:
+        old = time.time() - 3600
+        for folder in (dead, live):
+            os.utime(folder, (old, old))
+        assert clean_stale_mp_folders(tmp_path) == [dead]
+        assert fresh.exists() and live.exists()  # too young to judge; a live socket
+    finally:
+        listener.close()
