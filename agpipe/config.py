@@ -114,6 +114,7 @@ class PlannerParams:
 class BatteryParams:
     soc0: float = 1.0  # initial state of charge
     soc_reserve: float = 0.1  # a plan whose SOC falls below this is infeasible
+    n_cells: int = 0  # Li-ion/LiPo cells in series (0: not stated); calibration checks voltages
 
 
 @dataclass(frozen=True)
@@ -242,7 +243,11 @@ _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
         "takeoff_exclusion_m": _NONNEG,
         "max_expansions": (1, 10**12, True),
     },
-    "battery": {"soc0": (0.0, 1.0, False), "soc_reserve": (0.0, 1.0, True)},
+    "battery": {
+        "soc0": (0.0, 1.0, False),
+        "soc_reserve": (0.0, 1.0, True),
+        "n_cells": (0, 64, True),
+    },
     "optimiser": {
         "alpha": _NONNEG,
         "alpha_soc_gain": _NONNEG,

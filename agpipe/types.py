@@ -72,8 +72,22 @@ class Terrain:
 
 
 class Mode(StrEnum):
+    """A robot's mode: the one home of the mode names and of their integer codes (the order of
+    the members: drive 0, fly 1, transition 2), which arrays of modes carry."""
+
     DRIVE = "drive"
     FLY = "fly"
+    TRANSITION = "transition"  # folding or unfolding between drive and fly
+
+    @property
+    def code(self) -> int:
+        """The integer code of this mode in mode arrays."""
+        return list(Mode).index(self)
+
+    @classmethod
+    def from_code(cls, code: int) -> Mode:
+        """The mode of an integer code (``IndexError`` for an unknown code)."""
+        return list(cls)[int(code)]
 
 
 class PlanStatus(StrEnum):

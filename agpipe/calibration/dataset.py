@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +17,6 @@ import numpy as np
 import pandas as pd
 
 from agpipe.calibration.records import (
-    MODE_DRIVE,
-    MODE_FLY,
-    MODE_TRANSITION,
     BatterySeries,
     GnssSeries,
     ImuSeries,
@@ -36,11 +34,12 @@ from agpipe.logs import (
     read_run,
     read_runs,
 )
-from agpipe.types import FloatArray
+from agpipe.logs.ulog import VEHICLE_NOTE
+from agpipe.types import FloatArray, Mode
 
 __all__ = ["collect_runs", "is_ingested_folder", "load_ingested", "run_from_tables"]
 
-_MODE_CODES = {"drive": MODE_DRIVE, "fly": MODE_FLY, "transition": MODE_TRANSITION}
+_MODE_CODES = {m.value: m.code for m in Mode}
 
 
 def _column(df: pd.DataFrame, name: str) -> FloatArray:
@@ -124,7 +123,10 @@ def run_from_tables(
             notes.append(f"mode: {int((~known).sum())} rows with unknown modes ignored")
         codes = np.array([_MODE_CODES[m] for m in labels[known]], dtype=np.int64)
         if codes.size:
-            modes = ModeSeries(secs(df)[known], codes)
+            # One row per episode whatever the message rate: a topic that repeats "transition"
+            # at 1 Hz is one transition, not one per message.
+            first = np.concatenate([[True], codes[1:] != codes[:-1]])
+            modes = ModeSeries(secs(df)[known][first], codes[first])
     return RunStreams(
         run_id=run_id,
         source=str(row.get("source", "")),
@@ -165,13 +167,15 @@ def load_ingested(folder: Path, run_ids: Sequence[str] | None = None) -> list[Ru
         ingest_warnings = json.loads(str(row.get("warnings", "[]")) or "[]")
         if ingest_warnings:
             run = _with_notes(run, [f"ingest: {w}" for w in ingest_warnings])
+        ingest_notes = json.loads(str(row.get("notes", "[]")) or "[]")
+        facts = [n[len(VEHICLE_NOTE) :] for n in ingest_notes if n.startswith(VEHICLE_NOTE)]
+        if facts:
+            run = replace(run, vehicle=dict(json.loads(facts[0])))
         runs.append(run)
     return runs
 
 
 def _with_notes(run: RunStreams, extra: list[str]) -> RunStreams:
-    from dataclasses import replace
-
     return replace(run, notes=(*run.notes, *extra))
 
 

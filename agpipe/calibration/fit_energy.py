@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,15 +29,12 @@ from scipy import optimize, stats
 from agpipe.calibration.observations import PowerObservations, SwitchObservation
 from agpipe.calibration.power_model import predicted_power_w
 from agpipe.calibration.records import (
-    MODE_DRIVE,
-    MODE_FLY,
-    MODE_NAMES,
     REGIMES,
     CalibrationOptions,
 )
-from agpipe.config import EnergyParams
+from agpipe.config import EnergyParams, RobotKind
 from agpipe.energy.model import induced_power_w
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, Mode
 
 __all__ = [
     "FIT_PARAMETERS",
@@ -62,6 +59,7 @@ _UNITS = {
     "standby_energy_j": "J per step or W",
     "transform_energy_j": "J",
     "transform_time_s": "s",
+    "hover_power_w": "W",
 }
 
 
@@ -146,6 +144,7 @@ def concat_observations(observations: Sequence[PowerObservations]) -> PowerObser
             ints,
             ints,
             np.zeros(0, bool),
+            empty,
         )
     cat = {
         f.name: np.concatenate([getattr(o, f.name) for o in observations])
@@ -180,7 +179,7 @@ def _mode_scales(obs: PowerObservations, p: EnergyParams, step_m: float | None) 
     mode's mean power so a noise-free run does not divide by zero."""
     residual = predicted_power_w(p, obs, step_m) - obs.power_w
     scale = np.ones(obs.t_s.shape)
-    for mode in (MODE_DRIVE, MODE_FLY):
+    for mode in (Mode.DRIVE.code, Mode.FLY.code):
         sel = obs.mode == mode
         if sel.any():
             floor = max(1.0, 1e-3 * float(np.mean(np.abs(obs.power_w[sel]))))
@@ -221,7 +220,7 @@ def _solve(
     jac = np.asarray(res.jac, np.float64)
     n, k = jac.shape
     dof = max(n - k, 1)
-    s2 = 2.0 * float(res.cost) / dof
+    s2 = 2.0 * float(res.cost) / dof * _autocorrelation_factor(np.asarray(res.fun))
     cov, null_loading = _covariance(jac, s2)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     informed = tuple(int(np.count_nonzero(np.abs(jac[:, j]) > 1e-12)) for j in range(k))
@@ -233,6 +232,19 @@ def _solve(
     tol = 1e-6 * np.maximum(1.0, np.abs(ub - lb))
     at_bound = tuple(bool(v) for v in (np.abs(x - lb) <= tol) | (np.abs(x - ub) <= tol))
     return _Solution(tuple(names), x, se, ci, corr, informed, at_bound, null_loading, tq)
+
+
+def _autocorrelation_factor(residual: FloatArray) -> float:
+    """Variance inflation ``(1 + r) / (1 - r)`` for residuals with lag-1 autocorrelation ``r``
+    (clipped to [0, 0.95]): consecutive samples of a real log are not independent, and treating
+    them so would make the intervals far too narrow. 1 for independent (simulated) noise."""
+    if residual.size < 3 or not np.any(residual):
+        return 1.0
+    r = residual - residual.mean()
+    denom = float(np.dot(r, r))
+    rho = float(np.dot(r[1:], r[:-1])) / denom if denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.95)
+    return (1.0 + rho) / (1.0 - rho)
 
 
 def _covariance(jac: FloatArray, s2: float) -> tuple[FloatArray, FloatArray]:
@@ -264,6 +276,11 @@ def _problem(
     name, x = sol.names[j], float(sol.x[j])
     if sol.n_samples[j] < options.min_samples:
         return math.inf, f"only {sol.n_samples[j]} observations depend on it"
+    if name == "motor_efficiency" and x > 1.0:
+        return math.inf, (
+            f"the flights imply an efficiency of {x:.3g} > 1 with the prior's mass: their hover "
+            "power is below the ideal induced power (see the prior contradiction)"
+        )
     if sol.null_loading[j] > 1e-6:
         # Drop the parameter most tied to the undetermined direction first.
         return 1e12 * (1.0 + float(sol.null_loading[j])), (
@@ -331,28 +348,46 @@ def _candidates(
     options: CalibrationOptions,
     step_m: float | None,
     empty_reason: str,
+    kind: RobotKind = RobotKind.HYBRID,
+    fixed: Mapping[str, str] | None = None,
 ) -> tuple[list[str], dict[str, str]]:
     if len(obs) == 0:
         return [], dict.fromkeys(FIT_PARAMETERS, empty_reason)
-    n_fly = int(np.count_nonzero(obs.mode == MODE_FLY))
-    drive = obs.mode == MODE_DRIVE
+    reasons = dict(fixed or {})
+    if not kind.drives:
+        reasons["friction_coefficient"] = (
+            f"a {kind.value} does not drive: rolling friction does not apply"
+        )
+    if not kind.flies:
+        reasons["motor_efficiency"] = f"a {kind.value} does not fly"
+        reasons.setdefault("drag_coefficient", reasons["motor_efficiency"])
+    n_fly = int(np.count_nonzero(obs.mode == Mode.FLY.code))
+    drive = obs.mode == Mode.DRIVE.code
     n_drive = int(np.count_nonzero(drive))
     n_moving = int(np.count_nonzero(drive & (obs.regime != REGIMES.index("idle"))))
     need = options.min_samples
-    reasons: dict[str, str] = {}
     if n_fly < need:
-        reasons["motor_efficiency"] = f"{n_fly} usable flight observations (at least {need})"
-        reasons["drag_coefficient"] = reasons["motor_efficiency"]
+        reasons.setdefault(
+            "motor_efficiency", f"{n_fly} usable flight observations (at least {need})"
+        )
+        reasons.setdefault("drag_coefficient", reasons["motor_efficiency"])
     elif prior.area_fly_m2 <= 0.0:
-        reasons["drag_coefficient"] = "area_fly_m2 is 0: the drag coefficient has no effect"
+        reasons.setdefault(
+            "drag_coefficient", "area_fly_m2 is 0: the drag coefficient has no effect"
+        )
     per_step = prior.standby_mode == "per_step"
     if per_step and step_m is None and n_drive:
         why = (
             "standby_mode is per_step (J per grid move): converting it to power needs the grid "
             "step (give --dem or --drive-step)"
         )
-        reasons["standby_energy_j"] = why
-        reasons["friction_coefficient"] = f"{why}, which is part of every driving power"
+        reasons.setdefault("standby_energy_j", why)
+        reasons.setdefault("friction_coefficient", f"{why}, which is part of every driving power")
+    if per_step and not kind.drives:
+        reasons.setdefault(
+            "standby_energy_j",
+            f"standby_mode is per_step (J per grid move) and a {kind.value} does not drive",
+        )
     if n_moving < need:
         reasons.setdefault(
             "friction_coefficient", f"{n_moving} usable moving-drive observations (at least {need})"
@@ -503,16 +538,19 @@ def fit_energy(
     step_m: float | None = None,
     *,
     empty_reason: str = "no power observation",
+    kind: RobotKind = RobotKind.HYBRID,
+    fixed: Mapping[str, str] | None = None,
 ) -> EnergyFit:
     """Fit the energy parameters to the ``used`` observations of every run (see module doc).
 
     ``empty_reason`` is the reason every parameter keeps its prior when no run has an
-    observation to fit."""
+    observation to fit; ``kind`` leaves out the parameters of modes the robot does not have;
+    ``fixed`` maps parameters held at the prior's value (the model structure) to the reason."""
     everything = concat_observations(observations)
     base_pred = predicted_power_w(prior, everything, step_m)
     obs = _select(everything, everything.used & np.isfinite(base_pred))
     notes: list[str] = []
-    free, reasons = _candidates(obs, prior, options, step_m, empty_reason)
+    free, reasons = _candidates(obs, prior, options, step_m, empty_reason, kind, fixed)
     attempts: dict[str, tuple[_Solution, int]] = {}
     sol: _Solution | None = None
     while free:
@@ -581,7 +619,7 @@ def fit_energy(
         else empty_reason
     )
     transform, transform_time = _switch_estimates(switches, prior, options, no_switch)
-    estimates += [transform, transform_time]
+    estimates = [*_with_hover_power(estimates, prior), transform, transform_time]
     energy = dataclasses.replace(
         energy, transform_energy_j=transform.value, transform_time_s=transform_time.value
     )
@@ -596,10 +634,50 @@ def fit_energy(
     return EnergyFit(energy, tuple(estimates), regimes, overall, tuple(notes))
 
 
+def _with_hover_power(estimates: list[ParamEstimate], prior: EnergyParams) -> list[ParamEstimate]:
+    """The hover power the flights identify, ``P_h = P_induced(m) / eta``, beside the motor
+    efficiency, which only follows from it through the prior's (assumed) mass ``m``."""
+    eta = next(e for e in estimates if e.name == "motor_efficiency")
+    ideal = induced_power_w(prior)
+    nan = float("nan")
+
+    def inv(v: float) -> float:
+        return ideal / v if math.isfinite(v) and v > 0 else nan
+
+    hover = ParamEstimate(
+        "hover_power_w",
+        "W",
+        inv(eta.prior),
+        inv(eta.estimate) if math.isfinite(eta.estimate) else inv(eta.value),
+        inv(eta.estimate),
+        inv(eta.ci_high),
+        inv(eta.ci_low),
+        nan,
+        eta.n_samples,
+        "fitted" if math.isfinite(eta.estimate) and eta.n_samples else "prior",
+        "identified by the flights: the power to hover at zero speed and climb"
+        if math.isfinite(eta.estimate) and eta.n_samples
+        else eta.reason,
+    )
+    out = []
+    for e in estimates:
+        if e.name == "motor_efficiency" and math.isfinite(e.estimate):
+            e = dataclasses.replace(
+                e,
+                reason=f"{e.reason}; it follows from the hover power "
+                f"{inv(e.estimate):.4g} W and the prior's assumed mass {prior.mass_kg:g} kg "
+                f"(ideal induced power {ideal:.4g} W): another mass gives another efficiency",
+            )
+        out.append(e)
+        if e.name == "motor_efficiency":
+            out.append(hover)
+    return out
+
+
 def _plausibility(obs: PowerObservations, prior: EnergyParams) -> list[str]:
     """Physical sanity of the flight samples: a flying robot draws at least its ideal induced
     power (motor efficiency <= 1)."""
-    fly = obs.mode == MODE_FLY
+    fly = obs.mode == Mode.FLY.code
     if not fly.any():
         return []
     median = float(np.median(obs.power_w[fly]))
@@ -609,7 +687,7 @@ def _plausibility(obs: PowerObservations, prior: EnergyParams) -> list[str]:
     return [
         f"the {int(fly.sum())} flight observations draw a median {median:.1f} W, less than the "
         f"{ideal:.1f} W ideal induced (hover) power of a {prior.mass_kg:g} kg robot with "
-        f"{prior.n_props} rotors of {prior.prop_radius_m:g} m: the {MODE_NAMES[MODE_FLY]} "
+        f"{prior.n_props} rotors of {prior.prop_radius_m:g} m: the {Mode.FLY.value} "
         "segments cannot have been carrying the robot's weight (bench test, rotors idling, a "
         "mis-detected flight, or the prior's mass or rotor size is wrong)"
     ]

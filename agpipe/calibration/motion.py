@@ -13,9 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from agpipe.calibration.records import (
-    MODE_DRIVE,
-    MODE_FLY,
-    MODE_TRANSITION,
     REGIMES,
     CalibrationOptions,
     IntArray,
@@ -23,7 +20,7 @@ from agpipe.calibration.records import (
     PoseSeries,
 )
 from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, window_mean
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, Mode
 
 __all__ = ["MotionFeatures", "motion_features", "regime_code"]
 
@@ -102,7 +99,7 @@ def motion_features(
     speed3 = window_mean(t, np.sqrt(vx**2 + vy**2 + vz**2) ** 3, t, half, pieces)
     course = np.arctan2(svy, svx)
     heading = _held_heading(course, hspeed >= options.min_drive_speed_mps, pieces)
-    mode = modes.at(t) if modes is not None else np.full(t.shape, MODE_DRIVE, np.int64)
+    mode = modes.at(t) if modes is not None else np.full(t.shape, Mode.DRIVE.code, np.int64)
     regime = _regimes(mode, hspeed, speed, svz, options)
     same_mode = np.diff(mode) == 0
     changes = np.flatnonzero(((np.diff(regime) != 0) & same_mode) | (np.diff(pieces) != 0))
@@ -150,12 +147,12 @@ def _regimes(
     options: CalibrationOptions,
 ) -> IntArray:
     code = np.full(mode.shape, regime_code("drive_level"), np.int64)
-    fly = mode == MODE_FLY
+    fly = mode == Mode.FLY.code
     code[fly] = regime_code("forward")
     code[fly & (hspeed < options.hover_speed_mps)] = regime_code("hover")
     code[fly & (vz > options.climb_rate_mps)] = regime_code("climb")
     code[fly & (vz < -options.climb_rate_mps)] = regime_code("descent")
-    drive = mode == MODE_DRIVE
+    drive = mode == Mode.DRIVE.code
     rise = np.divide(vz, speed, out=np.zeros_like(vz), where=speed > 0.0)
     level = math.sin(math.radians(options.level_slope_deg))
     code[drive & (rise > level)] = regime_code("drive_uphill")
@@ -163,5 +160,5 @@ def _regimes(
     # A ground robot moves horizontally; vertical rate alone (a barometer's drift, a robot lifted
     # on a bench) is not driving.
     code[drive & ~(hspeed >= options.min_drive_speed_mps)] = regime_code("idle")
-    code[mode == MODE_TRANSITION] = regime_code("transition")
+    code[mode == Mode.TRANSITION.code] = regime_code("transition")
     return code

@@ -1,7 +1,7 @@
 """Measured electrical power aligned with the motion: the observations the energy fit uses.
 
-Power is ``P = V*I`` per battery sample (current positive while discharging; a log whose power is
-negative in most samples is taken to use the opposite convention and flipped, with a note). When
+Power is ``P = V*I`` per battery sample from :func:`agpipe.energy.measured.battery_power_w`
+(current positive while discharging, as ingest normalised it: the one sign policy). When
 no current is logged, the power is the SOC slope times the battery capacity ``Q`` over windows of
 ``soc_window_s`` that each lie inside one regime. Each observation carries the mean motion
 features of the time it covers and whether it is clear of mode and regime changes (``used``).
@@ -17,16 +17,14 @@ import numpy as np
 
 from agpipe.calibration.motion import MotionFeatures, regime_code
 from agpipe.calibration.records import (
-    MODE_DRIVE,
-    MODE_FLY,
-    MODE_TRANSITION,
     BatterySeries,
     CalibrationOptions,
     IntArray,
     ModeSeries,
 )
 from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, sample_intervals
-from agpipe.types import FloatArray
+from agpipe.energy.measured import battery_power_w
+from agpipe.types import FloatArray, Mode
 
 __all__ = [
     "MeasuredPower",
@@ -59,7 +57,8 @@ class PowerObservations:
 
     ``speed_mps`` 3D and ``hspeed_mps`` horizontal speed, ``vz_mps`` vertical rate, ``speed3``
     mean cube of the speed, ``step_factor`` = max(|cos|, |sin|) of the course (grid step length
-    is cell / step_factor), ``mode`` and ``regime`` codes, ``used`` clear of every change.
+    is cell / step_factor), ``mode`` and ``regime`` codes, ``used`` clear of every change (and
+    not screened out), ``mass_kg`` the run's own mass when known (NaN: the prior's).
     """
 
     run_id: str
@@ -75,6 +74,7 @@ class PowerObservations:
     mode: IntArray
     regime: IntArray
     used: np.ndarray
+    mass_kg: FloatArray  # the run's mass (a runs CSV or a proxy); NaN: the prior's
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -107,16 +107,10 @@ def measured_power(
     t = battery.t_s
     if t.size < 2:
         return None, [f"battery stream has {t.size} sample(s): at least 2 are needed"]
-    power = battery.voltage_v * battery.current_a
+    power = battery_power_w(battery.voltage_v, battery.current_a)
     finite = np.isfinite(power)
     if finite.sum() >= 2:
         t_p, p = t[finite], power[finite]
-        if np.mean(p < 0.0) > 0.5:
-            p = -p
-            notes.append(
-                "battery power was negative in most samples: taken as current negative while "
-                "discharging and flipped"
-            )
         dur = sample_intervals(t_p, options.max_gap_s)
         return MeasuredPower(t_p, t_p, p, dur, "V*I"), notes
     if np.isfinite(battery.current_a).any() and not np.isfinite(battery.voltage_v).any():
@@ -204,10 +198,10 @@ def power_observations(
     # edges does not: keep clear of course changes as of regime changes.
     g = options.regime_guard_s
     turn = np.abs(motion.at("heading_rad", t1 + g) - motion.at("heading_rad", t0 - g))
-    cornering = (mode == MODE_DRIVE) & ~(np.degrees(turn) <= options.turn_guard_deg)
+    cornering = (mode == Mode.DRIVE.code) & ~(np.degrees(turn) <= options.turn_guard_deg)
     clear &= ~cornering
     used = covered & clear & np.isfinite(power.power_w)
-    used &= mode != MODE_TRANSITION
+    used &= mode != Mode.TRANSITION.code
     return PowerObservations(
         run_id=run_id,
         source=power.source,
@@ -222,6 +216,7 @@ def power_observations(
         mode=mode,
         regime=np.where(covered, regime, regime_code("idle")),
         used=used,
+        mass_kg=np.full(mid.shape, np.nan),
     )
 
 
@@ -258,8 +253,8 @@ def switch_observations(
     direct = int(
         np.count_nonzero(
             (codes[1:] != codes[:-1])
-            & (codes[1:] != MODE_TRANSITION)
-            & (codes[:-1] != MODE_TRANSITION)
+            & (codes[1:] != Mode.TRANSITION.code)
+            & (codes[:-1] != Mode.TRANSITION.code)
         )
     )
     if direct:
@@ -267,14 +262,20 @@ def switch_observations(
             f"{direct} mode switch(es) without a transition segment: their fold/unfold energy "
             "cannot be separated"
         )
-    for i in np.flatnonzero(codes == MODE_TRANSITION):
+    for i in np.flatnonzero(codes == Mode.TRANSITION.code):
         if i + 1 >= codes.size:
             notes.append("the run ends during a transition: that transition is not measured")
             continue
         t0, t1 = float(modes.t_s[i]), float(modes.t_s[i + 1])
         before = int(codes[i - 1]) if i > 0 else -1
         after = int(codes[i + 1])
-        kind = "takeoff" if after == MODE_FLY else "landing" if before == MODE_FLY else "switch"
+        kind = (
+            "takeoff"
+            if after == Mode.FLY.code
+            else "landing"
+            if before == Mode.FLY.code
+            else "switch"
+        )
         energy = _interval_energy(power, t0, t1, options) if power is not None else np.nan
         if np.isfinite(energy):
             out.append(SwitchObservation(run_id, kind, t0, t1, energy))

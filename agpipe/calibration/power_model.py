@@ -20,29 +20,40 @@ from __future__ import annotations
 import numpy as np
 
 from agpipe.calibration.observations import PowerObservations
-from agpipe.calibration.records import MODE_DRIVE, MODE_FLY, MODE_TRANSITION
 from agpipe.config import EnergyParams
 from agpipe.energy.model import induced_power_w
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, Mode
 
 __all__ = ["fly_power_w", "predicted_power_w"]
 
 
-def fly_power_w(p: EnergyParams, speed3: FloatArray, vz_mps: FloatArray) -> FloatArray:
-    """Electrical power in flight (W) at mean cubed speed ``speed3`` and vertical rate ``vz``."""
+def fly_power_w(
+    p: EnergyParams, speed3: FloatArray, vz_mps: FloatArray, mass_kg: FloatArray | None = None
+) -> FloatArray:
+    """Electrical power in flight (W) at mean cubed speed ``speed3`` and vertical rate ``vz``;
+    ``mass_kg`` per sample (NaN or ``None``: the robot's) scales the induced power as m^1.5
+    and the climb term as m."""
+    m = _mass(p, mass_kg, np.shape(vz_mps))
     drag = 0.5 * p.air_density_kgpm3 * p.area_fly_m2 * p.drag_coefficient * speed3
     if p.drag_through_motor_efficiency:
         drag = drag / p.motor_efficiency
     climb = np.zeros_like(vz_mps)
     if p.fly_climb_term:
-        climb = p.mass_kg * p.gravity_mps2 * np.maximum(vz_mps, 0.0)
+        climb = m * p.gravity_mps2 * np.maximum(vz_mps, 0.0)
         if p.climb_through_motor_efficiency:
             climb = climb / p.motor_efficiency
-    return np.asarray(induced_power_w(p) / p.motor_efficiency + drag + climb, np.float64)
+    induced = induced_power_w(p) * (m / p.mass_kg) ** 1.5
+    return np.asarray(induced / p.motor_efficiency + drag + climb, np.float64)
+
+
+def _mass(p: EnergyParams, mass_kg: FloatArray | None, shape: tuple[int, ...]) -> FloatArray:
+    if mass_kg is None:
+        return np.full(shape, p.mass_kg)
+    return np.asarray(np.where(np.isfinite(mass_kg), mass_kg, p.mass_kg), np.float64)
 
 
 def _drive_power_w(p: EnergyParams, obs: PowerObservations, step_m: float | None) -> FloatArray:
-    mg = p.mass_kg * p.gravity_mps2
+    mg = _mass(p, obs.mass_kg, obs.t_s.shape) * p.gravity_mps2
     if p.standby_mode == "per_second":
         standby = np.full(obs.t_s.shape, p.standby_energy_j)
     elif step_m is None:
@@ -63,10 +74,10 @@ def predicted_power_w(
     """Model power (W) of every observation; NaN where the model cannot say (a per-step standby
     without the grid step, missing motion)."""
     out = np.full(obs.t_s.shape, np.nan)
-    fly = obs.mode == MODE_FLY
-    drive = obs.mode == MODE_DRIVE
-    out[fly] = fly_power_w(p, obs.speed3[fly], obs.vz_mps[fly])
+    fly = obs.mode == Mode.FLY.code
+    drive = obs.mode == Mode.DRIVE.code
+    out[fly] = fly_power_w(p, obs.speed3[fly], obs.vz_mps[fly], obs.mass_kg[fly])
     out[drive] = _drive_power_w(p, obs, step_m)[drive]
     if p.transform_time_s > 0.0:
-        out[obs.mode == MODE_TRANSITION] = p.transform_energy_j / p.transform_time_s
+        out[obs.mode == Mode.TRANSITION.code] = p.transform_energy_j / p.transform_time_s
     return out

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -17,10 +18,6 @@ from agpipe.errors import ConfigError
 from agpipe.types import FloatArray
 
 __all__ = [
-    "MODE_DRIVE",
-    "MODE_FLY",
-    "MODE_NAMES",
-    "MODE_TRANSITION",
     "REGIMES",
     "BatterySeries",
     "CalibrationOptions",
@@ -33,9 +30,6 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
-
-MODE_DRIVE, MODE_FLY, MODE_TRANSITION = 0, 1, 2
-MODE_NAMES = ("drive", "fly", "transition")
 
 REGIMES = (
     "hover",
@@ -106,8 +100,8 @@ class GnssSeries:
 
 @dataclass(frozen=True, eq=False)
 class ModeSeries:
-    """Mode rows: the mode ``codes[i]`` (MODE_DRIVE/FLY/TRANSITION) holds from ``t_s[i]`` to the
-    next row's time."""
+    """Mode rows: the mode ``codes[i]`` (:attr:`agpipe.types.Mode.code`) holds from ``t_s[i]``
+    to the next row's time."""
 
     t_s: FloatArray
     codes: IntArray
@@ -135,6 +129,8 @@ class RunStreams:
     modes: ModeSeries | None
     mode_inferred: bool = False
     notes: tuple[str, ...] = ()
+    vehicle: dict[str, Any] = field(default_factory=dict)  # ULog facts (ULogSource.vehicle)
+    mass_kg: float = float("nan")  # per-run mass from a runs CSV (NaN: the prior's)
 
     @property
     def px4_sitl(self) -> bool:
@@ -202,7 +198,7 @@ class CalibrationOptions:
     imu_mount_rpy_deg: tuple[float, float, float] | None = None
     bounds: dict[str, tuple[float, float]] = field(
         default_factory=lambda: {
-            "motor_efficiency": (0.05, 1.0),
+            "motor_efficiency": (0.01, 10.0),  # > 1 is fitted to be reported, never written
             "drag_coefficient": (0.0, 10.0),
             "friction_coefficient": (0.0, 2.0),
             "standby_energy_j": (0.0, 1.0e5),

@@ -2,15 +2,13 @@
 
 :func:`render_markdown` is pure (result in, text out); :func:`write_report` writes the folder:
 ``report.md``, ``power_<run>.png`` (measured, calibrated and prior power over time) and
-``scatter_<run>.png`` (predicted against measured, one colour per mode), each written to a
-temporary name and renamed into place.
+``scatter_<run>.png`` (predicted against measured, one colour per mode), each written through
+:func:`agpipe.files.atomic_path` with mode 0644.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,8 +18,9 @@ from agpipe.calibration.calibrate import CalibrationResult, RunCalibration
 from agpipe.calibration.fit_energy import ParamEstimate
 from agpipe.calibration.fit_limits import LimitEstimate
 from agpipe.calibration.power_model import predicted_power_w
-from agpipe.calibration.records import MODE_FLY, MODE_NAMES
+from agpipe.files import atomic_path
 from agpipe.logs.store import safe_run_id
+from agpipe.types import Mode
 
 __all__ = ["render_markdown", "write_report"]
 
@@ -163,15 +162,15 @@ def render_markdown(result: CalibrationResult, robot_path: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+REPORT_FILE_MODE = 0o644
+"""Report files are readable by everyone (they are results to share), whatever the umask."""
+
+
 def _atomic(path: Path, write: Callable[[Path], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``path`` through :func:`agpipe.files.atomic_path` with mode 0644."""
+    with atomic_path(path) as tmp:
+        write(tmp)
+        tmp.chmod(REPORT_FILE_MODE)
 
 
 def _plots(result: CalibrationResult, p: RunCalibration, folder: Path) -> None:
@@ -186,8 +185,8 @@ def _plots(result: CalibrationResult, p: RunCalibration, folder: Path) -> None:
     prior = predicted_power_w(result.prior.energy, obs, result.step_m)
     power_name, scatter_name = _plot_names(p.run.run_id)
 
-    ground = obs.mode != MODE_FLY
-    zoom = bool(ground.any() and (obs.mode == MODE_FLY).any())
+    ground = obs.mode != Mode.FLY.code
+    zoom = bool(ground.any() and (obs.mode == Mode.FLY.code).any())
     fig, axes = plt.subplots(2 if zoom else 1, 1, figsize=(10, 6 if zoom else 4), squeeze=False)
     for ax, sel, title in (
         (axes[0, 0], np.ones(obs.t_s.size, bool), "measured and predicted power"),
@@ -212,7 +211,7 @@ def _plots(result: CalibrationResult, p: RunCalibration, folder: Path) -> None:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 5))
-    for code, name in enumerate(MODE_NAMES):
+    for code, name in ((m.code, m.value) for m in Mode):
         sel = (obs.mode == code) & np.isfinite(calibrated)
         if sel.any():
             ax.plot(obs.power_w[sel], calibrated[sel], ".", ms=3, label=name)

@@ -1,4 +1,4 @@
-"""Leave-one-run-out check of the energy the model predicts for a run against what it used.
+"""Held-out checks of the energy the model predicts for a run against what it used.
 
 For each run with measured power, the parameters are fitted again on the *other* runs and the
 run's energy is predicted with them, with the prior and with the fit on all runs. A run's
@@ -17,16 +17,18 @@ import numpy as np
 from agpipe.calibration.fit_energy import EnergyFit, fit_energy
 from agpipe.calibration.observations import PowerObservations, SwitchObservation
 from agpipe.calibration.power_model import predicted_power_w
-from agpipe.calibration.records import MODE_DRIVE, MODE_FLY, CalibrationOptions
+from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams
+from agpipe.types import Mode
 
-__all__ = ["RunEnergyCheck", "leave_one_run_out", "run_energy_j"]
+__all__ = ["HeldOut", "RunEnergyCheck", "leave_one_run_out", "predictable", "run_energy_j"]
 
 
 @dataclass(frozen=True)
 class RunEnergyCheck:
     """Energies (J) of one run: measured, and predicted with the prior, with the fit on all runs
-    and with the fit on the other runs only (NaN when no other run has power)."""
+    (in the run's own configuration) and held out: fitted without this run, predicted from its
+    motion and facts only (``held_out_basis`` says which). NaN where it cannot be said."""
 
     run_id: str
     duration_s: float
@@ -34,6 +36,11 @@ class RunEnergyCheck:
     prior_j: float
     calibrated_j: float
     held_out_j: float
+    used_for_energy: bool = True
+    excluded_reason: str = ""
+    role: str = "fit"  # "fit" (leave-one-run-out) | "holdout" (--holdout)
+    configuration: str = ""
+    held_out_basis: str = ""
 
     @staticmethod
     def _error(predicted: float, measured: float) -> float:
@@ -52,9 +59,10 @@ class RunEnergyCheck:
         return self._error(self.calibrated_j, self.measured_j)
 
 
-def _predictable(obs: PowerObservations, prior: EnergyParams, step_m: float | None) -> np.ndarray:
+def predictable(obs: PowerObservations, prior: EnergyParams, step_m: float | None) -> np.ndarray:
+    """The observations whose energy is compared: drive and flight with a model power."""
     pred = predicted_power_w(prior, obs, step_m)
-    moving_modes = (obs.mode == MODE_DRIVE) | (obs.mode == MODE_FLY)
+    moving_modes = (obs.mode == Mode.DRIVE.code) | (obs.mode == Mode.FLY.code)
     return np.asarray(moving_modes & np.isfinite(pred) & np.isfinite(obs.power_w))
 
 
@@ -65,7 +73,9 @@ def run_energy_j(
     mask: np.ndarray,
     step_m: float | None,
 ) -> tuple[float, float]:
-    """(measured, predicted) energy in joules of the observations in ``mask`` and the switches."""
+    """(measured, predicted) energy in joules of the observations in ``mask`` and the switches.
+
+    The prediction uses the observations' motion, times and mass only, never their power."""
     pred = predicted_power_w(params, obs, step_m)
     measured = float(np.sum(obs.power_w[mask] * obs.duration_s[mask]))
     predicted = float(np.sum(pred[mask] * obs.duration_s[mask]))
@@ -74,30 +84,54 @@ def run_energy_j(
     return measured, predicted
 
 
+HeldOut = Callable[[str, Sequence[str]], tuple[EnergyParams, str] | None]
+"""(run id, the runs to fit on) -> the parameters to predict that run with and how they were
+found, or None when nothing can be fitted."""
+
+
 def leave_one_run_out(
     observations: Mapping[str, PowerObservations],
     switches: Mapping[str, Sequence[SwitchObservation]],
     prior: EnergyParams,
-    calibrated: EnergyParams,
+    calibrated: EnergyParams | Mapping[str, EnergyParams],
     options: CalibrationOptions,
     step_m: float | None = None,
     fit: Callable[..., EnergyFit] = fit_energy,
+    *,
+    used: Sequence[str] | None = None,
+    held_out: HeldOut | None = None,
 ) -> tuple[RunEnergyCheck, ...]:
-    """One :class:`RunEnergyCheck` per run that has predictable observations."""
+    """One :class:`RunEnergyCheck` per run that has predictable observations.
+
+    ``calibrated`` is the fit on all runs, or per run (its configuration's); ``used`` the runs
+    that may be fitted on (default: all); ``held_out`` predicts a run from the others (default:
+    refit on the other used runs with ``fit``)."""
+    fit_on = list(used) if used is not None else list(observations)
     checks = []
     for run_id, obs in observations.items():
-        mask = _predictable(obs, prior, step_m)
+        mask = predictable(obs, prior, step_m)
         if not mask.any():
             continue
         run_switches = switches.get(run_id, ())
         measured, prior_j = run_energy_j(obs, run_switches, prior, mask, step_m)
-        _, calibrated_j = run_energy_j(obs, run_switches, calibrated, mask, step_m)
-        others = [o for r, o in observations.items() if r != run_id]
-        held_out = float("nan")
-        if any(o.used.any() for o in others):
-            other_switches = [s for r, ss in switches.items() if r != run_id for s in ss]
-            loo = fit(others, other_switches, prior, options, step_m)
-            _, held_out = run_energy_j(obs, run_switches, loo.energy, mask, step_m)
+        own = calibrated if isinstance(calibrated, EnergyParams) else calibrated[run_id]
+        _, calibrated_j = run_energy_j(obs, run_switches, own, mask, step_m)
+        others = [r for r in fit_on if r != run_id and observations[r].used.any()]
+        value, basis = float("nan"), "no other run to fit on"
+        if others:
+            if held_out is not None:
+                got = held_out(run_id, others)
+            else:
+                other_switches = [s for r in others for s in switches.get(r, ())]
+                loo = fit([observations[r] for r in others], other_switches, prior, options, step_m)
+                got = (loo.energy, "fit on the other runs")
+            if got is not None:
+                _, value = run_energy_j(obs, run_switches, got[0], mask, step_m)
+                basis = got[1]
         duration = float(np.sum(obs.duration_s[mask]))
-        checks.append(RunEnergyCheck(run_id, duration, measured, prior_j, calibrated_j, held_out))
+        checks.append(
+            RunEnergyCheck(
+                run_id, duration, measured, prior_j, calibrated_j, value, held_out_basis=basis
+            )
+        )
     return tuple(checks)

@@ -8,6 +8,7 @@ The CLI and the pipeline's calibrate stage both use it.
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -15,8 +16,10 @@ from pathlib import Path
 
 from agpipe.calibration.calibrate import CalibrationResult, calibrate_runs
 from agpipe.calibration.dataset import collect_runs
-from agpipe.calibration.records import CalibrationOptions
+from agpipe.calibration.fleet import read_runs_csv
+from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.report import write_report
+from agpipe.calibration.results_json import write_calibration_json
 from agpipe.config import load_robot, save_robot
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 from agpipe.terrain import load_dem
@@ -47,9 +50,14 @@ def calibrate_paths(
     resolution_m: float | None = None,
     on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
     on_stage: Callable[[str], None] | None = None,
+    holdout: Sequence[Path] = (),
+    runs_csv: Path | None = None,
 ) -> CalibrationOutput:
     """Calibrate from ``paths`` (logs, folders of logs, or ingest output folders) and write the
     robot TOML ``out`` and, with ``report``, the report folder.
+
+    ``holdout`` logs are screened and predicted with the fit, never fitted on; ``runs_csv``
+    gives per-run facts (``run_id``, ``mass_kg`` or ``payload_kg``).
 
     Raises :class:`~agpipe.errors.ConfigError` for a bad prior,
     :class:`~agpipe.errors.DemError` for a bad DEM and
@@ -62,9 +70,15 @@ def calibrate_paths(
     if dem is not None:
         stage(f"loading {dem.name}")
         terrain = load_dem(dem, cell_size_m=cell_size_m, resolution_m=resolution_m)
+    masses = read_runs_csv(runs_csv, prior_robot) if runs_csv is not None else {}
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
-        runs, failures = collect_runs(paths, Path(work), profile, on_log=on_log)
+        runs, failures = collect_runs(paths, Path(work) / "fit", profile, on_log=on_log)
+        held: list[RunStreams] = []
+        if holdout:
+            held, more = collect_runs(holdout, Path(work) / "holdout", profile, on_log=on_log)
+            failures += more
+        runs, held = _with_masses(runs, masses), _with_masses(held, masses)
         stage(f"fitting {len(runs)} runs")
         result = calibrate_runs(
             runs,
@@ -72,10 +86,27 @@ def calibrate_paths(
             options,
             terrain=terrain,
             prior_source=str(prior) if prior is not None else "",
+            holdout=held,
         )
     written = save_robot(result.robot, out)
     report_path = None
     if report is not None:
         stage("writing the report")
         report_path = write_report(result, report, str(written))
+        write_calibration_json(result, report)
     return CalibrationOutput(written, report_path, result, tuple(failures))
+
+
+def _with_masses(runs: list[RunStreams], masses: dict[str, float]) -> list[RunStreams]:
+    """Each run with its mass from the runs CSV (matched by run id, log file name or stem)."""
+    if not masses:
+        return runs
+    out = []
+    for run in runs:
+        name = Path(run.source).name if run.source else ""
+        for key in (run.run_id, name, Path(name).stem if name else ""):
+            if key and key in masses:
+                run = dataclasses.replace(run, mass_kg=masses[key])
+                break
+        out.append(run)
+    return out

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-from agpipe.calibration import CalibrationOptions, calibrate_paths
+from agpipe.calibration import CalibrationOptions, CalibrationOutput, calibrate_paths
 from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 
@@ -96,6 +96,30 @@ def calibrate(
             max=100.0,
         ),
     ] = CalibrationOptions.limit_percentile,
+    holdout: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--holdout",
+            help="Logs to predict with the fit and compare with their measured energy (never "
+            "fitted on); repeat for several. Results in REPORT/calibration.json.",
+        ),
+    ] = None,
+    runs_csv: Annotated[
+        Path | None,
+        typer.Option(
+            "--runs",
+            help="CSV of per-run facts: run_id (or the log's file name) and mass_kg or payload_kg.",
+            dir_okay=False,
+        ),
+    ] = None,
+    accept_prior_mismatch: Annotated[
+        bool,
+        typer.Option(
+            "--accept-prior-mismatch",
+            help="Exit 0 even when the logs contradict the prior (the contradiction is still "
+            "printed and recorded in the robot file).",
+        ),
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
 ) -> None:
     """Fit the energy model (motor efficiency, drag, rolling friction, standby, switch energy)
@@ -105,6 +129,11 @@ def calibrate(
     and, with --report, a Markdown report with plots.
 
     A parameter the logs cannot identify keeps its prior value and the report says why.
+    Runs and flight segments are screened for energy (bench logs, zero or constant power while
+    flying, SITL, clock jumps) the same alone or in a folder. When the logs contradict the prior
+    (hover power below the ideal of its mass, a voltage that does not fit its cells, another
+    robot kind), a warning line is printed, it is recorded in the robot file's [calibration]
+    table, and the exit status is 1 unless --accept-prior-mismatch is given.
     """
     options = CalibrationOptions(
         drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
@@ -137,12 +166,30 @@ def calibrate(
             resolution_m=resolution,
             on_log=on_log,
             on_stage=on_stage,
+            holdout=tuple(holdout or ()),
+            runs_csv=runs_csv,
         )
     for failure in output.failures:
         typer.echo(f"warning: {failure}", err=True)
-    if quiet:
-        return
     result = output.result
+    typer.echo(result.screen_summary, err=True)
+    for line in result.contradictions:
+        typer.echo(f"warning: prior mismatch: {line}", err=True)
+    if not quiet:
+        _summary(output)
+    if result.contradictions and not accept_prior_mismatch:
+        typer.echo(
+            "error: the logs contradict the prior (see the warnings; recorded in the robot "
+            "file's [calibration] contradictions); exit 1 (--accept-prior-mismatch to accept)",
+            err=True,
+        )
+        raise typer.Exit(1)
+
+
+def _summary(output: CalibrationOutput) -> None:
+    result = output.result
+    if result.structure is not None:
+        typer.echo(f"model structure: {result.structure.summary}")
     for e in result.energy.estimates:
         typer.echo(f"{e.name} = {e.value:.6g} ({e.status}: {e.reason})")
     for le in result.limits.estimates:

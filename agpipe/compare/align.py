@@ -25,6 +25,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from agpipe.compare.inputs import PlannedPath, RunStreams
+from agpipe.energy.measured import table_power_w
 from agpipe.errors import ConfigError, LogError
 from agpipe.types import FloatArray
 
@@ -398,7 +399,7 @@ def align_run(
     if run.battery is not None and len(run.battery) > 0:
         b = run.battery.sort_values("t_ns", kind="stable")
         bat_t = np.asarray((b["t_ns"].to_numpy(np.int64) - timing.t0_ns) / 1e9, np.float64)
-        power = b["power_w"].to_numpy(np.float64) if "power_w" in b else np.full(len(b), np.nan)
+        power = table_power_w(b)
         soc = b["soc"].to_numpy(np.float64) if "soc" in b else np.full(len(b), np.nan)
     else:
         notes.append("the run has no battery stream: energy and SOC metrics are NaN")

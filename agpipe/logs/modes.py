@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agpipe.logs.records import FloatArray, Int64Array
+from agpipe.types import Mode
 
 __all__ = [
     "MODE_ALIASES",
@@ -27,17 +28,18 @@ __all__ = [
     "mode_from_landed",
 ]
 
+_DRIVE, _FLY, _TRANSITION = Mode.DRIVE.value, Mode.FLY.value, Mode.TRANSITION.value
 MODE_ALIASES: Mapping[str, str] = {
-    "drive": "drive",
-    "driving": "drive",
-    "ground": "drive",
-    "fly": "fly",
-    "flying": "fly",
-    "flight": "fly",
-    "air": "fly",
-    "transition": "transition",
-    "transform": "transition",
-    "transforming": "transition",
+    "drive": _DRIVE,
+    "driving": _DRIVE,
+    "ground": _DRIVE,
+    "fly": _FLY,
+    "flying": _FLY,
+    "flight": _FLY,
+    "air": _FLY,
+    "transition": _TRANSITION,
+    "transform": _TRANSITION,
+    "transforming": _TRANSITION,
 }
 """Mode topic labels (lower case) understood without a profile's ``modes`` table."""
 
@@ -75,7 +77,9 @@ def mode_from_labels(
     """Mode rows from the strings of a mode topic, and the count of each label not understood.
 
     Labels are matched case-insensitively against :data:`MODE_ALIASES` and ``extra`` (a
-    profile's ``modes`` table, which wins); rows with other labels are dropped.
+    profile's ``modes`` table, which wins); rows with other labels are dropped. Consecutive rows
+    of one mode become one row (the first): a topic that repeats its mode at 1 Hz gives one
+    episode per mode, not one per message.
     """
     table = {**MODE_ALIASES, **(extra or {})}
     keep: list[int] = []
@@ -88,13 +92,13 @@ def mode_from_labels(
             continue
         keep.append(i)
         modes.append(mode)
-    return ModeTrace(t_ns[keep], tuple(modes), "mode topic"), unknown
+    return _changes(t_ns[keep], modes, "mode topic"), unknown
 
 
 def mode_from_landed(t_ns: Int64Array, landed: FloatArray) -> ModeTrace:
     """Change rows from the PX4 land detector: landed -> drive, airborne -> fly."""
     finite = np.isfinite(landed)
-    modes = ["drive" if v > 0.5 else "fly" for v in landed[finite]]
+    modes = [_DRIVE if v > 0.5 else _FLY for v in landed[finite]]
     return _changes(t_ns[finite], modes, "inferred from vehicle_land_detected.landed")
 
 
@@ -104,7 +108,7 @@ def mode_from_armed(t_ns: Int64Array, arming_state: FloatArray) -> ModeTrace:
     Time spent armed on the ground counts as flying; the land detector is better when logged.
     """
     finite = np.isfinite(arming_state)
-    modes = ["fly" if v == _ARMED else "drive" for v in arming_state[finite]]
+    modes = [_FLY if v == _ARMED else _DRIVE for v in arming_state[finite]]
     return _changes(t_ns[finite], modes, "inferred from vehicle_status.arming_state (armed = fly)")
 
 
@@ -120,7 +124,7 @@ def mode_from_height(t_ns: Int64Array, z_up_m: FloatArray, params: ModeInference
             f"inferred drive throughout: the height stayed within {params.fly_height_m:g} m "
             "of the start"
         )
-        return ModeTrace(t[:1], ("drive",), note)
-    modes = ["fly" if f else "drive" for f in flying]
+        return ModeTrace(t[:1], (_DRIVE,), note)
+    modes = [_FLY if f else _DRIVE for f in flying]
     note = f"inferred from the height above the start (fly above {params.fly_height_m:g} m)"
     return _changes(t, modes, note)

@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 from agpipe.errors import ConfigError
 from agpipe.logs.records import FieldSource, TopicInfo, TopicRequest
+from agpipe.types import Mode
 
 __all__ = [
     "BUILTIN_PROFILES",
@@ -76,7 +77,7 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "velocity_frame": ("body", "world"),
 }
 
-MODE_LABELS = ("drive", "fly", "transition")
+MODE_LABELS = tuple(m.value for m in Mode)  # what a mode topic label maps to
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from agpipe.energy.measured import battery_power_w
 from agpipe.logs.conventions import (
     choose_time,
     interp_angle,
@@ -105,7 +106,7 @@ def _battery(b: _Timed, profile: Profile) -> StreamTable:
         "voltage_v": voltage,
         "current_a": current,
         "soc": soc,
-        "power_w": voltage * current,
+        "power_w": battery_power_w(voltage, current),
         "temperature_c": b.value("temperature_c"),
     }
     notes = [f"battery: {n}" for n in notes]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import struct
 from collections.abc import Collection, Sequence
 from typing import Any
@@ -32,6 +33,21 @@ from agpipe.logs.records import (
 __all__ = ["ULogSource"]
 
 _GPS_TOPICS = ("vehicle_gps_position", "sensor_gps")
+# Topics read for the vehicle facts (see ULogSource.vehicle), whatever the profile asks for.
+_FACT_TOPICS = ("hover_thrust_estimate", "vehicle_land_detected")
+VEHICLE_NOTE = "vehicle: "
+"""Prefix of the ingest note that carries a ULog's vehicle facts as JSON (see vehicle())."""
+# MAVLink MAV_TYPE -> (agpipe robot kind, rotor count); VTOLs fly only, like a multirotor.
+_MAV_TYPES: dict[int, tuple[str, int]] = {
+    2: ("multirotor", 4),  # quadrotor
+    3: ("multirotor", 2),  # coaxial
+    13: ("multirotor", 6),  # hexarotor
+    14: ("multirotor", 8),  # octorotor
+    15: ("multirotor", 3),  # tricopter
+    10: ("rover", 0),  # ground rover
+    11: ("rover", 0),  # surface boat
+    **{t: ("multirotor", 0) for t in range(19, 26)},  # VTOL types: fly only
+}
 _UNIX_2001_US = 978_307_200_000_000  # a boot clock never counts this far; a Unix clock does
 
 
@@ -40,7 +56,7 @@ class ULogSource:
 
     def __init__(self, log: LogPath, interest: Collection[str] | None = None) -> None:
         self._log = log
-        names = None if interest is None else sorted({*interest, *_GPS_TOPICS})
+        names = None if interest is None else sorted({*interest, *_GPS_TOPICS, *_FACT_TOPICS})
         printed = io.StringIO()
         try:
             with contextlib.redirect_stdout(printed):  # pyulog prints what it finds corrupt
@@ -72,6 +88,51 @@ class ULogSource:
         """PX4 SITL logs name their hardware ``PX4_SITL``."""
         return "SITL" in str(self._ulog.msg_info_dict.get("ver_hw", "")).upper()
 
+    def vehicle(self) -> dict[str, Any]:
+        """What the log says about the vehicle: MAV_TYPE and the robot kind it means, the rotor
+        count (CA_ROTOR_COUNT, else from MAV_TYPE), SYS_AUTOSTART (the airframe), the pack's
+        series cells (BAT1_N_CELLS / BAT_N_CELLS) and the median of PX4's hover thrust estimate
+        (0-1, valid estimates while airborne): thrust, hence mass, up to the airframe's
+        thrust curve. Keys are left out when the log does not say."""
+        params = self._ulog.initial_parameters
+        facts: dict[str, Any] = {}
+        if "MAV_TYPE" in params:
+            mav = int(params["MAV_TYPE"])
+            facts["mav_type"] = mav
+            kind, rotors = _MAV_TYPES.get(mav, ("", 0))
+            if kind:
+                facts["kind"] = kind
+            if rotors:
+                facts["rotors"] = rotors
+        if int(params.get("CA_ROTOR_COUNT", 0) or 0) > 0:
+            facts["rotors"] = int(params["CA_ROTOR_COUNT"])
+        if "SYS_AUTOSTART" in params:
+            facts["sys_autostart"] = int(params["SYS_AUTOSTART"])
+        for key in ("BAT1_N_CELLS", "BAT_N_CELLS"):
+            if int(params.get(key, 0) or 0) > 0:
+                facts["cells"] = int(params[key])
+                break
+        hover = self._hover_thrust()
+        if hover is not None:
+            facts["hover_thrust"] = hover
+        return facts
+
+    def _hover_thrust(self) -> float | None:
+        data = self._data.get("hover_thrust_estimate")
+        if data is None or "hover_thrust" not in data.data:
+            return None
+        t = data.data["timestamp"].astype(np.int64)
+        value = data.data["hover_thrust"].astype(np.float64)
+        good = np.isfinite(value) & (value > 0.0) & (value < 1.0)
+        if "valid" in data.data:
+            good &= data.data["valid"].astype(bool)
+        landed = self._data.get("vehicle_land_detected")
+        if landed is not None and "landed" in landed.data and landed.data["landed"].size:
+            lt = landed.data["timestamp"].astype(np.int64)
+            idx = np.clip(np.searchsorted(lt, t, side="right") - 1, 0, lt.size - 1)
+            good &= ~landed.data["landed"].astype(bool)[idx]
+        return float(np.median(value[good])) if good.any() else None
+
     def _utc_offset(self) -> tuple[int, bool, str, str]:
         for name in _GPS_TOPICS:
             gps = self._data.get(name)
@@ -94,6 +155,9 @@ class ULogSource:
     def read(self, requests: Sequence[TopicRequest]) -> ReadResult:
         warnings: list[str] = []
         notes = [self._time_note]
+        facts = self.vehicle()
+        if facts:
+            notes.append(VEHICLE_NOTE + json.dumps(facts, sort_keys=True))
         if not self._utc:
             warnings.append(self._time_note)
         if self._ulog.dropouts:

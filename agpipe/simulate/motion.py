@@ -23,13 +23,9 @@ from scipy.spatial.transform import Rotation
 from agpipe.config import EnergyParams
 from agpipe.energy.model import drive_coefficients, edge_energy, fly_coefficients
 from agpipe.errors import ConfigError
-from agpipe.types import FloatArray, Waypoints
+from agpipe.types import FloatArray, Mode, Waypoints
 
 __all__ = [
-    "DRIVE",
-    "FLY",
-    "MODE_NAMES",
-    "TRANSITION",
     "Kinematics",
     "MotionParams",
     "TerrainSampler",
@@ -43,9 +39,6 @@ __all__ = [
 IntArray = npt.NDArray[np.int64]
 TerrainSampler = Callable[[FloatArray, FloatArray], FloatArray]
 """Ground elevation in metres at x, y (metres in the plan's CRS); NaN where unknown."""
-
-DRIVE, FLY, TRANSITION = 0, 1, 2
-MODE_NAMES = ("drive", "fly", "transition")
 
 
 def check_nonneg(obj: object) -> None:
@@ -106,7 +99,7 @@ class Timeline:
 
     @property
     def n_switches(self) -> int:
-        return int(np.count_nonzero(self.mode == TRANSITION))
+        return int(np.count_nonzero(self.mode == Mode.TRANSITION.code))
 
     def segment_at(self, t_s: FloatArray) -> IntArray:
         """Index of the segment running at each time (clamped to the first and last)."""
@@ -225,14 +218,14 @@ def build_timeline(
             t1.append(t + tr_time)
             seg_start.append(starts[i])
             seg_end.append(starts[i])
-            mode.append(TRANSITION)
+            mode.append(Mode.TRANSITION.code)
             power.append(energy.transform_energy_j / tr_time)
             t += tr_time
         t0.append(t)
         t1.append(t + float(duration[i]))
         seg_start.append(starts[i])
         seg_end.append(ends[i])
-        mode.append(FLY if edge_fly[i] else DRIVE)
+        mode.append(Mode.FLY.code if edge_fly[i] else Mode.DRIVE.code)
         power.append(float(edge_e[i] / duration[i]))
         t += float(duration[i])
     if edge_fly[-1] and tr_time > 0.0:
@@ -240,7 +233,7 @@ def build_timeline(
         t1.append(t + tr_time)
         seg_start.append(ends[-1])
         seg_end.append(ends[-1])
-        mode.append(TRANSITION)
+        mode.append(Mode.TRANSITION.code)
         power.append(energy.transform_energy_j / tr_time)
         t += tr_time
     t0_a, t1_a, power_a = (np.array(v, dtype=np.float64) for v in (t0, t1, power))
@@ -345,10 +338,12 @@ def sample_kinematics(
     heading = np.where(moving, np.arctan2(d[:, 1], d[:, 0]), np.nan)
     heading = np.unwrap(_fill_segments(heading, np.zeros(len(d), dtype=bool)))
     ground_pitch = np.where(
-        (timeline.mode == DRIVE) & moving, -np.arctan2(d[:, 2], np.maximum(horiz, 1e-9)), np.nan
+        (timeline.mode == Mode.DRIVE.code) & moving,
+        -np.arctan2(d[:, 2], np.maximum(horiz, 1e-9)),
+        np.nan,
     )
     # A landing transition takes the attitude of the drive that follows it.
-    after_fly = np.concatenate([[False], timeline.mode[:-1] == FLY])
+    after_fly = np.concatenate([[False], timeline.mode[:-1] == Mode.FLY.code])
     ground_pitch = _fill_segments(ground_pitch, after_fly)
     yaw = gaussian_filter1d(heading[seg], motion.yaw_smoothing_s * rate_hz, mode="nearest")
 
@@ -368,7 +363,7 @@ def sample_kinematics(
     left = -np.sin(yaw) * thrust[:, 0] + np.cos(yaw) * thrust[:, 1]
     fly_pitch = np.arctan2(fwd, thrust[:, 2])
     fly_roll = -np.arctan2(left, np.hypot(fwd, thrust[:, 2]))
-    in_air = mode == FLY
+    in_air = mode == Mode.FLY.code
     pitch = gaussian_filter1d(np.where(in_air, fly_pitch, ground_pitch[seg]), sigma, mode="nearest")
     roll = gaussian_filter1d(np.where(in_air, fly_roll, roll_g), sigma, mode="nearest")
 

@@ -41,8 +41,6 @@ from agpipe.energy.model import (
 from agpipe.errors import ConfigError, LogError, ScenarioError
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
 from agpipe.simulate.motion import (
-    MODE_NAMES,
-    TRANSITION,
     Kinematics,
     MotionParams,
     TerrainSampler,
@@ -52,7 +50,7 @@ from agpipe.simulate.motion import (
     path_arrays,
     sample_kinematics,
 )
-from agpipe.types import FloatArray, Terrain, Waypoints
+from agpipe.types import FloatArray, Mode, Terrain, Waypoints
 
 __all__ = [
     "BagFormat",
@@ -433,9 +431,9 @@ def _mode_changes(timeline: Timeline, end_s: float) -> tuple[list[float], list[s
     for t0, m in zip(timeline.t0_s.tolist(), timeline.mode.tolist(), strict=True):
         if t0 > end_s:
             break
-        if not names or names[-1] != MODE_NAMES[m]:
+        if not names or names[-1] != Mode.from_code(m).value:
             times.append(t0)
-            names.append(MODE_NAMES[m])
+            names.append(Mode.from_code(m).value)
     return times, names
 
 
@@ -629,7 +627,9 @@ def simulate_run(
         ),
         stopped_early=stop_fraction < 1.0 or depleted,
         battery_depleted=depleted,
-        n_switches=int(np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == TRANSITION)),
+        n_switches=int(
+            np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == Mode.TRANSITION.code)
+        ),
         warnings=tuple(notes),
     )
 

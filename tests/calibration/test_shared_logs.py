@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-import re
 from pathlib import Path
 
 import pytest
@@ -50,28 +48,22 @@ def row(text: str, first_cell: str) -> list[str]:
     raise AssertionError(f"no table row {first_cell!r}")
 
 
-def test_px4_flight_gives_an_efficiency_with_an_interval_and_r2(
+def test_zero_power_flight_is_excluded_with_its_reason(
     outputs: dict[str, CalibrationOutput],
 ) -> None:
+    """The 9 s log's "flights" are two short land-detector spans with the motors near idle
+    (median 0 W): screened out for energy, with the reason, and the prior kept."""
     out = outputs["px4_quad_flight_9s.ulg"]
+    run = out.result.runs[0]
+    assert run.screen is not None and not run.screen.used_for_energy
+    assert "energy" not in run.used_for and run.screen.reason
+    assert "1 excluded" in out.result.screen_summary
     eta = out.result.energy.estimate("motor_efficiency")
-    assert math.isfinite(eta.estimate) and eta.n_samples >= 5
-    assert math.isfinite(eta.ci_low) and math.isfinite(eta.ci_high)
-    assert eta.ci_low <= eta.estimate <= eta.ci_high
-    text = report(out)
-    cells = row(text, "motor_efficiency")
-    assert re.fullmatch(r"\[[\d.e+-]+, [\d.e+-]+\]", cells[3])
-    hover = row(text, "hover")
-    assert math.isfinite(float(hover[2])) and int(hover[1]) == eta.n_samples
-    # Its "flight" segments draw far less than the ideal hover power of any F450: the estimate
-    # runs to the bound, so the robot file keeps the prior and the report says why.
-    assert "ideal induced (hover) power" in text
+    assert eta.status == "prior"
     prior = load_robot(PX4_PRIOR)
     robot = load_robot(out.robot_path)
-    assert eta.status == "prior" and "bound" in eta.reason
     assert robot.energy.motor_efficiency == prior.energy.motor_efficiency
-    assert robot.energy.mass_kg == prior.energy.mass_kg == 1.4
-    assert (out.report_path.parent / "power_px4_quad_flight_9s.png").is_file()  # type: ignore[union-attr]
+    assert run.screen.reason in report(out)
 
 
 def test_husky_gives_pitch_and_roll_from_its_imu_and_keeps_the_energy_prior(
@@ -114,5 +106,6 @@ def test_bench_and_sitl_logs_say_why_nothing_is_learned(
     sitl = report(outputs["px4_sitl_takeoff_land.ulg"])
     assert "PX4 SITL log: its battery is PX4's simulated one" in sitl
     bench = outputs["px4_bench_small.ulg"].result
-    assert "usable flight observations" in bench.energy.estimate("motor_efficiency").reason
-    assert any("cannot have been carrying the robot's weight" in n for n in bench.notes)
+    assert bench.runs[0].screen is not None
+    assert bench.runs[0].screen.reason.startswith("bench log")
+    assert "bench log" in bench.energy.estimate("motor_efficiency").reason

@@ -50,6 +50,7 @@ def drive_observations(speed: float, course: float, vz: float) -> PowerObservati
         np.zeros(1, np.int64),
         np.zeros(1, np.int64),
         np.ones(1, bool),
+        one * np.nan,
     )
 
 
