@@ -124,7 +124,8 @@ def choose_structure(
                 )
                 aic, k, n = _aic(fit, obs, step, Mode.FLY, _FLY_PARAMS)
                 cd = fit.estimate("drag_coefficient")
-                if drag and (cd.status == "fitted" or (cd.n_samples and cd.estimate <= 1e-6)):
+                to_zero = cd.reason.startswith("the estimate ran to its bound 0")
+                if drag and (cd.status == "fitted" or to_zero):
                     _drag_identified = True  # fitted, or the data push it to 0: compare "off"
                 label = (
                     f"drag {'on' if drag else 'off'}, climb "
