@@ -126,7 +126,9 @@ def run_from_tables(
             # One row per episode whatever the message rate: a topic that repeats "transition"
             # at 1 Hz is one transition, not one per message.
             first = np.concatenate([[True], codes[1:] != codes[:-1]])
-            modes = ModeSeries(secs(df)[known][first], codes[first])
+            t_mode = secs(df)[known]
+            resolution = float(np.median(np.diff(t_mode))) if not first[1:].all() else 0.0
+            modes = ModeSeries(t_mode[first], codes[first], resolution)
     return RunStreams(
         run_id=run_id,
         source=str(row.get("source", "")),

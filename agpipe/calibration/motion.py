@@ -48,6 +48,7 @@ class MotionFeatures:
     regime_change_s: FloatArray
     mode_change_s: FloatArray
     max_gap_s: float
+    mode_resolution_s: float = 0.0  # a mode change is known to this (the mode topic's interval)
 
     def at(self, name: str, t_s: FloatArray) -> FloatArray:
         """Feature ``name`` interpolated at ``t_s`` (NaN outside the pose stream and in gaps)."""
@@ -122,6 +123,7 @@ def motion_features(
         regime_change_s=np.sort(regime_change_s),
         mode_change_s=np.sort(mode_change_s),
         max_gap_s=options.max_gap_s,
+        mode_resolution_s=modes.resolution_s if modes is not None else 0.0,
     )
 
 

@@ -193,7 +193,9 @@ def power_observations(
         interp_in_pieces(motion.t_s, motion.speed_mps, mid, motion.max_gap_s)
     )
     clear = _clear_of(motion.regime_change_s, t0, t1, options.regime_guard_s)
-    clear &= _clear_of(motion.mode_change_s, t0, t1, options.mode_guard_s)
+    clear &= _clear_of(
+        motion.mode_change_s, t0, t1, max(options.mode_guard_s, motion.mode_resolution_s)
+    )
     # Driving round a corner, the smoothed pose cuts it (the speed dips) while the power of the
     # edges does not: keep clear of course changes as of regime changes.
     g = options.regime_guard_s
@@ -276,7 +278,11 @@ def switch_observations(
             if before == Mode.FLY.code
             else "switch"
         )
-        energy = _interval_energy(power, t0, t1, options) if power is not None else np.nan
+        energy = (
+            _interval_energy(power, t0, t1, options, modes.resolution_s)
+            if power is not None
+            else np.nan
+        )
         if np.isfinite(energy):
             out.append(SwitchObservation(run_id, kind, t0, t1, energy))
         elif power is not None:
@@ -285,19 +291,27 @@ def switch_observations(
 
 
 def _interval_energy(
-    power: MeasuredPower, t0: float, t1: float, options: CalibrationOptions
+    power: MeasuredPower,
+    t0: float,
+    t1: float,
+    options: CalibrationOptions,
+    resolution_s: float = 0.0,
 ) -> float:
     """Energy in joules used over ``[t0, t1]``: the mean power of the samples inside, clear of
-    the ends by ``mode_guard_s`` (at most a quarter of the interval), times its length. A sample
+    the ends by a quarter of the interval (a change is known only to the mode topic's message
+    interval: 1 s for a 1 Hz topic), times its length. A sample
     at an end may belong to the neighbouring segment (an instantaneous reading just after the
     switch, or a fuel gauge's mean since its previous sample); NaN when the power does not
     cover the interval."""
-    guard = min(options.mode_guard_s, 0.25 * (t1 - t0))
+    # The middle half: a mode topic that repeats its mode at 1 Hz places a change up to a
+    # message interval late, so the samples near the recorded ends may belong to a neighbour.
+    length = t1 - t0
+    guard = min(max(options.mode_guard_s, resolution_s, 0.25 * length), 0.4 * length)
     a, b = t0 + guard, t1 - guard
     if power.source == "V*I":
         t = power.t1_s
         sel = (t - power.duration_s >= a) & (t <= b)
-        edges = np.concatenate([[t0], t[sel], [t1]])
+        edges = np.concatenate([[a], t[sel], [b]])
         if np.count_nonzero(sel) < 2 or np.max(np.diff(edges)) > options.max_gap_s:
             return float("nan")
         return float(np.mean(power.power_w[sel]) * (t1 - t0))
@@ -306,7 +320,7 @@ def _interval_energy(
     inside = ts[sel]
     if inside.size < 2:
         return float("nan")
-    edges = np.concatenate([[t0], inside, [t1]])
+    edges = np.concatenate([[a], inside, [b]])
     if np.max(np.diff(edges)) > options.max_gap_s or inside[-1] - inside[0] < 0.5 * (b - a):
         return float("nan")
     slope = float(np.polyfit(inside, soc[sel], 1)[0])

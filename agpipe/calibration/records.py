@@ -101,10 +101,13 @@ class GnssSeries:
 @dataclass(frozen=True, eq=False)
 class ModeSeries:
     """Mode rows: the mode ``codes[i]`` (:attr:`agpipe.types.Mode.code`) holds from ``t_s[i]``
-    to the next row's time."""
+    to the next row's time. A change is known only to ``resolution_s`` (the message interval
+    of a topic that repeats its mode, e.g. 1 s for a 1 Hz String topic; 0 when it publishes on
+    change)."""
 
     t_s: FloatArray
     codes: IntArray
+    resolution_s: float = 0.0  # interval of a mode topic that repeats its mode (0: on change)
 
     def at(self, t_s: FloatArray) -> IntArray:
         """Mode code at each time (the first row's mode before the first row)."""

@@ -15,6 +15,7 @@ from agpipe.config import load_robot
 from agpipe.simulate import (
     BagFormat,
     NoiseParams,
+    SensorRates,
     TerrainSampler,
     read_plan,
     simulate_run,
@@ -68,10 +69,19 @@ def simulate(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace OUT once the new bag is complete.")
     ] = False,
+    mode_rate: Annotated[
+        float,
+        typer.Option(
+            "--mode-rate",
+            help="Repeat /mode at this rate in Hz (0: only at the start and at every change).",
+            min=0.0,
+        ),
+    ] = 0.0,
 ) -> None:
     """Execute scenario SCENARIO of a plan with the true robot ROBOT (its own speeds, energy
     model, battery sag and sensor noise) and write /battery (10 Hz), /odom (50 Hz), /imu/data
-    (100 Hz), /fix (5 Hz; only when the plan has a CRS), /mode (on change) and /agpipe/meta,
+    (100 Hz), /fix (5 Hz; only when the plan has a CRS), /mode (on change, or at --mode-rate)
+    and /agpipe/meta,
     whose metadata marks the run as simulated."""
     planned = read_plan(plan, scenario)
     true_robot = load_robot(robot)
@@ -111,6 +121,7 @@ def simulate(
             terrain=terrain,
             compress=compress,
             overwrite=overwrite,
+            rates=SensorRates(mode_hz=mode_rate),
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     for w in caught:

@@ -109,17 +109,20 @@ class NoiseParams:
 
 @dataclass(frozen=True)
 class SensorRates:
-    """Publishing rates in hertz."""
+    """Publishing rates in hertz; ``mode_hz`` 0 publishes /mode at the start and at every
+    change, a positive rate repeats the current mode at that rate (as a robot that publishes
+    its mode as a std_msgs/String at 1 Hz does)."""
 
     imu_hz: float = 100.0
     odom_hz: float = 50.0
     battery_hz: float = 10.0
     gnss_hz: float = 5.0
+    mode_hz: float = 0.0
 
     def __post_init__(self) -> None:
         check_nonneg(self)
         for f in dataclasses.fields(self):
-            if getattr(self, f.name) <= 0.0:
+            if f.name != "mode_hz" and getattr(self, f.name) <= 0.0:
                 raise ConfigError(f"SensorRates.{f.name} must be > 0")
 
 
@@ -589,6 +592,10 @@ def simulate_run(
         "motion": dataclasses.asdict(motion),
     }
     mode_t, mode_names = _mode_changes(timeline, end_s)
+    if rates.mode_hz > 0.0:
+        at = grid(rates.mode_hz)
+        codes = timeline.mode[timeline.segment_at(at)]
+        mode_t, mode_names = at.tolist(), [Mode.from_code(int(c)).value for c in codes]
     meta_json = json.dumps(meta, default=str)
     streams = [
         _string_stream(ros, "/agpipe/meta", [0.0], [meta_json], t0_ns),

@@ -20,7 +20,13 @@ from rasterio.transform import from_origin
 
 from agpipe.config import RobotParams
 from agpipe.logs import ingest_paths
-from agpipe.simulate import NoiseParams, SimulationResult, simulate_run, terrain_sampler
+from agpipe.simulate import (
+    NoiseParams,
+    SensorRates,
+    SimulationResult,
+    simulate_run,
+    terrain_sampler,
+)
 from agpipe.terrain import load_dem
 
 X0, Y0, CELL, N = 500_000.0, 4_100_000.0, 5.0, 40
@@ -175,6 +181,7 @@ def simulate(
     out: Path,
     seed: int,
     noise: NoiseParams | None = None,
+    rates: SensorRates | None = None,
 ) -> SimulationResult:
     terrain = load_dem(dem)
     return simulate_run(
@@ -186,19 +193,25 @@ def simulate(
         seed=seed,
         noise=noise or NoiseParams(),
         terrain=terrain_sampler(terrain, terrain.grid.crs),
+        rates=rates or SensorRates(),
     )
 
 
 def simulate_and_ingest(
-    runs: Sequence[tuple[str, Sequence[Leg], int]], robot: RobotParams, dem: Path, root: Path
+    runs: Sequence[tuple[str, Sequence[Leg], int]],
+    robot: RobotParams | Sequence[RobotParams],
+    dem: Path,
+    root: Path,
+    rates: SensorRates | None = None,
 ) -> tuple[Path, dict[str, SimulationResult]]:
     """Simulate each ``(name, path, seed)`` as a ROS1 bag in ``root`` and ingest them all into
     ``root/ingested``; returns that folder and the simulator's results by run name."""
     results = {}
     bags = []
-    for name, legs, seed in runs:
+    robots = [robot] * len(runs) if isinstance(robot, RobotParams) else list(robot)
+    for (name, legs, seed), true in zip(runs, robots, strict=True):
         bag = root / f"{name}.bag"
-        results[name] = simulate(legs, robot, dem, bag, seed)
+        results[name] = simulate(legs, true, dem, bag, seed, rates=rates)
         bags.append(bag)
     ingested = root / "ingested"
     ingest_paths(bags, ingested).raise_for_failures()
