@@ -23,7 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from agpipe.errors import AgpipeError, LogError, ScenarioError
-from agpipe.types import FloatArray, SwitchPoint
+from agpipe.types import FloatArray, PlanStatus, SwitchPoint
 
 __all__ = [
     "PlannedPath",
@@ -92,77 +92,35 @@ class RunStreams:
     notes: tuple[str, ...] = ()
 
 
-def _read_table(path: Path) -> pa.Table:
-    try:
-        return pq.read_table(path)
-    except (OSError, pa.ArrowException) as err:
-        raise ScenarioError(f"could not read {path}: {err}") from err
-
-
 def read_planned_path(plan_dir: Path, scenario_id: str) -> PlannedPath:
-    """Scenario ``scenario_id`` of the plan folder ``plan_dir``; only an ok plan (status ``ok``
-    with waypoints) can be compared. Errors name the file and the scenario."""
-    summary_path = plan_dir / "summary.parquet"
-    if not summary_path.is_file():
-        raise ScenarioError(f"plan folder {plan_dir} has no summary.parquet")
-    summary = _read_table(summary_path).to_pylist()
-    rows = [r for r in summary if str(r.get("scenario_id")) == scenario_id]
-    if not rows:
-        known = ", ".join(str(r.get("scenario_id")) for r in summary[:10]) or "none"
-        raise ScenarioError(f"scenario {scenario_id!r} is not in {summary_path} (has: {known})")
-    row = rows[0]
-    if str(row.get("status")) != "ok":
+    """Scenario ``scenario_id`` of the plan folder ``plan_dir``, read with
+    :func:`agpipe.outputs.read_plan`; only an ok plan can be compared. Errors name the file
+    and the scenario."""
+    from agpipe.outputs.parquet import read_plan
+
+    plan = read_plan(plan_dir, scenario_id)
+    if plan.status is not PlanStatus.OK or plan.waypoints is None:
         raise ScenarioError(
-            f"scenario {scenario_id!r} in {summary_path} has status {row.get('status')} "
-            f"({row.get('reason') or 'no reason given'}); only ok plans can be compared"
+            f"scenario {scenario_id!r} in {plan_dir / 'summary.parquet'} has status "
+            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
+            "compared"
         )
-    if Path(scenario_id).name != scenario_id or scenario_id in {"", ".", ".."}:
-        raise ScenarioError(f"scenario id {scenario_id!r} is not a plain file name")
-    wp_path = plan_dir / "waypoints" / f"scenario_id={scenario_id}" / "part-0.parquet"
-    if not wp_path.is_file():
-        raise ScenarioError(f"{plan_dir} has no waypoints for {scenario_id!r} ({wp_path})")
-    wp = _read_table(wp_path).to_pandas()
-    missing = [c for c in ("seq", "t_s", "x", "y", "z", "mode", "energy_j", "soc") if c not in wp]
-    if missing:
-        raise ScenarioError(f"{wp_path} lacks the column(s) {', '.join(missing)}")
-    wp = wp.sort_values("seq", kind="stable")
-    if len(wp) < 2:
-        raise ScenarioError(f"{wp_path}: a plan needs at least 2 waypoints, has {len(wp)}")
-
-    def col(name: str) -> FloatArray:
-        values = np.asarray(wp[name].to_numpy(dtype=np.float64), np.float64)
-        if name in ("t_s", "x", "y", "z") and not np.all(np.isfinite(values)):
-            raise ScenarioError(f"{wp_path}: column {name} has non-finite values")
-        return values
-
-    t_s = col("t_s")
-    if np.any(np.diff(t_s) < 0.0):
-        raise ScenarioError(f"{wp_path}: t_s decreases along seq")
-    switch_file = plan_dir / "switch_points.parquet"
-    switches: list[SwitchPoint] = []
-    if switch_file.is_file():
-        names: tuple[str, ...] = ("x", "y", "z", "initial_x", "initial_y", "initial_z")
-        names += ("r_value", "fitness", "initial_fitness")
-        rows_sp = [
-            r for r in _read_table(switch_file).to_pylist() if r["scenario_id"] == scenario_id
-        ]
-        for r in sorted(rows_sp, key=lambda r: int(r["seq"])):
-            switches.append(SwitchPoint(str(r["kind"]), **{k: float(r[k]) for k in names}))
-    crs = str(row.get("crs_wkt") or "") or None
+    wp = plan.waypoints
+    meta = plan.metadata
     return PlannedPath(
         scenario_id=scenario_id,
-        t_s=t_s,
-        x=col("x"),
-        y=col("y"),
-        z=col("z"),
-        fly=(wp["mode"].astype(str) == "fly").to_numpy(),
-        energy_j=col("energy_j"),
-        soc=col("soc"),
-        switch_points=tuple(switches),
-        crs_wkt=crs,
-        cell_size_m=float(row.get("cell_size_m", math.nan)),
-        dem=str(row.get("dem") or ""),
-        robot=str(row.get("robot") or ""),
+        t_s=wp.t_s,
+        x=wp.x,
+        y=wp.y,
+        z=wp.z,
+        fly=wp.fly,
+        energy_j=wp.energy_j,
+        soc=wp.soc,
+        switch_points=plan.switch_points,
+        crs_wkt=meta["crs_wkt"],
+        cell_size_m=float(meta["cell_size_m"]),
+        dem=str(meta["dem"]),
+        robot=str(meta.get("robot") or ""),
     )
 
 

@@ -7,16 +7,19 @@
 * ``DIR/switch_points.parquet``: take-off and landing points (schema ``switch_points``).
 
 Every file is written to a temporary file in the same folder and renamed into place, so a crash
-never leaves a half-written file and never damages the previous one.
+never leaves a half-written file and never damages the previous one. :func:`read_plan` reads one
+scenario back as a :class:`~agpipe.types.Plan`: the one reader of a plan folder (compare,
+simulate, export-rerun and the pipelines' export step use it).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -25,10 +28,13 @@ from agpipe.errors import ScenarioError
 from agpipe.files import atomic_path
 from agpipe.outputs.schema import arrow_schema
 from agpipe.scenario import ScenarioResult
+from agpipe.types import FloatArray, GridSpec, Plan, PlanStats, PlanStatus, SwitchPoint, Waypoints
 
 __all__ = [
+    "PLAN_FOLDER_FACTS",
     "atomic_write_bytes",
     "atomic_write_table",
+    "read_plan",
     "safe_scenario_dir",
     "summary_row",
     "switch_point_rows",
@@ -191,3 +197,150 @@ def write_results(out_dir: Path, results: Iterable[ScenarioResult]) -> None:
         write_waypoints(out_dir, r)
     write_summary(out_dir, [summary_row(r) for r in results])
     write_switch_points(out_dir, [row for r in results for row in switch_point_rows(r)])
+
+
+# --- reading a plan folder back (the one reader: compare, simulate, export-rerun, pipelines) ---
+
+PLAN_FOLDER_FACTS = ("dem", "crs_wkt", "cell_size_m", "start_x", "start_y", "goal_x", "goal_y")
+"""Summary columns :func:`read_plan` puts into ``Plan.metadata`` beside the run metadata
+(``robot``, ``param_hash``, ``seed``, ``optimizer``, ``input_hash``)."""
+
+_RUN_KEYS = ("robot", "param_hash", "seed", "optimizer", "input_hash")
+_WAYPOINT_COLUMNS = ("seq", "t_s", "x", "y", "z", "mode", "energy_j", "soc")
+_SWITCH_NUMBERS: tuple[str, ...] = ("x", "y", "z", "initial_x", "initial_y", "initial_z")
+_SWITCH_NUMBERS += ("r_value", "fitness", "initial_fitness")
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as err:
+        raise ScenarioError(f"could not read {path}: {err}") from err
+
+
+def _summary_row(plan_dir: Path, scenario_id: str) -> dict[str, Any]:
+    if not plan_dir.is_dir():
+        raise ScenarioError(f"plan folder {plan_dir} does not exist")
+    path = plan_dir / "summary.parquet"
+    if not path.is_file():
+        raise ScenarioError(f"plan folder {plan_dir} has no summary.parquet")
+    table = _read_parquet(path)
+    missing = [c for c in ("scenario_id", "status") if c not in table.column_names]
+    if missing:
+        raise ScenarioError(f"{path} lacks the column(s) {', '.join(missing)}")
+    rows: list[dict[str, Any]] = table.to_pylist()
+    found = [r for r in rows if str(r.get("scenario_id")) == scenario_id]
+    if not found:
+        known = ", ".join(str(r.get("scenario_id")) for r in rows[:10]) or "none"
+        raise ScenarioError(f"scenario {scenario_id!r} is not in {path} (has: {known})")
+    return found[0]
+
+
+def _read_waypoints(path: Path, grid: GridSpec | None) -> Waypoints:
+    table = _read_parquet(path)
+    missing = [c for c in _WAYPOINT_COLUMNS if c not in table.column_names]
+    if missing:
+        raise ScenarioError(f"{path} lacks the column(s) {', '.join(missing)}")
+    cols = table.to_pydict()
+    order = np.argsort(np.asarray(cols["seq"], dtype=np.int64), kind="stable")
+
+    def num(name: str) -> FloatArray:
+        values = np.asarray(cols[name], dtype=np.float64)[order]
+        if name in ("t_s", "x", "y", "z") and not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise ScenarioError(f"{path}: column {name} is not finite at waypoint {bad}")
+        return values
+
+    modes = [str(m) for m in np.asarray(cols["mode"], dtype=object)[order]]
+    bad_modes = [i for i, m in enumerate(modes) if m not in ("drive", "fly")]
+    if bad_modes:
+        i = bad_modes[0]
+        raise ScenarioError(f"{path}: waypoint {i} has mode {modes[i]!r} (expected drive or fly)")
+    t_s = num("t_s")
+    if np.any(np.diff(t_s) < 0.0):
+        raise ScenarioError(f"{path}: t_s decreases along seq")
+    x, y = num("x"), num("y")
+    rows = np.full(x.shape, -1, dtype=np.int64)
+    cells = np.full(x.shape, -1, dtype=np.int64)
+    if grid is not None:
+        from agpipe.terrain.grid import contains, rowcol
+
+        inside = contains(grid, x, y)
+        rows[inside], cells[inside] = rowcol(grid, x[inside], y[inside])
+    return Waypoints(
+        x=x,
+        y=y,
+        z=num("z"),
+        fly=np.asarray([m == "fly" for m in modes], dtype=np.bool_),
+        t_s=t_s,
+        energy_j=num("energy_j"),
+        soc=num("soc"),
+        row=rows,
+        col=cells,
+        level=np.full(x.shape, -1, dtype=np.int64),
+    )
+
+
+def _float(row: Mapping[str, Any], key: str) -> float:
+    value = row.get(key)
+    return float(value) if value is not None else math.nan
+
+
+def read_plan(plan_dir: Path, scenario_id: str, *, grid: GridSpec | None = None) -> Plan:
+    """Scenario ``scenario_id`` of the plan folder ``plan_dir`` (the layout this module writes)
+    as the :class:`~agpipe.types.Plan` it was written from.
+
+    The tables do not hold a waypoint's flight level, so ``level`` is -1 throughout, and
+    ``row``/``col`` are -1 unless ``grid`` is given (then recomputed, -1 outside it). A plan
+    without waypoints (infeasible, error) has ``waypoints`` None; an ``ok`` plan must have
+    them. ``Plan.metadata`` holds the run metadata and the folder facts
+    :data:`PLAN_FOLDER_FACTS` (``crs_wkt`` ``None`` when empty). Every problem (missing folder,
+    file, scenario or column, unsafe id, non-finite or unordered waypoints) is one
+    :class:`~agpipe.errors.ScenarioError` naming the file.
+    """
+    plan_dir = Path(plan_dir)
+    row = _summary_row(plan_dir, scenario_id)
+    status = str(row["status"])
+    try:
+        plan_status = PlanStatus(status)
+    except ValueError:
+        raise ScenarioError(
+            f"{plan_dir / 'summary.parquet'}: scenario {scenario_id!r} has an unknown status "
+            f"{status!r}"
+        ) from None
+    part = waypoints_path(plan_dir, scenario_id)
+    wp = _read_waypoints(part, grid) if part.is_file() else None
+    if plan_status is PlanStatus.OK and wp is None:
+        raise ScenarioError(f"{part} is missing for the ok scenario {scenario_id!r}")
+    if plan_status is PlanStatus.OK and wp is not None and len(wp) < 2:
+        raise ScenarioError(f"{part}: an ok plan needs at least 2 waypoints, has {len(wp)}")
+    switch_file = plan_dir / "switch_points.parquet"
+    points: list[SwitchPoint] = []
+    if switch_file.is_file():
+        mine = [
+            r for r in _read_parquet(switch_file).to_pylist() if r["scenario_id"] == scenario_id
+        ]
+        for r in sorted(mine, key=lambda r: int(r["seq"])):
+            values = {k: float(r[k]) for k in _SWITCH_NUMBERS}
+            points.append(SwitchPoint(kind=str(r["kind"]), **values))
+    metadata: dict[str, Any] = {k: row.get(k) for k in _RUN_KEYS}
+    metadata |= {k: row.get(k) for k in PLAN_FOLDER_FACTS}
+    metadata["crs_wkt"] = str(row.get("crs_wkt") or "") or None
+    metadata["dem"] = str(row.get("dem") or "")
+    metadata["cell_size_m"] = _float(row, "cell_size_m")
+    return Plan(
+        status=plan_status,
+        planner=str(row.get("planner") or ""),
+        reason=str(row.get("reason") or ""),
+        waypoints=wp,
+        switch_points=tuple(points),
+        stats=PlanStats(expansions=int(row.get("expansions") or 0)),
+        energy_j=_float(row, "energy_j"),
+        duration_s=_float(row, "duration_s"),
+        drive_distance_m=_float(row, "drive_distance_m"),
+        fly_distance_m=_float(row, "fly_distance_m"),
+        soc_final=_float(row, "soc_final"),
+        soc_min=_float(row, "soc_min"),
+        plan_time_s=_float(row, "plan_time_s"),
+        metadata=metadata,
+    )

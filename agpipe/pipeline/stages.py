@@ -298,32 +298,28 @@ class ExportParams:
 def export_step(params: ExportParams, context: StepContext, *, plans: Path, viewers: Path) -> str:
     import pyarrow.parquet as pq
 
-    from agpipe.batch.export import load_grid, plan_from_tables
+    from agpipe.batch.export import load_grid
     from agpipe.outputs.foxglove import write_plan_mcap
-    from agpipe.outputs.parquet import safe_scenario_dir, waypoints_path
+    from agpipe.outputs.parquet import read_plan, safe_scenario_dir
     from agpipe.outputs.rerun import write_plan_rrd
     from agpipe.scenario import TerrainCache
 
     try:
-        summary = pq.read_table(plans / "summary.parquet").to_pylist()
+        summary = pq.read_table(plans / "summary.parquet", columns=["scenario_id", "status"])
     except (OSError, ValueError) as err:
         raise PipelineError(f"{plans} holds no readable summary.parquet: {err}") from err
-    switch_file = plans / "switch_points.parquet"
-    switch_rows = pq.read_table(switch_file).to_pylist() if switch_file.is_file() else []
     cache = TerrainCache()
     written = 0
     viewers.mkdir(parents=True, exist_ok=True)
-    for row in summary:
+    for row in summary.to_pylist():
         sid = str(row["scenario_id"])
         if row["status"] == "error":
             continue
         safe_scenario_dir(viewers, sid)
-        grid = load_grid(cache, Path(str(row["dem"])), float(row["cell_size_m"]))
-        part = waypoints_path(plans, sid)
-        columns = pq.read_table(part).to_pydict() if part.is_file() else None
-        points = [sp for sp in switch_rows if str(sp["scenario_id"]) == sid]
-        plan = plan_from_tables(row, columns, points, grid.terrain.grid)
-        meta = {"input_hash": str(row["input_hash"]), "dem_path": str(row["dem"])}
+        plan = read_plan(plans, sid)
+        dem = str(plan.metadata["dem"])
+        grid = load_grid(cache, Path(dem), float(plan.metadata["cell_size_m"]))
+        meta = {"input_hash": str(plan.metadata["input_hash"]), "dem_path": dem}
         if params.rrd:
             write_plan_rrd(
                 viewers / f"{sid}.rrd",

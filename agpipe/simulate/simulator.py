@@ -30,8 +30,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 from scipy.spatial.transform import Rotation
 
 from agpipe.config import RobotParams, robot_to_dict
@@ -645,54 +643,35 @@ class PlannedRun(NamedTuple):
 
 
 def read_plan(plan_dir: str | os.PathLike[str], scenario_id: str) -> PlannedRun:
-    """Read scenario ``scenario_id`` of a plan folder (``summary.parquet`` and
-    ``waypoints/scenario_id=ID/part-0.parquet``). Only plans with status ok can be run."""
+    """Scenario ``scenario_id`` of a plan folder, read with :func:`agpipe.outputs.read_plan`
+    (every problem is one ScenarioError naming the file). Only plans with status ok can be
+    run."""
+    from agpipe.outputs.parquet import read_plan as read_plan_folder
+
     root = Path(plan_dir)
-    if not root.is_dir():
-        raise LogError(f"plan folder {root} does not exist")
-    summary_path = root / "summary.parquet"
-    if not summary_path.is_file():
-        raise LogError(f"plan folder {root} has no summary.parquet")
-    try:
-        summary = pq.read_table(summary_path).to_pandas()
-    except (OSError, pa.ArrowException) as err:
-        raise LogError(f"could not read {summary_path}: {err}") from err
-    if "scenario_id" not in summary.columns:
-        raise LogError(f"{summary_path} has no scenario_id column")
-    rows = summary[summary["scenario_id"].astype(str) == scenario_id]
-    if rows.empty:
-        known = ", ".join(map(str, summary["scenario_id"].tolist()[:10])) or "none"
-        raise ScenarioError(f"scenario {scenario_id!r} is not in {summary_path} (has: {known})")
-    row = rows.iloc[0]
-    status = str(row.get("status", "ok"))
-    if status != "ok":
-        reason = str(row.get("reason", "") or "no reason given")
+    plan = read_plan_folder(root, scenario_id)
+    wp = plan.waypoints
+    if plan.status.value != "ok" or wp is None:
         raise ScenarioError(
-            f"scenario {scenario_id!r} in {summary_path} has status {status} ({reason}); "
-            "only ok plans can be simulated"
+            f"scenario {scenario_id!r} in {root / 'summary.parquet'} has status "
+            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
+            "simulated"
         )
-    if Path(scenario_id).name != scenario_id or scenario_id in ("", ".", ".."):
-        raise ScenarioError(f"scenario id {scenario_id!r} is not a plain file name")
-    part_dir = root / "waypoints" / f"scenario_id={scenario_id}"
-    wp_path = part_dir / "part-0.parquet"
-    if not wp_path.is_file():
-        raise LogError(
-            f"plan folder {root} has no waypoints for scenario {scenario_id!r} (expected {wp_path})"
-        )
-    try:
-        table = pq.ParquetFile(wp_path).read()
-    except (OSError, pa.ArrowException) as err:
-        raise LogError(f"could not read {wp_path}: {err}") from err
-    missing = [c for c in ("x", "y", "z", "mode") if c not in table.column_names]
-    if missing:
-        raise LogError(f"{wp_path} lacks the column(s) {', '.join(missing)}")
-    crs = str(row.get("crs_wkt", "") or "")
+    table = pd.DataFrame(
+        {
+            "seq": np.arange(len(wp), dtype=np.int64),
+            "t_s": wp.t_s,
+            "x": wp.x,
+            "y": wp.y,
+            "z": wp.z,
+            "mode": wp.modes,
+            "energy_j": wp.energy_j,
+            "soc": wp.soc,
+        }
+    )
+    meta = plan.metadata
     return PlannedRun(
-        scenario_id,
-        table.to_pandas(),
-        crs or None,
-        float(row.get("cell_size_m", math.nan)),
-        str(row.get("dem", "")),
+        scenario_id, table, meta["crs_wkt"], float(meta["cell_size_m"]), str(meta["dem"])
     )
 
 

@@ -9,6 +9,8 @@ import signal
 from functools import partial
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
@@ -79,20 +81,26 @@ def test_outputs_conform_to_the_schemas_and_match_each_other(
         assert part.column("energy_j").to_pylist()[-1] == srow["energy_j"]
         n_switch = sum(1 for s in switch_table.column("scenario_id").to_pylist() if s == sid)
         assert n_switch == srow["n_switches"]
-        check_mcap(out / "mcap" / f"{sid}.mcap", part.column("soc").to_pylist(), srow)
+        check_mcap(out / "mcap" / f"{sid}.mcap", part, srow)
     infeasible = [r["scenario_id"] for r in summary if r["status"] == "infeasible"]
     assert infeasible == ["s03"] and (out / "mcap" / "s03.mcap").is_file()
     assert sorted(p.stem for p in (out / "mcap").iterdir()) == sorted([*ok_ids, "s03"])
 
 
-def check_mcap(path: Path, soc: list[float], summary_row: dict[str, object]) -> None:
-    """The MCAP reads back, its /soc series is the waypoints' SOC, its metadata names the
-    scenario's input hash."""
+def check_mcap(path: Path, part: pa.Table, summary_row: dict[str, object]) -> None:
+    """The MCAP reads back, its /soc series is the waypoints' SOC on the 10 Hz playback
+    timeline (interpolated in time), its metadata names the scenario's input hash."""
     with path.open("rb") as fh:
         reader = make_reader(fh)
-        series = [json.loads(m.data)["soc"] for _, ch, m in reader.iter_messages(topics=["/soc"])]
+        got = [
+            (m.log_time, json.loads(m.data)["soc"])
+            for _, ch, m in reader.iter_messages(topics=["/soc"])
+        ]
         (meta,) = [m for m in reader.iter_metadata() if m.name == "agpipe"]
-    assert series == soc
+    t_s = (np.array([t for t, _ in got]) - int(meta.metadata["time_origin_ns"])) / 1e9
+    wp_t, soc = part.column("t_s").to_numpy(), part.column("soc").to_numpy()
+    assert t_s[-1] == pytest.approx(wp_t[-1], abs=1e-9)
+    np.testing.assert_allclose([v for _, v in got], np.interp(t_s, wp_t, soc), atol=1e-12)
     assert meta.metadata["input_hash"] == summary_row["input_hash"]
     assert meta.metadata["scenario_id"] == summary_row["scenario_id"]
 

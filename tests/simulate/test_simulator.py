@@ -436,7 +436,7 @@ def test_existing_output_is_kept(tmp_path: Path, true_robot: RobotParams) -> Non
 
 def test_bad_inputs_name_what_is_wrong(tmp_path: Path, true_robot: RobotParams) -> None:
     plan = write_plan(tmp_path / "plan")
-    with pytest.raises(LogError, match="nowhere"):
+    with pytest.raises(ScenarioError, match="nowhere"):
         read_plan(tmp_path / "nowhere", "S1")
     with pytest.raises(ScenarioError, match=r"'S9'.*S1"):
         read_plan(plan, "S9")
