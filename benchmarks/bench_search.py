@@ -13,8 +13,14 @@
    planning time and the energy ratio hybrid/optimal.
 5. CLI: wall time of a warm ``agpipe plan`` minus its in-process planning time.
 
-Timings are the best of ``--repeat`` runs after one warm-up (numba compiled), on a shared,
-noisy machine: read the ratios, not the absolute numbers.
+Timings are the best of ``--repeat`` runs after one warm-up (numba compiled). Kernel ratios
+are of CPU time (``time.process_time``: every kernel and peer here is single-threaded code in
+this process), so time spent waiting for a core on a shared machine does not count; wall times
+are reported beside them. Read the ratios, not the absolute numbers.
+
+``ours`` in sections 1-2 is :func:`agpipe.planning.cost_search.cost_search_ws` (per-cell costs,
+edges on the fly); the drive-edge-table kernel the energy planners use
+(:func:`agpipe.planning.kernels.ground_search_ws`) is timed beside it (``*_table`` keys).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from skimage.graph import MCP_Geometric
 
 from agpipe.config import RobotParams
 from agpipe.planning import kernels as K
+from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search_ws
 from agpipe.planning.edges import generic_edge_table
 from agpipe.planning.graph import Workspace, prepare
 from agpipe.planning.planners import plan_path
@@ -47,14 +54,22 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
 
 
-def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
+WALL: dict[str, float] = {}  # best wall time of the last best_of call per label
+
+
+def best_of(fn: Callable[[], Any], repeat: int, label: str = "") -> tuple[float, Any]:
+    """Best CPU time of ``repeat`` runs after a warm-up (and the best wall time in WALL)."""
     fn()
     best = float("inf")
+    wall = float("inf")
     out: Any = None
     for _ in range(repeat):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - c0)
+        wall = min(wall, time.perf_counter() - t0)
+    WALL[label] = wall
     return best, out
 
 
@@ -67,47 +82,53 @@ def generic_gp(hkind: int, h_scale: float) -> np.ndarray:
     return gp
 
 
+def _table_kernel(
+    table: np.ndarray, n: int, gp: np.ndarray, ws: Workspace, goal: int
+) -> Callable[[], Any]:
+    landable = np.zeros(n * n, dtype=np.uint8)
+
+    def run() -> Any:
+        out = K.ground_search_ws(
+            table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12,
+            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        )  # fmt: skip
+        return float(ws.g[goal]), out[3]
+
+    return run
+
+
+def _cost_kernel(
+    cost: np.ndarray, n: int, mode: int, hkind: int, hscale: float, ws: Workspace, goal: int
+) -> Callable[[], Any]:
+    flat = np.ascontiguousarray(cost, dtype=np.float64).ravel()
+
+    def run() -> Any:
+        found, exp = cost_search_ws(
+            flat, n, n, 0, goal, mode, hkind, hscale, 1.0,
+            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        )  # fmt: skip
+        return float(ws.g[goal]) if found else float("inf"), exp
+
+    return run
+
+
 def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
     """Cell costs in [1, 1 + contrast] from smoothed noise; corner to corner."""
     rng = np.random.default_rng(0)
     field = ndimage.gaussian_filter(rng.random((n, n)), 8)
     cost = 1.0 + (field - field.min()) / (field.max() - field.min()) * contrast
     start, goal = 0, n * n - 1
-    landable = np.zeros(n * n, dtype=np.uint8)
     t_table, table = best_of(lambda: generic_edge_table(np.ones((n, n), bool), cost), 1)
-    gp_a = generic_gp(K.H_OCTILE, float(cost.min()))
-    gp_d = generic_gp(K.H_ZERO, 0.0)
-
     ws = Workspace(n * n)
-
-    def ours(gp: np.ndarray) -> Callable[[], Any]:
-        def run() -> Any:
-            out = K.ground_search_ws(
-                table,
-                landable,
-                n,
-                n,
-                start,
-                goal,
-                gp,
-                -1,
-                0.0,
-                10**12,
-                ws.g,
-                ws.parent,
-                ws.stamp,
-                ws.pos,
-                ws.next_gen(),
-            )
-            return out[0], out[1], out[2], ws.g, ws.parent, out[3]
-
-        return run
-
-    t_astar, a = best_of(ours(gp_a), repeat)
-    cost_astar = float(a[3][goal])
-    t_dij, d = best_of(ours(gp_d), repeat)
-    t_fresh, _ = best_of(
-        lambda: K.ground_search(table, landable, n, n, start, goal, gp_a, -1, 0.0, 10**12), repeat
+    hmin = float(cost.min())
+    t_astar, (cost_astar, exp_astar) = best_of(
+        _cost_kernel(cost, n, COST_MEAN_LENGTH, K.H_OCTILE, hmin, ws, goal), repeat, "astar"
+    )
+    t_dij, (cost_dij, exp_dij) = best_of(
+        _cost_kernel(cost, n, COST_MEAN_LENGTH, K.H_ZERO, 0.0, ws, goal), repeat, "dijkstra"
+    )
+    t_tab, (cost_tab, _) = best_of(
+        _table_kernel(table, n, generic_gp(K.H_OCTILE, hmin), ws, goal), repeat, "table"
     )
 
     def mcp() -> float:
@@ -115,26 +136,34 @@ def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
         costs, _ = m.find_costs([(0, 0)], [(n - 1, n - 1)])
         return float(costs[n - 1, n - 1])
 
-    t_mcp, c_mcp = best_of(mcp, repeat)
+    t_mcp, c_mcp = best_of(mcp, repeat, "mcp")
     matrix = table_to_csr(table, n * n, n)
-    t_sp, c_sp = best_of(lambda: float(dijkstra(matrix, indices=start)[goal]), max(1, repeat // 2))
+    t_sp, c_sp = best_of(
+        lambda: float(dijkstra(matrix, indices=start)[goal]), max(1, repeat // 2), "scipy"
+    )
     return {
         "grid": f"{n}x{n}, cell cost 1..{1 + contrast:g}",
         "cost_astar": cost_astar,
-        "cost_dijkstra": float(d[3][goal]),
+        "cost_dijkstra": cost_dij,
+        "cost_astar_table": cost_tab,
         "cost_mcp": c_mcp,
         "cost_scipy": c_sp,
         "t_edge_table_s": t_table,
         "t_astar_s": t_astar,
-        "t_astar_fresh_alloc_s": t_fresh,
         "t_dijkstra_s": t_dij,
+        "t_astar_table_s": t_tab,
         "t_mcp_s": t_mcp,
         "t_scipy_s": t_sp,
-        "expansions_astar": int(a[5]),
-        "expansions_dijkstra": int(d[5]),
+        "wall_astar_s": WALL["astar"],
+        "wall_mcp_s": WALL["mcp"],
+        "wall_scipy_s": WALL["scipy"],
+        "expansions_astar": int(exp_astar),
+        "expansions_dijkstra": int(exp_dij),
         "mcp_over_astar": t_mcp / t_astar,
         "mcp_over_dijkstra": t_mcp / t_dij,
+        "mcp_over_astar_table": t_mcp / t_tab,
         "scipy_over_astar": t_sp / t_astar,
+        "scipy_over_astar_table": t_sp / t_tab,
     }
 
 
@@ -144,49 +173,32 @@ def bench_unit(n: int, repeat: int) -> dict[str, Any]:
     blocked[0, 0] = blocked[n - 1, n - 1] = False
     weights = np.where(blocked, np.inf, 1.0).astype(np.float32)
     table = generic_edge_table(~blocked, None, mean_cost_times_length=False)
-    landable = np.zeros(n * n, dtype=np.uint8)
-    gp = generic_gp(K.H_CHEBYSHEV, 1.0)
-    start, goal = 0, n * n - 1
-
+    goal = n * n - 1
     ws = Workspace(n * n)
-
-    def ours() -> Any:
-        out = K.ground_search_ws(
-            table,
-            landable,
-            n,
-            n,
-            start,
-            goal,
-            gp,
-            -1,
-            0.0,
-            10**12,
-            ws.g,
-            ws.parent,
-            ws.stamp,
-            ws.pos,
-            ws.next_gen(),
-        )
-        return out[0], out[1], out[2], ws.g, ws.parent, out[3]
-
-    t_ours, o = best_of(ours, repeat)
-    cost_ours = float(o[3][goal])
-    t_fresh, _ = best_of(
-        lambda: K.ground_search(table, landable, n, n, start, goal, gp, -1, 0.0, 10**12), repeat
+    t_ours, (cost_ours, exp_ours) = best_of(
+        _cost_kernel(weights, n, COST_ENTER, K.H_CHEBYSHEV, 1.0, ws, goal), repeat, "ours"
+    )
+    t_tab, (cost_tab, _) = best_of(
+        _table_kernel(table, n, generic_gp(K.H_CHEBYSHEV, 1.0), ws, goal), repeat, "table"
     )
     t_py, path = best_of(
-        lambda: pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True), repeat
+        lambda: pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True),
+        repeat,
+        "pyastar2d",
     )
     return {
         "grid": f"{n}x{n}, 20% obstacles",
         "cost_ours": cost_ours,
+        "cost_ours_table": cost_tab,
         "cost_pyastar2d": float(len(path) - 1),
-        "expansions_ours": int(o[5]),
+        "expansions_ours": int(exp_ours),
         "t_ours_s": t_ours,
-        "t_ours_fresh_alloc_s": t_fresh,
+        "t_ours_table_s": t_tab,
         "t_pyastar2d_s": t_py,
+        "wall_ours_s": WALL["ours"],
+        "wall_pyastar2d_s": WALL["pyastar2d"],
         "ours_over_pyastar2d": t_ours / t_py,
+        "ours_table_over_pyastar2d": t_tab / t_py,
     }
 
 
@@ -237,7 +249,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
         )
         return out[0], out[1], ws.g, ws.parent, out[2]
 
-    t_ours, o = best_of(ours, repeat)
+    t_ours, o = best_of(ours, repeat, "ours3d")
     cost_ours = float(o[2][goal])
 
     def mcp() -> float:
@@ -245,7 +257,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
         costs, _ = m.find_costs([(0, 0, 0)], [goal_cell])
         return float(costs[goal_cell])
 
-    t_mcp, c_mcp = best_of(mcp, repeat)
+    t_mcp, c_mcp = best_of(mcp, repeat, "mcp3d")
     return {
         "grid": f"{rows}x{cols}x{levels} = {rows * cols * levels / 1e6:.1f} M voxels",
         "cost_ours": cost_ours,
@@ -253,6 +265,8 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
         "expansions_ours": int(o[4]),
         "t_ours_s": t_ours,
         "t_mcp_s": t_mcp,
+        "wall_ours_s": WALL["ours3d"],
+        "wall_mcp_s": WALL["mcp3d"],
         "mcp_over_ours": t_mcp / t_ours,
     }
 

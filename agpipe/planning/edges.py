@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from agpipe.planning.neighbours import DC8, DR8
 from agpipe.types import FloatArray
 
 __all__ = ["DC8", "DR8", "EdgeParams", "drive_edge_table", "generic_edge_table"]
-
-DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
-DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 class EdgeParams:

@@ -28,12 +28,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from agpipe.planning.kernels import heap_pop, heap_update
+from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.neighbours import DC8, DR8
 
 __all__ = ["DC8", "DR8", "flight_field", "follow_links", "ground_field"]
-
-DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
-DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 @njit(cache=True)
@@ -57,17 +55,17 @@ def ground_field(
     dist = np.full(n, np.inf)
     link = np.full(n, -1, dtype=np.int64)
     closed = np.zeros(n, dtype=np.uint8)
-    pos = np.empty(n, dtype=np.int64)
-    keys = np.empty(1024, dtype=np.float64)
-    vals = np.empty(1024, dtype=np.int64)
+    pos = np.empty(n, dtype=np.int32)
+    keys = np.empty(HEAP_START, dtype=np.float64)
+    nodes = np.empty(HEAP_START, dtype=np.int32)
     dist[source] = 0.0
-    keys, vals, size = heap_update(keys, vals, pos, 0, source, 0.0, True)
+    heap_sift_up(keys, nodes, pos, 0, 0.0, source)
+    size = 1
     left = n_targets
     expansions = 0
     while size > 0:
-        u, size = heap_pop(keys, vals, pos, size)
-        if closed[u]:
-            continue
+        u = heap_pop_min(keys, nodes, pos, size)
+        size -= 1
         closed[u] = 1
         expansions += 1
         if targets[u]:
@@ -95,7 +93,13 @@ def ground_field(
                 fresh = dist[v] == np.inf  # not yet in the heap (closed ones are skipped above)
                 dist[v] = nd
                 link[v] = u
-                keys, vals, size = heap_update(keys, vals, pos, size, v, nd, fresh)
+                if fresh:
+                    if size == keys.shape[0]:
+                        keys, nodes = heap_grow(keys, nodes)
+                    heap_sift_up(keys, nodes, pos, size, nd, v)
+                    size += 1
+                else:
+                    heap_sift_up(keys, nodes, pos, pos[v], nd, v)
     return dist, link, expansions
 
 
@@ -128,17 +132,17 @@ def flight_field(
     dist = np.full(total, np.inf)
     link = np.full(total, -1, dtype=np.int64)
     closed = np.zeros(total, dtype=np.uint8)
-    pos = np.empty(total, dtype=np.int64)
-    keys = np.empty(4096, dtype=np.float64)
-    vals = np.empty(4096, dtype=np.int64)
+    pos = np.empty(total, dtype=np.int32)
+    keys = np.empty(HEAP_START, dtype=np.float64)
+    nodes = np.empty(HEAP_START, dtype=np.int32)
     dist[source] = source_cost_j
-    keys, vals, size = heap_update(keys, vals, pos, 0, source, source_cost_j, True)
+    heap_sift_up(keys, nodes, pos, 0, source_cost_j, source)
+    size = 1
     left = n_targets
     expansions = 0
     while size > 0:
-        u, size = heap_pop(keys, vals, pos, size)
-        if closed[u]:
-            continue
+        u = heap_pop_min(keys, nodes, pos, size)
+        size -= 1
         closed[u] = 1
         expansions += 1
         if targets[u]:
@@ -182,7 +186,13 @@ def flight_field(
                         fresh = dist[v] == np.inf
                         dist[v] = nd
                         link[v] = u
-                        keys, vals, size = heap_update(keys, vals, pos, size, v, nd, fresh)
+                        if fresh:
+                            if size == keys.shape[0]:
+                                keys, nodes = heap_grow(keys, nodes)
+                            heap_sift_up(keys, nodes, pos, size, nd, v)
+                            size += 1
+                        else:
+                            heap_sift_up(keys, nodes, pos, pos[v], nd, v)
     return dist, link, expansions
 
 

@@ -27,6 +27,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from agpipe.planning.drive_search import drive_search_ws
+from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.neighbours import (
+    DC8,
+    DR8,
+    H_CHEBYSHEV,
+    H_MANHATTAN,
+    H_OCTILE,
+    H_ZERO,
+    h2d_cells,
+)
+
 __all__ = [
     "F_ALLOW_DRIVE",
     "F_CLEARANCE",
@@ -65,8 +77,6 @@ __all__ = [
     "ground_search",
     "ground_search_ws",
     "h2d_cells",
-    "heap_pop",
-    "heap_update",
     "layered_search_ws",
     "reconstruct_path",
 ]
@@ -96,10 +106,6 @@ F_H2D_TAKEOFF = 12  # H2D at the take-off node (trap mode progress guard), metre
 F_NODE_W = 13  # weight of mean flight-node cost x 3D length (benchmarks)
 F_SIZE = 14
 
-H_OCTILE = 0
-H_MANHATTAN = 1
-H_CHEBYSHEV = 2
-H_ZERO = 3
 
 HMODE_ADMISSIBLE = 0
 HMODE_TRAP = 1
@@ -115,91 +121,8 @@ LAYER_BUDGET = 2
 
 _SQRT2 = np.sqrt(2.0)
 _TIE = 1e-12  # tie-break towards larger g
-_DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
-_DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
-
-
-@njit(cache=True)
-def heap_update(
-    keys: np.ndarray,
-    nodes: np.ndarray,
-    pos: np.ndarray,
-    size: int,
-    node: int,
-    key: float,
-    fresh: bool,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Insert ``node`` (``fresh``) or lower its key, in a binary heap indexed by ``pos``.
-
-    The heap holds each open node once (decrease-key instead of duplicates), so it stays as
-    small as the search frontier. Returns the (possibly grown) arrays and the new size.
-    """
-    if fresh:
-        if size >= keys.shape[0]:
-            nk = np.empty(keys.shape[0] * 2, dtype=np.float64)
-            nn = np.empty(nodes.shape[0] * 2, dtype=np.int64)
-            nk[:size] = keys[:size]
-            nn[:size] = nodes[:size]
-            keys = nk
-            nodes = nn
-        i = size
-        size += 1
-    else:
-        i = pos[node]
-    while i > 0:
-        p = (i - 1) >> 1
-        if keys[p] <= key:
-            break
-        keys[i] = keys[p]
-        nodes[i] = nodes[p]
-        pos[nodes[i]] = i
-        i = p
-    keys[i] = key
-    nodes[i] = node
-    pos[node] = i
-    return keys, nodes, size
-
-
-@njit(cache=True)
-def heap_pop(keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int) -> tuple[int, int]:
-    """Remove the node with the smallest key; returns ``(node, new_size)``."""
-    top = nodes[0]
-    size -= 1
-    if size > 0:
-        key = keys[size]
-        node = nodes[size]
-        i = 0
-        while True:
-            child = 2 * i + 1
-            if child >= size:
-                break
-            if child + 1 < size and keys[child + 1] < keys[child]:
-                child += 1
-            if keys[child] >= key:
-                break
-            keys[i] = keys[child]
-            nodes[i] = nodes[child]
-            pos[nodes[i]] = i
-            i = child
-        keys[i] = key
-        nodes[i] = node
-        pos[node] = i
-    return top, size
-
-
-@njit(cache=True)
-def h2d_cells(dr: float, dc: float, kind: int) -> float:
-    """Horizontal grid distance in cells between two cells ``dr`` rows and ``dc`` cols apart."""
-    a = abs(dr)
-    b = abs(dc)
-    if kind == H_OCTILE:
-        lo = min(a, b)
-        return max(a, b) - lo + _SQRT2 * lo
-    if kind == H_MANHATTAN:
-        return a + b
-    if kind == H_CHEBYSHEV:
-        return max(a, b)
-    return 0.0
+_DR8 = DR8  # module globals: numba freezes them into the compiled kernels
+_DC8 = DC8
 
 
 @njit(cache=True)
@@ -243,11 +166,35 @@ def ground_search_ws(
     Ties in f are broken towards larger g (deeper nodes), which changes no cost by more than a
     relative 1e-12.
     """
+    hkind = int(gp[G_HKIND]) if goal >= 0 else H_ZERO
+    hscale = gp[G_H_SCALE] * gp[G_CELL]
+    cos_turn = gp[G_COS_TURN]
+    threshold = int(gp[G_THRESHOLD])
+    if threshold <= 0 and cos_turn <= -1.0:
+        # Neither the counter nor the turn limit: the plain loop (same result, faster).
+        return drive_search_ws(
+            table,
+            landable,
+            rows,
+            cols,
+            start,
+            goal,
+            hkind,
+            hscale,
+            max_expansions,
+            False,
+            landable,
+            0,
+            g,
+            parent,
+            stamp,
+            pos,
+            gen,
+        )
     seen = 2 * gen
     done = seen + 1
-    keys = np.empty(4096, dtype=np.float64)
-    vals = np.empty(4096, dtype=np.int64)
-    size = 0
+    keys = np.empty(HEAP_START, dtype=np.float64)
+    nodes = np.empty(HEAP_START, dtype=np.int32)
     off = np.empty(8, dtype=np.int64)
     for k in range(8):
         off[k] = _DR8[k] * cols + _DC8[k]
@@ -256,15 +203,12 @@ def ground_search_ws(
     er = excl_center // cols if excl_center >= 0 else -1
     ec = excl_center % cols if excl_center >= 0 else -1
     ex2 = excl_radius_cells * excl_radius_cells
-    hkind = int(gp[G_HKIND]) if goal >= 0 else H_ZERO
-    hscale = gp[G_H_SCALE] * gp[G_CELL]
-    cos_turn = gp[G_COS_TURN]
-    threshold = int(gp[G_THRESHOLD])
     g[start] = 0.0
     parent[start] = -1
     stamp[start] = seen
     h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
-    keys, vals, size = heap_update(keys, vals, pos, size, start, h0, True)
+    heap_sift_up(keys, nodes, pos, 0, h0, start)
+    size = 1
     count = 0
     expansions = 0
     best_landable = -1
@@ -272,10 +216,9 @@ def ground_search_ws(
     status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
-        u, size = heap_pop(keys, vals, pos, size)
-        if stamp[u] == done:
-            continue
-        stamp[u] = done
+        u = heap_pop_min(keys, nodes, pos, size)
+        size -= 1
+        stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal:
             status = GROUND_GOAL
@@ -325,17 +268,23 @@ def ground_search_ws(
                     break
                 continue
             ng = gu + e
-            if sv != seen or ng < g[v]:
-                g[v] = ng
-                parent[v] = u
-                stamp[v] = seen
-                hv = 0.0
-                if hkind != H_ZERO:
-                    hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-                keys, vals, size = heap_update(
-                    keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
-                )
-                count = 0
+            if sv != seen:
+                if size == keys.shape[0]:
+                    keys, nodes = heap_grow(keys, nodes)
+                i = size
+                size += 1
+            elif ng < g[v]:
+                i = pos[v]
+            else:
+                continue
+            g[v] = ng
+            parent[v] = u
+            stamp[v] = seen
+            hv = 0.0
+            if hkind != H_ZERO:
+                hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
+            heap_sift_up(keys, nodes, pos, i, ng + hv - _TIE * ng, v)
+            count = 0
         if triggered:
             status = GROUND_TAKEOFF
             end = u
@@ -434,9 +383,8 @@ def layered_search_ws(
     n = rows * cols
     seen = 2 * gen
     done = seen + 1
-    keys = np.empty(4096, dtype=np.float64)
-    vals = np.empty(4096, dtype=np.int64)
-    size = 0
+    keys = np.empty(HEAP_START, dtype=np.float64)
+    nodes = np.empty(HEAP_START, dtype=np.int32)
     off = np.empty(8, dtype=np.int64)
     for k in range(8):
         off[k] = _DR8[k] * cols + _DC8[k]
@@ -462,15 +410,15 @@ def layered_search_ws(
     g[start] = 0.0
     parent[start] = -1
     stamp[start] = seen
-    keys, vals, size = heap_update(keys, vals, pos, size, start, 0.0, True)
+    heap_sift_up(keys, nodes, pos, 0, 0.0, start)
+    size = 1
     expansions = 0
     status = LAYER_NONE
     end = -1
     while size > 0:
-        u, size = heap_pop(keys, vals, pos, size)
-        if stamp[u] == done:
-            continue
-        stamp[u] = done
+        u = heap_pop_min(keys, nodes, pos, size)
+        size -= 1
+        stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal or (trap and u < n and u != start):
             status = LAYER_FOUND
@@ -518,9 +466,14 @@ def layered_search_ws(
                                 * cell
                                 * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
                             )
-                        keys, vals, size = heap_update(
-                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
-                        )
+                        key = ng + hv - _TIE * ng
+                        if sv != seen:
+                            if size == keys.shape[0]:
+                                keys, nodes = heap_grow(keys, nodes)
+                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            size += 1
+                        else:
+                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
             if takeoff_mask[ui]:
                 v = n + ui * levels
                 sv = stamp[v]
@@ -537,9 +490,14 @@ def layered_search_ws(
                             hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2u
-                        keys, vals, size = heap_update(
-                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
-                        )
+                        key = ng + hv - _TIE * ng
+                        if sv != seen:
+                            if size == keys.shape[0]:
+                                keys, nodes = heap_grow(keys, nodes)
+                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            size += 1
+                        else:
+                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
             continue
         # Flight node: 26 neighbours, then the landing edge from level 0.
         k_lo = uk - 1 if uk > 0 else 0
@@ -587,9 +545,14 @@ def layered_search_ws(
                             hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
                         elif not h_zero:
                             hv = hscale * h2v
-                        keys, vals, size = heap_update(
-                            keys, vals, pos, size, v, ng + hv - _TIE * ng, sv != seen
-                        )
+                        key = ng + hv - _TIE * ng
+                        if sv != seen:
+                            if size == keys.shape[0]:
+                                keys, nodes = heap_grow(keys, nodes)
+                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            size += 1
+                        else:
+                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
         if uk == 0 and landing_mask[ui] and stamp[ui] != done:
             allowed = True
             if trap:
@@ -608,9 +571,14 @@ def layered_search_ws(
                     hv = 0.0
                     if not h_zero:
                         hv = hscale * h2u
-                    keys, vals, size = heap_update(
-                        keys, vals, pos, size, ui, ng + hv - _TIE * ng, sl != seen
-                    )
+                    key = ng + hv - _TIE * ng
+                    if sl != seen:
+                        if size == keys.shape[0]:
+                            keys, nodes = heap_grow(keys, nodes)
+                        heap_sift_up(keys, nodes, pos, size, key, ui)
+                        size += 1
+                    else:
+                        heap_sift_up(keys, nodes, pos, pos[ui], key, ui)
     return status, end, expansions
 
 

@@ -1,0 +1,190 @@
+"""Every search kernel against an independent oracle (scipy csgraph, scikit-image MCP, pyastar2d)
+on the problems of benchmarks/bench_search.py, scaled down."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyastar2d
+import pytest
+from numba import njit
+from scipy import ndimage
+from scipy.sparse.csgraph import dijkstra
+from skimage.graph import MCP_Geometric
+
+from agpipe.planning import kernels as K
+from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search_ws
+from agpipe.planning.drive_search import drive_search_ws
+from agpipe.planning.edges import generic_edge_table
+from agpipe.planning.graph import Workspace
+from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.neighbours import DC8, DR8, REVERSE8, offsets8
+from agpipe.planning.reference import table_to_csr
+
+
+def _field(n: int, contrast: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    f = ndimage.gaussian_filter(rng.random((n, n)), 3)
+    return 1.0 + (f - f.min()) / (f.max() - f.min()) * contrast
+
+
+def _gp(hkind: int, h_scale: float) -> np.ndarray:
+    gp = np.zeros(K.G_SIZE)
+    gp[K.G_COS_TURN] = -1.0
+    gp[K.G_H_SCALE] = h_scale
+    gp[K.G_HKIND] = hkind
+    gp[K.G_CELL] = 1.0
+    return gp
+
+
+def test_neighbour_order_is_antisymmetric() -> None:
+    assert np.array_equal(DR8[REVERSE8], -DR8) and np.array_equal(DC8[REVERSE8], -DC8)
+    assert sorted(zip(DR8.tolist(), DC8.tolist(), strict=True)) == sorted(
+        (dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)
+    )
+    assert np.array_equal(offsets8(7), DR8 * 7 + DC8)
+
+
+@njit(cache=True)
+def _heap_sort(values: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    n = values.shape[0]
+    keys = np.empty(HEAP_START // 1024, dtype=np.float64)
+    nodes = np.empty(HEAP_START // 1024, dtype=np.int32)
+    pos = np.empty(n, dtype=np.int32)
+    size = 0
+    for i in range(n):
+        if size == keys.shape[0]:
+            keys, nodes = heap_grow(keys, nodes)
+        heap_sift_up(keys, nodes, pos, size, values[i], i)
+        size += 1
+    for i in range(n):  # decrease some keys in place
+        if lower[i] < values[i]:
+            values[i] = lower[i]
+            heap_sift_up(keys, nodes, pos, pos[i], lower[i], i)
+    out = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        out[j] = heap_pop_min(keys, nodes, pos, size)
+        size -= 1
+    return out
+
+
+def test_heap_pops_in_key_order_after_decrease_key() -> None:
+    rng = np.random.default_rng(5)
+    values = rng.random(3000)
+    lower = np.where(rng.random(3000) < 0.3, values - rng.random(3000), np.inf)
+    order = _heap_sort(values.copy(), lower)
+    final = np.minimum(values, lower)
+    assert np.all(np.diff(final[order]) >= 0.0)
+    assert sorted(order.tolist()) == list(range(3000))
+
+
+@pytest.mark.parametrize("contrast", [9.0, 1.0, 0.25])
+def test_cost_search_equals_mcp_and_scipy(contrast: float) -> None:
+    n = 80
+    cost = _field(n, contrast, 0)
+    blocked = np.random.default_rng(1).random((n, n)) < 0.1
+    blocked[0, 0] = blocked[-1, -1] = False
+    mcp_cost = np.where(blocked, np.inf, cost)
+    mcp = MCP_Geometric(mcp_cost, fully_connected=True)
+    expected, _ = mcp.find_costs([(0, 0)])
+    ours_cost = np.where(blocked, np.nan, cost).ravel()
+    ws = Workspace(n * n)
+    # Dijkstra to every cell: the whole cost field equals MCP's.
+    cost_search_ws(
+        ours_cost, n, n, 0, -1, COST_MEAN_LENGTH, K.H_ZERO, 0.0, 1.0,
+        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    field = ws.cost_field(n * n).reshape(n, n)
+    assert np.array_equal(np.isfinite(field), np.isfinite(expected))
+    np.testing.assert_allclose(
+        field[np.isfinite(field)], expected[np.isfinite(expected)], rtol=1e-12
+    )
+    # A* to the far corner: the same cost as MCP and as scipy on the explicit graph.
+    table = generic_edge_table(~blocked, cost)
+    sp = dijkstra(table_to_csr(table, n * n, n), indices=0)
+    found, _ = cost_search_ws(
+        ours_cost, n, n, 0, n * n - 1, COST_MEAN_LENGTH, K.H_OCTILE, float(cost.min()), 1.0,
+        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    assert found
+    assert ws.g[n * n - 1] == pytest.approx(expected[-1, -1], rel=1e-12)
+    assert ws.g[n * n - 1] == pytest.approx(sp[-1], rel=1e-12)
+    path = K.reconstruct_path(ws.parent, n * n - 1)
+    assert path[0] == 0 and not blocked.ravel()[path].any()
+
+
+def test_cost_search_enter_cost_equals_pyastar2d() -> None:
+    n = 120
+    rng = np.random.default_rng(1)
+    blocked = rng.random((n, n)) < 0.2
+    blocked[0, 0] = blocked[-1, -1] = False
+    weights = np.where(blocked, np.inf, 1.0 + rng.integers(0, 3, (n, n))).astype(np.float32)
+    path = pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True)
+    expected = float(weights[path[1:, 0], path[1:, 1]].sum())
+    ws = Workspace(n * n)
+    found, _ = cost_search_ws(
+        weights.astype(np.float64).ravel(), n, n, 0, n * n - 1, COST_ENTER, K.H_CHEBYSHEV, 1.0,
+        1.0, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    assert found and ws.g[n * n - 1] == expected
+    table = generic_edge_table(~blocked, weights.astype(np.float64), mean_cost_times_length=False)
+    sp = dijkstra(table_to_csr(table, n * n, n), indices=0)
+    assert ws.g[n * n - 1] == pytest.approx(sp[-1], rel=1e-12)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
+    n = 50
+    cost = _field(n, 4.0, 3)
+    # An asymmetric table: uphill (in cost) edges cost more, some edges rejected (-1).
+    table = generic_edge_table(np.ones((n, n), bool), cost).reshape(n * n, 8)
+    rng = np.random.default_rng(4)
+    table = table * (1.0 + rng.random(table.shape))
+    table[rng.random(table.shape) < 0.05] = -1.0
+    table[np.isnan(generic_edge_table(np.ones((n, n), bool), cost).reshape(n * n, 8))] = np.nan
+    flat = table.ravel()
+    matrix = table_to_csr(flat, n * n, n)
+    source = n * (n // 2) + n // 3
+    expected = dijkstra(matrix.T if reverse else matrix, indices=source)
+    ws = Workspace(n * n)
+    landable = np.zeros(n * n, dtype=np.uint8)
+    drive_search_ws(
+        flat, landable, n, n, source, -1, K.H_ZERO, 0.0, 10**9, reverse, landable, 0,
+        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    got = ws.cost_field(n * n)
+    assert np.array_equal(np.isfinite(got), np.isfinite(expected))
+    np.testing.assert_allclose(got[np.isfinite(got)], expected[np.isfinite(expected)], rtol=1e-12)
+    # The full kernel (threshold armed far away, so it never fires) gives the same forward costs.
+    if not reverse:
+        gp = _gp(K.H_ZERO, 0.0)
+        gp[K.G_THRESHOLD] = 10**9
+        K.ground_search_ws(
+            flat, landable, n, n, source, -1, gp, -1, 0.0, 10**9,
+            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        )  # fmt: skip
+        np.testing.assert_allclose(ws.cost_field(n * n), got, rtol=1e-12)
+
+
+def test_layered_flight_search_equals_mcp_3d() -> None:
+    rows, cols, levels = 14, 12, 5
+    rng = np.random.default_rng(2)
+    cost = 1.0 + 3.0 * ndimage.gaussian_filter(rng.random((rows, cols, levels)), 1)
+    n = rows * cols
+    fp = np.zeros(K.F_SIZE)
+    fp[K.F_DZ] = 1.0
+    fp[K.F_NODE_W] = 1.0
+    fp[K.F_H_SCALE] = float(cost.min())
+    fp[K.F_SOC_REF_J] = np.inf
+    fp[K.F_H2D_TAKEOFF] = np.inf
+    zeros = np.zeros(n, dtype=np.uint8)
+    ws = Workspace(n * (levels + 1))
+    goal = n + (n - 1) * levels + levels - 1
+    status, end, _ = K.layered_search_ws(
+        np.full(n * 8, np.nan), np.zeros(n), np.zeros(n), zeros, zeros, cost.ravel(),
+        rows, cols, levels, n, goal, _gp(K.H_OCTILE, 0.0), fp, 10**9,
+        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    mcp = MCP_Geometric(cost, fully_connected=True)
+    expected, _ = mcp.find_costs([(0, 0, 0)])
+    assert status == K.LAYER_FOUND and end == goal
+    assert ws.g[goal] == pytest.approx(expected[-1, -1, -1], rel=1e-12)
