@@ -28,8 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from agpipe.planning.drive_search import drive_search_ws
 from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
-from agpipe.planning.neighbours import DC8, DR8
+from agpipe.planning.neighbours import DC8, DR8, H_ZERO
 
 __all__ = ["DC8", "DR8", "flight_field", "follow_links", "ground_field"]
 
@@ -49,57 +50,25 @@ def ground_field(
 
     ``reverse=False``: ``dist[v]`` is the least energy from ``source`` to ``v``. ``reverse=True``:
     ``dist[u]`` is the least energy from ``u`` to ``source``. ``inf`` where unreached (cut off by
-    the M-index or nodata, or not settled before every target was).
+    the M-index or nodata, or not reached before every target was settled). The search loop is
+    :func:`agpipe.planning.drive_search.drive_search_ws` (Dijkstra, forward or reverse).
     """
     n = rows * cols
+    g = np.empty(n, dtype=np.float64)
+    parent = np.empty(n, dtype=np.int32)
+    stamp = np.zeros(n, dtype=np.int32)
+    pos = np.empty(n, dtype=np.int32)
+    no_landing = np.zeros(n, dtype=np.uint8)  # the kernel reads it per node
+    _, _, _, expansions = drive_search_ws(
+        table, no_landing, rows, cols, source, -1, H_ZERO, 0.0, max_expansions, reverse,
+        targets, n_targets, g, parent, stamp, pos, 1,
+    )  # fmt: skip
     dist = np.full(n, np.inf)
     link = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.uint8)
-    pos = np.empty(n, dtype=np.int32)
-    keys = np.empty(HEAP_START, dtype=np.float64)
-    nodes = np.empty(HEAP_START, dtype=np.int32)
-    dist[source] = 0.0
-    heap_sift_up(keys, nodes, pos, 0, 0.0, source)
-    size = 1
-    left = n_targets
-    expansions = 0
-    while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
-        size -= 1
-        closed[u] = 1
-        expansions += 1
-        if targets[u]:
-            left -= 1
-            if n_targets > 0 and left <= 0:
-                break
-        if expansions > max_expansions:
-            break
-        ur = u // cols
-        uc = u % cols
-        for k in range(8):
-            vr = ur + DR8[k]
-            vc = uc + DC8[k]
-            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
-                continue
-            v = vr * cols + vc
-            if closed[v]:
-                continue
-            # Reverse: the edge driven is v -> u, direction 7 - k (DR8/DC8 are antisymmetric).
-            e = table[v * 8 + 7 - k] if reverse else table[u * 8 + k]
-            if not e >= 0.0:  # rejected by the M-index (-1) or no edge (NaN)
-                continue
-            nd = dist[u] + e
-            if nd < dist[v]:
-                fresh = dist[v] == np.inf  # not yet in the heap (closed ones are skipped above)
-                dist[v] = nd
-                link[v] = u
-                if fresh:
-                    if size == keys.shape[0]:
-                        keys, nodes = heap_grow(keys, nodes)
-                    heap_sift_up(keys, nodes, pos, size, nd, v)
-                    size += 1
-                else:
-                    heap_sift_up(keys, nodes, pos, pos[v], nd, v)
+    for i in range(n):
+        if stamp[i] >= 2:
+            dist[i] = g[i]
+            link[i] = parent[i]
     return dist, link, expansions
 
 
