@@ -20,7 +20,8 @@ from typing import Any
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
-from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
+from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS, plan_path
 from agpipe.planning.smoothing import smooth_plan
@@ -90,10 +91,24 @@ class TerrainCache:
     grids: dict[tuple[str, float | None, float | None], PlanningGrid] = field(default_factory=dict)
     robots: dict[str, RobotParams] = field(default_factory=dict)
 
-    def grid(self, dem: Path, cell_size: float | None, resolution: float | None) -> PlanningGrid:
+    def grid(
+        self,
+        dem: Path,
+        cell_size: float | None,
+        resolution: float | None,
+        *,
+        levels: int | None = None,
+    ) -> PlanningGrid:
+        """The prepared grid of ``dem``; refuses (PlanningError naming the memory needed) a
+        grid whose plan with ``levels`` flight levels (default robot's when None) would not fit
+        in memory."""
         key = (str(Path(dem).resolve()), cell_size, resolution)
         if key not in self.grids:
             terrain = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+            rows, cols = terrain.grid.shape
+            check_plan_fits(
+                rows, cols, flight_levels(RobotParams()) if levels is None else levels, str(dem)
+            )
             self.grids[key] = prepare(terrain)
         return self.grids[key]
 
@@ -139,7 +154,9 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
             f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
         )
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
-    grid = cache.grid(scenario.dem, scenario.cell_size, scenario.resolution)
+    grid = cache.grid(
+        scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
+    )
     spec = grid.terrain.grid
     xs, ys = points_to_grid_crs(
         spec, [scenario.start_x, scenario.goal_x], [scenario.start_y, scenario.goal_y], scenario.crs

@@ -94,9 +94,16 @@ class _LockedTerrainCache(TerrainCache):
         super().__init__()
         self._lock = threading.Lock()
 
-    def grid(self, dem: Path, cell_size: float | None, resolution: float | None) -> PlanningGrid:
+    def grid(
+        self,
+        dem: Path,
+        cell_size: float | None,
+        resolution: float | None,
+        *,
+        levels: int | None = None,
+    ) -> PlanningGrid:
         with self._lock:
-            return super().grid(dem, cell_size, resolution)
+            return super().grid(dem, cell_size, resolution, levels=levels)
 
     def robot(self, path: Path | None) -> RobotParams:
         with self._lock:
