@@ -26,10 +26,11 @@ from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS, plan_path
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points
+from agpipe.planning.window import WINDOW_MIN_CELLS, plan_optimal_windowed
 from agpipe.terrain.crs import points_to_grid_crs
 from agpipe.terrain.dem import load_dem
 from agpipe.terrain.grid import cell_of
-from agpipe.types import Plan, PlanStatus
+from agpipe.types import Plan, PlanStatus, Terrain
 
 __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "plan_scenario"]
 
@@ -89,6 +90,7 @@ class TerrainCache:
     """DEMs loaded and prepared once per ``(path, cell_size, resolution)`` (one per worker)."""
 
     grids: dict[tuple[str, float | None, float | None], PlanningGrid] = field(default_factory=dict)
+    terrains: dict[tuple[str, float | None, float | None], Terrain] = field(default_factory=dict)
     robots: dict[str, RobotParams] = field(default_factory=dict)
 
     def grid(
@@ -102,15 +104,31 @@ class TerrainCache:
         """The prepared grid of ``dem``; refuses (PlanningError naming the memory needed) a
         grid whose plan with ``levels`` flight levels (default robot's when None) would not fit
         in memory."""
-        key = (str(Path(dem).resolve()), cell_size, resolution)
+        key = self.key(dem, cell_size, resolution)
         if key not in self.grids:
-            terrain = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+            terrain = self.terrain(dem, cell_size, resolution)
             rows, cols = terrain.grid.shape
             check_plan_fits(
                 rows, cols, flight_levels(RobotParams()) if levels is None else levels, str(dem)
             )
             self.grids[key] = prepare(terrain)
+            self.terrains.pop(key, None)  # the grid holds it
         return self.grids[key]
+
+    @staticmethod
+    def key(
+        dem: Path, cell_size: float | None, resolution: float | None
+    ) -> tuple[str, float | None, float | None]:
+        return (str(Path(dem).resolve()), cell_size, resolution)
+
+    def terrain(self, dem: Path, cell_size: float | None, resolution: float | None) -> Terrain:
+        """The loaded DEM (without derived layers)."""
+        key = self.key(dem, cell_size, resolution)
+        if key in self.grids:
+            return self.grids[key].terrain
+        if key not in self.terrains:
+            self.terrains[key] = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+        return self.terrains[key]
 
     def robot(self, path: Path | None) -> RobotParams:
         key = str(Path(path).resolve()) if path else ""
@@ -154,10 +172,8 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
             f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
         )
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
-    grid = cache.grid(
-        scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
-    )
-    spec = grid.terrain.grid
+    terrain = cache.terrain(scenario.dem, scenario.cell_size, scenario.resolution)
+    spec = terrain.grid
     xs, ys = points_to_grid_crs(
         spec, [scenario.start_x, scenario.goal_x], [scenario.start_y, scenario.goal_y], scenario.crs
     )
@@ -171,8 +187,20 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         goal = cell_of(spec, *goal_xy)
     except PlanningError as err:
         raise PlanningError(f"goal: {err}") from err
-    plan = plan_path(grid, start, goal, robot, scenario.planner)
-    plan = _refine(grid, robot, plan, start, goal, scenario)
+    windowed = None
+    key = cache.key(scenario.dem, scenario.cell_size, scenario.resolution)
+    large = terrain.grid.rows * terrain.grid.cols >= WINDOW_MIN_CELLS
+    if scenario.planner == "optimal" and large and key not in cache.grids:
+        # Large DEM: the exact optimum inside a proven window (planning/window.py).
+        windowed = plan_optimal_windowed(terrain, start, goal, robot)
+    if windowed is not None:
+        plan, grid = windowed
+    else:
+        grid = cache.grid(
+            scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
+        )
+        plan = plan_path(grid, start, goal, robot, scenario.planner)
+        plan = _refine(grid, robot, plan, start, goal, scenario)
     metadata = {
         "scenario_id": scenario.scenario_id,
         "dem": str(scenario.dem),
