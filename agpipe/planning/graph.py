@@ -233,7 +233,8 @@ def flight_params(
     """Parameter vector of :func:`kernels.layered_search_ws` for ``robot``.
 
     The admissible heuristic scale is the smaller of the drive and flight lower bounds per metre
-    when driving is allowed, the flight bound otherwise.
+    when driving is allowed, the flight bound otherwise; the exact searches add the least climb
+    energy to the goal's altitude and, on flight nodes, the least landing edge.
     """
     f = fly_coefficients(robot.energy)
     p = robot.planner
@@ -247,6 +248,14 @@ def flight_params(
     if allow_drive and not trap:
         scale = min(scale, drive_heuristic_scale(robot, cell_size_m))
     fp[K.F_H_SCALE] = scale
+    if not trap:
+        # Tighter, still consistent: every edge pays at least min(up) per metre climbed, and a
+        # flight node is still to land (transform + the descent of at least the clearance).
+        ups = [f.up_per_m_j] + (
+            [drive_coefficients(robot.energy).up_per_m_j] if allow_drive else []
+        )
+        fp[K.F_CLIMB] = max(min(ups), 0.0)
+        fp[K.F_LAND_MIN] = max(robot.energy.transform_energy_j + f.per_m_j * p.clearance_m, 0.0)
     fp[K.F_HMODE] = K.HMODE_TRAP if trap else K.HMODE_ADMISSIBLE
     fp[K.F_C_ESCAPE] = p.c_escape_m
     fp[K.F_C_LANDING] = p.c_landing_m

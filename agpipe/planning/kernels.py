@@ -42,6 +42,7 @@ from agpipe.planning.neighbours import (
 __all__ = [
     "F_ALLOW_DRIVE",
     "F_CLEARANCE",
+    "F_CLIMB",
     "F_C_ESCAPE",
     "F_C_LANDING",
     "F_DZ",
@@ -49,6 +50,7 @@ __all__ = [
     "F_H2D_TAKEOFF",
     "F_HMODE",
     "F_H_SCALE",
+    "F_LAND_MIN",
     "F_NODE_W",
     "F_PER_M",
     "F_SIZE",
@@ -104,7 +106,9 @@ F_SOC_REF_J = 10  # flight energy that forces the landing stage (inf disables)
 F_ALLOW_DRIVE = 11  # 1: ground edges allowed
 F_H2D_TAKEOFF = 12  # H2D at the take-off node (trap mode progress guard), metres
 F_NODE_W = 13  # weight of mean flight-node cost x 3D length (benchmarks)
-F_SIZE = 14
+F_CLIMB = 14  # admissible J per metre the goal is above a node (least climb cost of any edge)
+F_LAND_MIN = 15  # admissible J still due from a flight node: the least landing edge
+F_SIZE = 16
 
 
 HMODE_ADMISSIBLE = 0
@@ -394,6 +398,8 @@ def layered_search_ws(
     if h_zero:
         hkind = H_OCTILE
     hscale = fp[F_H_SCALE]
+    climb = fp[F_CLIMB]
+    land_min = fp[F_LAND_MIN]
     trap = int(fp[F_HMODE]) == HMODE_TRAP
     allow_drive = fp[F_ALLOW_DRIVE] > 0.0
     node_w = fp[F_NODE_W]
@@ -406,6 +412,7 @@ def layered_search_ws(
     grow = goal_i // cols
     gcol = goal_i % cols
     start_i = start if start < n else (start - n) // levels
+    z_goal = elev[goal_i] if goal >= 0 else np.nan  # NaN: the climb term stays off
     h2d0 = cell * h2d_cells(start_i // cols - grow, start_i % cols - gcol, hkind)
     g[start] = 0.0
     parent[start] = -1
@@ -466,6 +473,8 @@ def layered_search_ws(
                                 * cell
                                 * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
                             )
+                            if climb > 0.0 and z_goal > elev[v]:
+                                hv += climb * (z_goal - elev[v])
                         key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
@@ -489,7 +498,9 @@ def layered_search_ws(
                         if trap:
                             hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
                         elif not h_zero:
-                            hv = hscale * h2u
+                            hv = hscale * h2u + land_min
+                            if climb > 0.0 and z_goal > zv:
+                                hv += climb * (z_goal - zv)
                         key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
@@ -544,7 +555,9 @@ def layered_search_ws(
                         if trap:
                             hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
                         elif not h_zero:
-                            hv = hscale * h2v
+                            hv = hscale * h2v + land_min
+                            if climb > 0.0 and z_goal > zv:
+                                hv += climb * (z_goal - zv)
                         key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
@@ -571,6 +584,8 @@ def layered_search_ws(
                     hv = 0.0
                     if not h_zero:
                         hv = hscale * h2u
+                        if climb > 0.0 and z_goal > elev[ui]:
+                            hv += climb * (z_goal - elev[ui])
                     key = ng + hv - _TIE * ng
                     if sl != seen:
                         if size == keys.shape[0]:
