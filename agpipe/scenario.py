@@ -2,9 +2,9 @@
 
 :class:`TerrainCache` loads each DEM (and derives its layers) once per process and hands the same
 :class:`PlanningGrid` to every scenario on it; :func:`plan_scenario` converts the scenario's
-coordinates to cells, runs the planner (and, later in the pipeline, the switching-point
-optimiser of the switching points for ``hybrid``, then Bezier smoothing when asked), and returns a
-:class:`ScenarioResult` with everything the writers need.
+coordinates to cells, runs the planner (then the switching-point optimiser for ``hybrid-energy``
+and ``hybrid`` plans, then Bezier smoothing when asked), and returns a :class:`ScenarioResult`
+with everything the writers need.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
 from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
 from agpipe.planning.memory import check_plan_fits
+from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
-from agpipe.planning.planners import PLANNERS, plan_path
+from agpipe.planning.planners import plan_path, planner_name
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points
 from agpipe.planning.window import WINDOW_MIN_CELLS, plan_optimal_windowed
@@ -39,7 +40,8 @@ __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "pla
 class Scenario:
     """One start/goal request. Coordinates are in ``crs`` (default: the DEM's CRS).
 
-    ``optimizer`` (``bas`` by default) moves the switching points of ``hybrid`` plans with
+    ``optimizer`` (``bas`` by default) moves the switching points of the paper-shaped planners'
+    plans (``hybrid-energy``, ``hybrid``) with
     ``evaluations`` fitness evaluations per point and ``seed``; other planners ignore it.
     ``smooth`` Bezier-smooths the plan's mode segments (off by default: the smoothed waypoints
     leave the grid nodes).
@@ -52,8 +54,8 @@ class Scenario:
     goal_x: float
     goal_y: float
     crs: str | None = None
-    planner: str = "hybrid"
-    optimizer: str = "bas"
+    planner: str = DEFAULT_PLANNER
+    optimizer: str = OptimizerName.BAS
     evaluations: int = 200
     seed: int = 0
     robot: Path | None = None
@@ -163,10 +165,7 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     """Plan one scenario. Domain errors (bad DEM, point outside it, bad robot file) propagate as
     :class:`AgpipeError`; an impossible plan is a result with an ``infeasible`` plan."""
     cache = cache if cache is not None else TerrainCache()
-    if scenario.planner not in PLANNERS:
-        raise PlanningError(
-            f"unknown planner {scenario.planner!r} (choose from {', '.join(PLANNERS)})"
-        )
+    planner_name(scenario.planner)  # PlanningError naming the choices
     if scenario.optimizer not in OPTIMIZER_CHOICES:
         raise PlanningError(
             f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
@@ -190,17 +189,18 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     windowed = None
     key = cache.key(scenario.dem, scenario.cell_size, scenario.resolution)
     large = terrain.grid.rows * terrain.grid.cols >= WINDOW_MIN_CELLS
-    if scenario.planner == "optimal" and large and key not in cache.grids:
+    if scenario.planner == PlannerName.OPTIMAL and large and key not in cache.grids:
         # Large DEM: the exact optimum inside a proven window (planning/window.py).
         windowed = plan_optimal_windowed(terrain, start, goal, robot)
     if windowed is not None:
-        plan, grid = windowed
+        plan, grid, (r0, c0) = windowed
+        start, goal = (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
     else:
         grid = cache.grid(
             scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
         )
         plan = plan_path(grid, start, goal, robot, scenario.planner)
-        plan = _refine(grid, robot, plan, start, goal, scenario)
+    plan = _refine(grid, robot, plan, start, goal, scenario)
     metadata = {
         "scenario_id": scenario.scenario_id,
         "dem": str(scenario.dem),
@@ -221,12 +221,13 @@ def _refine(
     goal: tuple[int, int],
     scenario: Scenario,
 ) -> Plan:
-    """Switching-point optimisation (hybrid plans with switches) and optional smoothing."""
+    """Switching-point optimisation (plans of the paper-shaped planners with switches; not a
+    fallback's optimal plan) and optional smoothing."""
     t0 = time.perf_counter()
     refined = plan
     if (
-        scenario.planner == "hybrid"
-        and scenario.optimizer != "none"
+        PlannerName(plan.planner).optimises_switches
+        and scenario.optimizer != OptimizerName.NONE
         and refined.ok
         and refined.switch_points
     ):

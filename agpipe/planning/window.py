@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -38,7 +39,13 @@ from agpipe.planning.planners import plan_path
 from agpipe.terrain.layers import TerrainLayers, derive_layers
 from agpipe.types import GridSpec, Plan, Terrain
 
-__all__ = ["WINDOW_MIN_CELLS", "lower_bound_box", "plan_optimal_windowed"]
+__all__ = [
+    "WINDOW_MIN_CELLS",
+    "WindowedPlan",
+    "lower_bound_box",
+    "plan_optimal_windowed",
+    "window_grid",
+]
 
 WINDOW_MIN_CELLS = 2_000_000  # below this, the whole grid is prepared once and reused
 _MARGIN = 2  # cells of DEM beyond the window for its layers (3x3 stencils of stencils)
@@ -156,9 +163,15 @@ def _search_cost(grid: PlanningGrid, robot: RobotParams, goal: tuple[int, int]) 
     return float(ws.g[node])
 
 
+class WindowedPlan(NamedTuple):
+    plan: Plan
+    grid: PlanningGrid  # the window's grid (the plan's cells are cells of it)
+    origin: tuple[int, int]  # row, col of the window's first cell in the whole grid
+
+
 def plan_optimal_windowed(
     terrain: Terrain, a: tuple[int, int], b: tuple[int, int], robot: RobotParams
-) -> tuple[Plan, PlanningGrid] | None:
+) -> WindowedPlan | None:
     """The exact ``optimal`` plan from cell ``a`` to ``b`` searched inside a proven window, with
     the window's grid; None when the window approach does not apply (nodata near the window, no
     path in the first window): plan on the whole grid then."""
@@ -198,4 +211,4 @@ def plan_optimal_windowed(
         window_cells=float(cells), window_share=cells / float(rows * cols), windows=float(windows)
     )
     stats = replace(plan.stats, extra=tuple(sorted(extra.items())))
-    return replace(plan, stats=stats), grid
+    return WindowedPlan(replace(plan, stats=stats), grid, (box[0], box[2]))

@@ -49,7 +49,8 @@ def test_windowed_optimal_equals_whole_grid_optimal(seed: int) -> None:
     whole = plan_path(prepare(terrain), a, b, robot, "optimal")
     got = plan_optimal_windowed(terrain, a, b, robot)
     assert got is not None
-    plan, grid = got
+    plan, grid, origin = got
+    assert origin[0] <= min(a[0], b[0]) and origin[1] <= min(a[1], b[1])
     assert plan.ok and whole.ok
     assert plan.energy_j == pytest.approx(whole.energy_j, rel=1e-9)
     assert grid.n == dict(plan.stats.extra)["window_cells"] <= 90 * 110

@@ -23,7 +23,8 @@ from agpipe.cli.main import app
 from agpipe.config import RobotParams, load_robot
 from agpipe.energy.model import drive_edge_energy, fly_edge_energy, hover_power_w
 from agpipe.errors import ConfigError, LogError, ScenarioError
-from agpipe.logs.simulate import (
+from agpipe.outputs.schema import arrow_schema
+from agpipe.simulate import (
     NoiseParams,
     build_timeline,
     read_plan,
@@ -31,7 +32,6 @@ from agpipe.logs.simulate import (
     simulate_run,
     terrain_sampler,
 )
-from agpipe.outputs.schema import arrow_schema
 from agpipe.types import GridSpec, Terrain
 
 REPO = Path(__file__).resolve().parents[2]
@@ -436,7 +436,7 @@ def test_existing_output_is_kept(tmp_path: Path, true_robot: RobotParams) -> Non
 
 def test_bad_inputs_name_what_is_wrong(tmp_path: Path, true_robot: RobotParams) -> None:
     plan = write_plan(tmp_path / "plan")
-    with pytest.raises(LogError, match="nowhere"):
+    with pytest.raises(ScenarioError, match="nowhere"):
         read_plan(tmp_path / "nowhere", "S1")
     with pytest.raises(ScenarioError, match=r"'S9'.*S1"):
         read_plan(plan, "S9")
