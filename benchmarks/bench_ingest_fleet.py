@@ -5,9 +5,10 @@ rosbags' own read-and-deserialise loop, in one run (issue 12 item 5).
 
 The fleet is ``--copies`` copies of every log in ``../shared/data/logs`` (the Husky ROS1 bag and
 six PX4 ULogs: 7 x 15 = 105 logs), made in a temporary folder and deleted afterwards (copies
-share content hashes; each still gets its own run id). The peer is rosbags' ``AnyReader`` deserialising every message of the topics the ``ros`` profile
-reads, run over the Husky bag as many times as the fleet holds copies of it: "per core at least
-rosbags' own loop" compares it with ingest of the same bags on one worker.
+share content hashes; each still gets its own run id). The peer is rosbags' ``AnyReader``
+deserialising every message of the topics the ``ros`` profile reads, over the fleet's copies of
+the Husky bag; "per core at least rosbags' own loop" compares it with agpipe's ingest of the
+same bags on one worker.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -17,10 +18,6 @@ from agpipe.errors import ConfigError
 from agpipe.types import FloatArray
 
 __all__ = [
-    "MODE_DRIVE",
-    "MODE_FLY",
-    "MODE_NAMES",
-    "MODE_TRANSITION",
     "REGIMES",
     "BatterySeries",
     "CalibrationOptions",
@@ -33,9 +30,6 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
-
-MODE_DRIVE, MODE_FLY, MODE_TRANSITION = 0, 1, 2
-MODE_NAMES = ("drive", "fly", "transition")
 
 REGIMES = (
     "hover",
@@ -106,11 +100,14 @@ class GnssSeries:
 
 @dataclass(frozen=True, eq=False)
 class ModeSeries:
-    """Mode rows: the mode ``codes[i]`` (MODE_DRIVE/FLY/TRANSITION) holds from ``t_s[i]`` to the
-    next row's time."""
+    """Mode rows: the mode ``codes[i]`` (:attr:`agpipe.types.Mode.code`) holds from ``t_s[i]``
+    to the next row's time. A change is known only to ``resolution_s`` (the message interval
+    of a topic that repeats its mode, e.g. 1 s for a 1 Hz String topic; 0 when it publishes on
+    change)."""
 
     t_s: FloatArray
     codes: IntArray
+    resolution_s: float = 0.0  # interval of a mode topic that repeats its mode (0: on change)
 
     def at(self, t_s: FloatArray) -> IntArray:
         """Mode code at each time (the first row's mode before the first row)."""
@@ -135,6 +132,8 @@ class RunStreams:
     modes: ModeSeries | None
     mode_inferred: bool = False
     notes: tuple[str, ...] = ()
+    vehicle: dict[str, Any] = field(default_factory=dict)  # ULog facts (ULogSource.vehicle)
+    mass_kg: float = float("nan")  # per-run mass from a runs CSV (NaN: the prior's)
 
     @property
     def px4_sitl(self) -> bool:
@@ -202,7 +201,7 @@ class CalibrationOptions:
     imu_mount_rpy_deg: tuple[float, float, float] | None = None
     bounds: dict[str, tuple[float, float]] = field(
         default_factory=lambda: {
-            "motor_efficiency": (0.05, 1.0),
+            "motor_efficiency": (0.01, 10.0),  # > 1 is fitted to be reported, never written
             "drag_coefficient": (0.0, 10.0),
             "friction_coefficient": (0.0, 2.0),
             "standby_energy_j": (0.0, 1.0e5),

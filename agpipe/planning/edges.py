@@ -21,12 +21,10 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.energy.model import EdgeCoefficients, edge_energy
+from agpipe.planning.neighbours import DC8, DR8
 from agpipe.types import FloatArray
 
 __all__ = ["DC8", "DR8", "EdgeParams", "drive_edge_table", "generic_edge_table", "mindex_ok"]
-
-DR8 = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
-DC8 = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 class EdgeParams:

@@ -30,8 +30,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 from scipy.spatial.transform import Rotation
 
 from agpipe.config import RobotParams, robot_to_dict
@@ -41,8 +39,6 @@ from agpipe.energy.model import (
 from agpipe.errors import ConfigError, LogError, ScenarioError
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
 from agpipe.simulate.motion import (
-    MODE_NAMES,
-    TRANSITION,
     Kinematics,
     MotionParams,
     TerrainSampler,
@@ -52,7 +48,7 @@ from agpipe.simulate.motion import (
     path_arrays,
     sample_kinematics,
 )
-from agpipe.types import FloatArray, Terrain, Waypoints
+from agpipe.types import FloatArray, Mode, Terrain, Waypoints
 
 __all__ = [
     "BagFormat",
@@ -111,17 +107,20 @@ class NoiseParams:
 
 @dataclass(frozen=True)
 class SensorRates:
-    """Publishing rates in hertz."""
+    """Publishing rates in hertz; ``mode_hz`` 0 publishes /mode at the start and at every
+    change, a positive rate repeats the current mode at that rate (as a robot that publishes
+    its mode as a std_msgs/String at 1 Hz does)."""
 
     imu_hz: float = 100.0
     odom_hz: float = 50.0
     battery_hz: float = 10.0
     gnss_hz: float = 5.0
+    mode_hz: float = 0.0
 
     def __post_init__(self) -> None:
         check_nonneg(self)
         for f in dataclasses.fields(self):
-            if getattr(self, f.name) <= 0.0:
+            if f.name != "mode_hz" and getattr(self, f.name) <= 0.0:
                 raise ConfigError(f"SensorRates.{f.name} must be > 0")
 
 
@@ -433,9 +432,9 @@ def _mode_changes(timeline: Timeline, end_s: float) -> tuple[list[float], list[s
     for t0, m in zip(timeline.t0_s.tolist(), timeline.mode.tolist(), strict=True):
         if t0 > end_s:
             break
-        if not names or names[-1] != MODE_NAMES[m]:
+        if not names or names[-1] != Mode.from_code(m).value:
             times.append(t0)
-            names.append(MODE_NAMES[m])
+            names.append(Mode.from_code(m).value)
     return times, names
 
 
@@ -591,6 +590,10 @@ def simulate_run(
         "motion": dataclasses.asdict(motion),
     }
     mode_t, mode_names = _mode_changes(timeline, end_s)
+    if rates.mode_hz > 0.0:
+        at = grid(rates.mode_hz)
+        codes = timeline.mode[timeline.segment_at(at)]
+        mode_t, mode_names = at.tolist(), [Mode.from_code(int(c)).value for c in codes]
     meta_json = json.dumps(meta, default=str)
     streams = [
         _string_stream(ros, "/agpipe/meta", [0.0], [meta_json], t0_ns),
@@ -629,7 +632,9 @@ def simulate_run(
         ),
         stopped_early=stop_fraction < 1.0 or depleted,
         battery_depleted=depleted,
-        n_switches=int(np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == TRANSITION)),
+        n_switches=int(
+            np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == Mode.TRANSITION.code)
+        ),
         warnings=tuple(notes),
     )
 
@@ -645,54 +650,35 @@ class PlannedRun(NamedTuple):
 
 
 def read_plan(plan_dir: str | os.PathLike[str], scenario_id: str) -> PlannedRun:
-    """Read scenario ``scenario_id`` of a plan folder (``summary.parquet`` and
-    ``waypoints/scenario_id=ID/part-0.parquet``). Only plans with status ok can be run."""
+    """Scenario ``scenario_id`` of a plan folder, read with :func:`agpipe.outputs.read_plan`
+    (every problem is one ScenarioError naming the file). Only plans with status ok can be
+    run."""
+    from agpipe.outputs.parquet import read_plan as read_plan_folder
+
     root = Path(plan_dir)
-    if not root.is_dir():
-        raise LogError(f"plan folder {root} does not exist")
-    summary_path = root / "summary.parquet"
-    if not summary_path.is_file():
-        raise LogError(f"plan folder {root} has no summary.parquet")
-    try:
-        summary = pq.read_table(summary_path).to_pandas()
-    except (OSError, pa.ArrowException) as err:
-        raise LogError(f"could not read {summary_path}: {err}") from err
-    if "scenario_id" not in summary.columns:
-        raise LogError(f"{summary_path} has no scenario_id column")
-    rows = summary[summary["scenario_id"].astype(str) == scenario_id]
-    if rows.empty:
-        known = ", ".join(map(str, summary["scenario_id"].tolist()[:10])) or "none"
-        raise ScenarioError(f"scenario {scenario_id!r} is not in {summary_path} (has: {known})")
-    row = rows.iloc[0]
-    status = str(row.get("status", "ok"))
-    if status != "ok":
-        reason = str(row.get("reason", "") or "no reason given")
+    plan = read_plan_folder(root, scenario_id)
+    wp = plan.waypoints
+    if plan.status.value != "ok" or wp is None:
         raise ScenarioError(
-            f"scenario {scenario_id!r} in {summary_path} has status {status} ({reason}); "
-            "only ok plans can be simulated"
+            f"scenario {scenario_id!r} in {root / 'summary.parquet'} has status "
+            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
+            "simulated"
         )
-    if Path(scenario_id).name != scenario_id or scenario_id in ("", ".", ".."):
-        raise ScenarioError(f"scenario id {scenario_id!r} is not a plain file name")
-    part_dir = root / "waypoints" / f"scenario_id={scenario_id}"
-    wp_path = part_dir / "part-0.parquet"
-    if not wp_path.is_file():
-        raise LogError(
-            f"plan folder {root} has no waypoints for scenario {scenario_id!r} (expected {wp_path})"
-        )
-    try:
-        table = pq.ParquetFile(wp_path).read()
-    except (OSError, pa.ArrowException) as err:
-        raise LogError(f"could not read {wp_path}: {err}") from err
-    missing = [c for c in ("x", "y", "z", "mode") if c not in table.column_names]
-    if missing:
-        raise LogError(f"{wp_path} lacks the column(s) {', '.join(missing)}")
-    crs = str(row.get("crs_wkt", "") or "")
+    table = pd.DataFrame(
+        {
+            "seq": np.arange(len(wp), dtype=np.int64),
+            "t_s": wp.t_s,
+            "x": wp.x,
+            "y": wp.y,
+            "z": wp.z,
+            "mode": wp.modes,
+            "energy_j": wp.energy_j,
+            "soc": wp.soc,
+        }
+    )
+    meta = plan.metadata
     return PlannedRun(
-        scenario_id,
-        table.to_pandas(),
-        crs or None,
-        float(row.get("cell_size_m", math.nan)),
-        str(row.get("dem", "")),
+        scenario_id, table, meta["crs_wkt"], float(meta["cell_size_m"]), str(meta["dem"])
     )
 
 
