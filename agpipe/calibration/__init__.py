@@ -4,7 +4,6 @@ from agpipe.calibration.calibrate import (
     CalibrationResult,
     RunCalibration,
     calibrate_runs,
-    calibration_table,
     prepare_run,
 )
 from agpipe.calibration.dataset import (
@@ -47,6 +46,7 @@ from agpipe.calibration.records import (
     RunStreams,
 )
 from agpipe.calibration.report import render_markdown, write_report
+from agpipe.calibration.table import calibration_table
 from agpipe.calibration.validate import RunEnergyCheck, leave_one_run_out
 from agpipe.calibration.workflow import CalibrationOutput, calibrate_paths
 

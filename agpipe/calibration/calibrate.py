@@ -13,16 +13,12 @@ import datetime as dt
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-import agpipe
-from agpipe.calibration.attitude import body_attitude
-from agpipe.calibration.fit_energy import EnergyFit, ParamEstimate, fit_energy
+from agpipe.calibration.fit_energy import EnergyFit, fit_energy
 from agpipe.calibration.fit_limits import (
     DriveTrack,
-    LimitEstimate,
     LimitsFit,
     SwitchPlace,
     fit_limits,
@@ -35,7 +31,7 @@ from agpipe.calibration.fleet import (
     run_hover,
     with_hover_power,
 )
-from agpipe.calibration.motion import MotionFeatures, motion_features, regime_code
+from agpipe.calibration.motion import motion_features
 from agpipe.calibration.observations import (
     PowerObservations,
     SwitchObservation,
@@ -49,8 +45,9 @@ from agpipe.calibration.records import (
 )
 from agpipe.calibration.screening import RunScreen, fleet_screen, prior_contradictions, screen_run
 from agpipe.calibration.structure import StructureChoice, choose_structure
-from agpipe.calibration.terrain_track import dem_slopes, slope_at, track_on_dem
-from agpipe.calibration.timeseries import describe_gaps, interp_in_pieces
+from agpipe.calibration.table import calibration_table
+from agpipe.calibration.timeseries import describe_gaps
+from agpipe.calibration.tracks import drive_track, spin_up_on_ground, switch_places
 from agpipe.calibration.validate import (
     RunEnergyCheck,
     leave_one_run_out,
@@ -61,7 +58,7 @@ from agpipe.config import EnergyParams, RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import CalibrationError, ConfigError
 from agpipe.terrain import TerrainLayers, derive_layers
-from agpipe.types import FloatArray, Mode, Terrain
+from agpipe.types import Terrain
 
 __all__ = ["CalibrationResult", "RunCalibration", "calibrate_runs", "prepare_run"]
 
@@ -128,129 +125,6 @@ class CalibrationResult:
         return f"runs for energy: {used} used, {excluded} excluded" + (f" ({main})" if main else "")
 
 
-def _displacing(run: RunStreams, motion: MotionFeatures, options: CalibrationOptions) -> np.ndarray:
-    """True where the position itself moves at the driving speed: the net displacement over
-    ``2 * regime_guard_s`` is at least half the distance the speed says, so an estimator's
-    drift at rest (a landed multirotor's wandering position) is not driving."""
-    pose = run.pose
-    assert pose is not None
-    t = motion.t_s
-    h = options.regime_guard_s
-
-    def at(values: FloatArray, when: FloatArray) -> FloatArray:
-        return interp_in_pieces(pose.t_s, values, when, options.max_gap_s)
-
-    dx = at(pose.x_m, t + h) - at(pose.x_m, t - h)
-    dy = at(pose.y_m, t + h) - at(pose.y_m, t - h)
-    net = np.hypot(dx, dy) / (2.0 * h)
-    with np.errstate(invalid="ignore"):
-        return np.asarray(
-            (net >= 0.5 * motion.hspeed_mps) & (net >= options.min_drive_speed_mps), bool
-        )
-
-
-def _drive_track(
-    run: RunStreams,
-    motion: MotionFeatures,
-    options: CalibrationOptions,
-    terrain: Terrain | None,
-    layers: TerrainLayers | None,
-    notes: list[str],
-    kind: RobotKind = RobotKind.HYBRID,
-) -> DriveTrack:
-    assert run.pose is not None
-    t = motion.t_s
-    moving = (motion.mode == Mode.DRIVE.code) & (motion.hspeed_mps >= options.min_drive_speed_mps)
-    if not kind.drives:
-        moving = np.zeros(t.shape, bool)
-    else:
-        moving &= _displacing(run, motion, options)
-    nan = np.full(t.shape, np.nan)
-    body_roll, body_pitch, source = nan, nan, ""
-    attitude = body_attitude(run.imu, run.pose, motion, options)
-    if attitude is None:
-        notes.append("no attitude (IMU orientation, accelerometer or pose attitude)")
-    else:
-        body_roll = interp_in_pieces(attitude.t_s, attitude.roll_rad, t, options.max_gap_s)
-        body_pitch = interp_in_pieces(attitude.t_s, attitude.pitch_rad, t, options.max_gap_s)
-        source = attitude.source
-        notes.extend(f"attitude: {n}" for n in attitude.notes)
-    dem_roll, dem_pitch = nan, nan
-    if terrain is not None and layers is not None and moving.any():
-        on_dem = track_on_dem(run.pose, run.gnss, terrain.grid, options.max_gap_s)
-        if on_dem is None:
-            notes.append("the track is not on the DEM (neither the pose nor the GNSS fixes)")
-        else:
-            x, y, how = on_dem
-            dem_pitch, dem_roll = dem_slopes(layers, terrain.grid, x, y, motion.heading_rad)
-            notes.append(f"DEM under the track from the {how}")
-    return DriveTrack(
-        run.run_id,
-        t,
-        moving,
-        motion.speed_mps,
-        motion.heading_rad,
-        body_roll,
-        body_pitch,
-        dem_roll,
-        dem_pitch,
-        motion.piece,
-        source,
-    )
-
-
-def _switch_places(
-    run: RunStreams,
-    terrain: Terrain | None,
-    layers: TerrainLayers | None,
-    options: CalibrationOptions,
-) -> tuple[SwitchPlace, ...]:
-    modes = run.modes
-    if modes is None or run.pose is None or modes.t_s.size < 2:
-        return ()
-    fly = modes.codes == Mode.FLY.code
-    places = []
-    for i in np.flatnonzero(fly[1:] != fly[:-1]) + 1:
-        kind = "takeoff" if fly[i] else "landing"
-        t = np.array([modes.t_s[i]])
-        slope = float("nan")
-        if terrain is not None and layers is not None:
-            on_dem = track_on_dem(run.pose, run.gnss, terrain.grid, options.max_gap_s)
-            if on_dem is not None:
-                x = interp_in_pieces(run.pose.t_s, on_dem[0], t, options.max_gap_s)[0]
-                y = interp_in_pieces(run.pose.t_s, on_dem[1], t, options.max_gap_s)[0]
-                slope = slope_at(layers, terrain.grid, float(x), float(y))
-        places.append(SwitchPlace(run.run_id, kind, float(t[0]), slope))
-    return tuple(places)
-
-
-def _spin_up_on_ground(obs: PowerObservations, screen: RunScreen) -> tuple[PowerObservations, int]:
-    """Leading and trailing samples of each flight segment that draw less than half of its
-    median power: the land detector already says airborne while the rotors spin up (or still
-    says so after touch-down). They are ground samples, not flight."""
-    mode = obs.mode.copy()
-    regime = obs.regime.copy()
-    used = obs.used.copy()
-    count = 0
-    for seg in screen.segments:
-        inside = np.flatnonzero(
-            (obs.t_s >= seg.t0_s) & (obs.t_s <= seg.t1_s) & (mode == Mode.FLY.code)
-        )
-        low = obs.power_w[inside] < 0.5 * seg.power_w_median
-        for order in (inside, inside[::-1]):
-            flags = low if order is inside else low[::-1]
-            for i, is_low in zip(order, flags, strict=True):
-                if not is_low or mode[i] != Mode.FLY.code:
-                    break
-                mode[i] = Mode.DRIVE.code
-                regime[i] = regime_code("idle")
-                used[i] = False
-                count += 1
-    if not count:
-        return obs, 0
-    return dataclasses.replace(obs, mode=mode, regime=regime, used=used), count
-
-
 def prepare_run(
     run: RunStreams,
     prior: RobotParams,
@@ -307,7 +181,7 @@ def prepare_run(
             used=observations.used & screen.segment_mask(observations.t_s),
             mass_kg=np.full(observations.t_s.shape, run.mass_kg),
         )
-        observations, trimmed = _spin_up_on_ground(observations, screen)
+        observations, trimmed = spin_up_on_ground(observations, screen)
         if trimmed:
             notes.append(
                 f"{trimmed} observation(s) at the ends of flights draw under half the flight's "
@@ -324,7 +198,7 @@ def prepare_run(
             notes.append("no power observation is clear of mode and regime changes")
         switches, switch_notes = switch_observations(run.run_id, run.modes, power, options)
         notes += switch_notes
-    track = _drive_track(run, motion, options, terrain, layers, notes, kind)
+    track = drive_track(run, motion, options, terrain, layers, notes, kind)
     if not kind.drives:
         notes.append(f"a {kind.value} does not drive: no drive limits from this run")
     elif not track.moving.any():
@@ -332,7 +206,7 @@ def prepare_run(
             f"no driving on the ground at >= {options.min_drive_speed_mps:g} m/s: limits not "
             "learned from this run"
         )
-    places = _switch_places(run, terrain, layers, options)
+    places = switch_places(run, terrain, layers, options)
     return RunCalibration(
         run, observations, tuple(switches), track, places, tuple(notes), power_note, screen, kind
     )
@@ -559,6 +433,8 @@ def _fleet(
         if "hover_thrust" in p.run.vehicle
     }
     proxy = None if has_mass else hover_proxy(hovers, thrust)
+    if has_mass:
+        notes += _thrust_mass_note({r: float(obs[r].mass_kg[0]) for r in used}, thrust)
     if proxy is not None:
         notes.append(
             f"PX4 hover thrust as a mass proxy over {proxy.n} runs: hover power ~ thrust^"
@@ -640,6 +516,23 @@ def _fleet(
     return _Fleet(tuple(out), configs, proxy, notes)
 
 
+def _thrust_mass_note(mass: dict[str, float], thrust: dict[str, float]) -> list[str]:
+    """How well PX4's hover thrust predicts the runs CSV masses (mass ~ thrust^b, log fit)."""
+    pairs = [(thrust[r], m) for r, m in mass.items() if r in thrust and math.isfinite(m)]
+    if len(pairs) < 3 or len({p[0] for p in pairs}) < 2:
+        return []
+    x, y = np.log([p[0] for p in pairs]), np.log([p[1] for p in pairs])
+    b, a = np.polyfit(x, y, 1)
+    resid = y - (a + b * x)
+    ss = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss if ss > 0 else math.nan
+    error = float(np.median(np.abs(np.exp(resid) - 1.0)))
+    return [
+        f"PX4 hover thrust against the runs CSV masses over {len(pairs)} runs: mass ~ "
+        f"thrust^{b:.2f}, R2 {r2:.2f}, median mass error {error:.1%}"
+    ]
+
+
 def _why_not(p: RunCalibration) -> str:
     if p.screen is not None and p.screen.reason:
         return p.screen.reason
@@ -651,93 +544,3 @@ def _check_finite(robot: RobotParams) -> None:
         for key, value in dataclasses.asdict(getattr(robot, section)).items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise CalibrationError(f"calibration produced [{section}] {key} = {value}")
-
-
-def _finite(table: dict[str, Any]) -> dict[str, Any]:
-    """The table without non-finite numbers (TOML readers differ on nan)."""
-    return {k: v for k, v in table.items() if not (isinstance(v, float) and not math.isfinite(v))}
-
-
-def _param_row(e: ParamEstimate) -> dict[str, Any]:
-    return _finite(
-        {
-            "status": e.status,
-            "prior": e.prior,
-            "value": e.value,
-            "estimate": e.estimate,
-            "ci_low": e.ci_low,
-            "ci_high": e.ci_high,
-            "std_error": e.std_error,
-            "n_samples": e.n_samples,
-            "reason": e.reason,
-        }
-    )
-
-
-def _limit_row(e: LimitEstimate) -> dict[str, Any]:
-    return _finite(
-        {
-            "status": e.status,
-            "prior": e.prior,
-            "value": e.value,
-            "observed": e.observed,
-            "maximum": e.maximum,
-            "percentile": e.percentile,
-            "n_samples": e.n_samples,
-            "source": e.source,
-            "reason": e.reason,
-        }
-    )
-
-
-def calibration_table(
-    prepared: Sequence[RunCalibration],
-    energy: EnergyFit,
-    limits: LimitsFit,
-    validation: Sequence[RunEnergyCheck],
-    prior_source: str,
-    step_m: float | None,
-    when: dt.datetime,
-) -> dict[str, Any]:
-    """The ``[calibration]`` table of the robot file: provenance and every outcome."""
-    table: dict[str, Any] = {
-        "date": when.isoformat(),
-        "agpipe_version": agpipe.__version__,
-        "prior": prior_source or "the paper's robot (built-in default)",
-        "runs": [p.run.run_id for p in prepared],
-    }
-    if step_m is not None:
-        table["drive_step_m"] = float(step_m)
-    table["sources"] = {
-        p.run.run_id: _finite(
-            {
-                "source": p.run.source,
-                "sha256": p.run.sha256,
-                "format": p.run.log_format,
-                "simulated": p.run.simulated,
-                "used_for": list(p.used_for),
-            }
-        )
-        for p in prepared
-    }
-    table["parameters"] = {e.name: _param_row(e) for e in energy.estimates}
-    rows = {e.name.replace(" (body attitude)", "_body"): _limit_row(e) for e in limits.estimates}
-    rows[limits.turn_radius.name] = _limit_row(limits.turn_radius)
-    table["limits"] = rows
-    table["fit"] = {
-        r.regime: _finite({"n": r.n, "r2": r.r2, "rmse_w": r.rmse_w, "bias_w": r.bias_w})
-        for r in (*energy.regimes, energy.overall)
-    }
-    if validation:
-        table["validation"] = {
-            v.run_id: _finite(
-                {
-                    "measured_j": v.measured_j,
-                    "prior_j": v.prior_j,
-                    "calibrated_j": v.calibrated_j,
-                    "held_out_j": v.held_out_j,
-                }
-            )
-            for v in validation
-        }
-    return table
