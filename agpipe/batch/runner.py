@@ -54,6 +54,7 @@ class BatchOptions:
     write_mcap: bool = True
     write_rrd: bool = False
     summary_interval_s: float = 1.0
+    rate_hz: float = 10.0  # playback rate of the viewer files (agpipe.outputs.timeline)
     max_worker_deaths: int = 3
 
 
@@ -190,8 +191,9 @@ def _prepare(
             entries.put(index, previous, _outcome(row, previous, "resumed"))
             continue
         task = ScenarioTask(
-            row.scenario, input_hash, out_dir, options.write_mcap, options.write_rrd
-        )
+            row.scenario, input_hash, out_dir, options.write_mcap, options.write_rrd,
+            options.rate_hz,
+        )  # fmt: skip
         pending.append((index, task))
     return pending
 

@@ -51,6 +51,7 @@ class ScenarioTask:
     out_dir: Path
     write_mcap: bool = True
     write_rrd: bool = False
+    rate_hz: float = 10.0  # playback rate of the viewer files (Hz)
 
 
 @dataclass(frozen=True)
@@ -242,6 +243,7 @@ def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: W
             layers=grid.layers,
             metadata=meta,
             scene=state.scene(grid),
+            rate_hz=task.rate_hz,
         )
     else:
         write_plan_rrd(
@@ -251,5 +253,6 @@ def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: W
             terrain=grid.terrain,
             layers=grid.layers,
             metadata=meta,
+            rate_hz=task.rate_hz,
         )
     return True

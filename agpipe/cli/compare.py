@@ -16,6 +16,7 @@ from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.metrics import CompareMetrics, MetricParams
 from agpipe.compare.runner import CompareOptions, RunPair, compare_batch, compare_run
+from agpipe.outputs.timeline import check_rate
 
 __all__ = ["compare", "metrics_line", "register"]
 
@@ -118,6 +119,13 @@ def compare(
             min=0.0,
         ),
     ] = None,
+    rate: Annotated[
+        float,
+        typer.Option(
+            "--rate",
+            help="Playback rate (Hz) of the plan and the run in compare.mcap and compare.rrd.",
+        ),
+    ] = 10.0,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write compare.mcap.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Do not write compare.rrd.")] = False,
 ) -> None:
@@ -147,6 +155,7 @@ def compare(
         profile=profile,
         write_mcap=not no_mcap,
         write_rrd=not no_rrd,
+        rate_hz=check_rate(rate),
     )
     console = Console(stderr=True, soft_wrap=True)
     if batch is not None and runs is not None:

@@ -11,6 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from agpipe.batch.export import ExportOutcome, export_rerun
 from agpipe.cli.options import handle_errors
+from agpipe.outputs.timeline import check_rate
 
 __all__ = ["export_rerun_command", "register"]
 
@@ -23,6 +24,12 @@ def export_rerun_command(
             help="Output folder of agpipe plan-batch or agpipe plan.", exists=True, file_okay=False
         ),
     ],
+    rate: Annotated[
+        float,
+        typer.Option(
+            "--rate", help="Playback rate (Hz) of each plan's timeline in the .rrd files."
+        ),
+    ] = 10.0,
 ) -> None:
     """Write DIR/rerun/<scenario_id>.rrd for every ok or infeasible scenario of DIR, from
     DIR/summary.parquet, the waypoints dataset and DIR/switch_points.parquet; each DEM is read
@@ -48,7 +55,7 @@ def export_rerun_command(
             console.print(f"{outcome.scenario_id}: error: {outcome.error}", markup=False)
 
     with progress:
-        outcomes = export_rerun(out, on_row)
+        outcomes = export_rerun(out, on_row, rate_hz=check_rate(rate))
     written = sum(o.path is not None for o in outcomes)
     skipped = sum(bool(o.skipped) for o in outcomes)
     failed = sum(bool(o.error) for o in outcomes)

@@ -21,7 +21,7 @@ from agpipe.outputs.parquet import safe_scenario_dir, write_results
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
-from agpipe.scenario import Scenario, plan_scenario
+from agpipe.scenario import Scenario, ScenarioResult, plan_scenario
 
 __all__ = ["plan", "register"]
 
@@ -80,13 +80,30 @@ def plan(
             help="Bezier-smooth each mode segment where the M-index and clearance still hold.",
         ),
     ] = False,
+    mcap: Annotated[
+        bool, typer.Option("--mcap", help="Also write DIR/mcap/ID.mcap (Foxglove).")
+    ] = False,
+    rrd: Annotated[
+        bool, typer.Option("--rrd", help="Also write DIR/rerun/ID.rrd (Rerun).")
+    ] = False,
+    rate: Annotated[
+        float,
+        typer.Option(
+            "--rate",
+            help="Playback rate (Hz) of the plan's timeline in the MCAP and .rrd files.",
+        ),
+    ] = 10.0,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
-    DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet.
+    DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet; with --mcap / --rrd also the
+    viewer files, the plan's timeline sampled at --rate Hz.
 
     Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
     input.
     """
+    from agpipe.outputs.timeline import check_rate
+
+    check_rate(rate)
     sx, sy = parse_xy(start, "--start")
     gx, gy = parse_xy(goal, "--goal")
     if planner not in PLANNERS:
@@ -116,6 +133,8 @@ def plan(
     result = plan_scenario(scenario)
     result.metadata["input_hash"] = scenario.input_hash()
     write_results(out, [result])
+    if (mcap or rrd) and result.grid is not None:
+        _write_viewers(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)
     p = result.plan
     if p.ok:
         typer.echo(
@@ -126,6 +145,47 @@ def plan(
         return
     typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
     raise typer.Exit(1)
+
+
+def _write_viewers(
+    out: Path, result: ScenarioResult, *, mcap: bool, rrd: bool, rate_hz: float
+) -> None:
+    """DIR/mcap/ID.mcap and/or DIR/rerun/ID.rrd, as plan-batch writes them."""
+    from agpipe.batch.store import mcap_path, rrd_path
+    from agpipe.batch.tasks import viewer_metadata
+
+    grid = result.grid
+    assert grid is not None
+    sid = result.scenario.scenario_id
+    meta = viewer_metadata(result)
+    if mcap:
+        from agpipe.outputs.foxglove import write_plan_mcap
+
+        path = mcap_path(out, sid)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_plan_mcap(
+            path,
+            scenario_id=sid,
+            plan=result.plan,
+            terrain=grid.terrain,
+            layers=grid.layers,
+            metadata=meta,
+            rate_hz=rate_hz,
+        )
+    if rrd:
+        from agpipe.outputs.rerun import write_plan_rrd
+
+        path = rrd_path(out, sid)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_plan_rrd(
+            path,
+            scenario_id=sid,
+            plan=result.plan,
+            terrain=grid.terrain,
+            layers=grid.layers,
+            metadata=meta,
+            rate_hz=rate_hz,
+        )
 
 
 def register(app: typer.Typer) -> None:

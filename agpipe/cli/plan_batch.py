@@ -140,6 +140,13 @@ def plan_batch(
     no_mcap: Annotated[
         bool, typer.Option("--no-mcap", help="Do not write DIR/mcap/<id>.mcap.")
     ] = False,
+    rate: Annotated[
+        float,
+        typer.Option(
+            "--rate",
+            help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
+        ),
+    ] = 10.0,
 ) -> None:
     """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
     order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
@@ -156,7 +163,11 @@ def plan_batch(
         factory = partial(DaskPool, scheduler)
     else:
         factory = partial(ProcessPool, workers or local_cores())
-    options = BatchOptions(resume=resume, write_mcap=not no_mcap, write_rrd=rerun)
+    from agpipe.outputs.timeline import check_rate
+
+    options = BatchOptions(
+        resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
+    )
     console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:
         with ProgressDisplay(console) as display:

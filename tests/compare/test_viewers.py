@@ -205,3 +205,61 @@ def test_every_compare_topic_is_documented(same_robot: Compared) -> None:
         assert documented.get(topic) == schema, topic
     for key in ("kind", "metrics", "notes", "align_mode", "position_source", "time_origin_ns"):
         assert key in metadata["agpipe"]
+
+
+@pytest.fixture(scope="module")
+def node_root() -> Path:
+    from tests.viewers.node_reader import install
+
+    return install()
+
+
+def test_compare_mcap_and_rrd_read_in_the_viewers_readers(
+    scene: Scene, same_robot: Compared, halfway: Compared, node_root: Path
+) -> None:
+    """compare.mcap through @mcap/core + protobufjs (what Foxglove and Lichtblick run):
+    every topic documented, every message decoded, the plan and the real robot at the same
+    playback rate over their own time spans, the differences over the compared part; the
+    .rrd through ``rerun rrd verify`` and the MCAP through ``rerun mcap check``. The
+    simulator's ROS 2 MCAP bag reads in the same reader."""
+    from tests.viewers.node_reader import read_mcap_with_node, rerun_cli
+
+    wp = scene.planned.plan.waypoints
+    assert wp is not None
+    for compared in (same_robot, halfway):
+        out = compared.result.out_dir
+        data = read_mcap_with_node(node_root, out / "compare.mcap")
+        topics = data["topics"]
+        channels, _, metadata = read_mcap(out / "compare.mcap")
+        assert {t: (e["schema"], e["message_encoding"]) for t, e in topics.items()} == channels
+        assert all(e["decode_errors"] == 0 for e in topics.values())
+        t0 = int(data["metadata"]["agpipe"]["time_origin_ns"])
+        assert data["metadata"]["agpipe"]["time_origin_clock"] == "utc"
+
+        def span(topic: str, topics: Any = topics, t0: int = t0) -> tuple[float, float, int]:
+            e = topics[topic]
+            return (int(e["first_ns"]) - t0) / 1e9, (int(e["last_ns"]) - t0) / 1e9, e["count"]
+
+        p0, p1, pn = span("/plan/robot/pose")
+        assert (p0, p1) == (0.0, pytest.approx(wp.t_s[-1], abs=1e-6))
+        assert pn == pytest.approx(wp.t_s[-1] * 10.0, abs=2)
+        r0, r1, rn = span("/real/robot/pose")
+        m = compared.result.metrics
+        assert m is not None
+        assert 0.0 <= r0 < 0.2 and r1 == pytest.approx(m.duration_run_s, abs=0.2)
+        plan_rate, real_rate = (pn - 1) / (p1 - p0), (rn - 1) / (r1 - r0)
+        assert 0.5 < plan_rate / real_rate < 2.0
+        # The differences: on the real samples, within the plan's time.
+        d0, d1, dn = span("/diff/position")
+        assert d0 == r0 and d1 <= p1 + 1e-6 and dn == min(rn, round((p1 - r0) * 10.0) + 1)
+        for topic in ("/plan/soc", "/plan/power", "/plan/mode", "/plan/tf", "/plan/location"):
+            assert topics[topic]["count"] == pn, topic
+        for topic in ("/real/soc", "/real/energy", "/real/mode", "/real/tf"):
+            assert topics[topic]["count"] == rn, topic
+        assert metadata["agpipe"]["rate_hz"] == "10.0"
+        rerun_cli("mcap", "check", "--full", out / "compare.mcap")
+        assert "verified without error" in rerun_cli("rrd", "verify", out / "compare.rrd")
+    bag = read_mcap_with_node(node_root, next(halfway.run.glob("*.mcap")))
+    assert {"/odom", "/battery", "/mode"} <= set(bag["topics"])
+    assert bag["topics"]["/odom"]["schema"] == "nav_msgs/msg/Odometry"
+    assert bag["topics"]["/odom"]["count"] > 100
