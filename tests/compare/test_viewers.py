@@ -263,3 +263,41 @@ def test_compare_mcap_and_rrd_read_in_the_viewers_readers(
     assert {"/odom", "/battery", "/mode"} <= set(bag["topics"])
     assert bag["topics"]["/odom"]["schema"] == "nav_msgs/msg/Odometry"
     assert bag["topics"]["/odom"]["count"] > 100
+
+
+def test_compare_layout_shows_plan_and_run_side_by_side(same_robot: Compared) -> None:
+    """layouts/agpipe-compare.json: every panel placed, every topic and field it names is in
+    compare.mcap, plan and run in the 3D, map, SOC, power and mode panels."""
+    repo = Path(__file__).resolve().parents[2]
+    layout = json.loads((repo / "layouts" / "agpipe-compare.json").read_text())
+    configs = layout["configById"]
+
+    def leaves(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(configs)
+    out = same_robot.result.out_dir / "compare.mcap"
+    channels, messages, _ = read_mcap(out)
+    with out.open("rb") as fh:
+        schemas = {c.topic: s for s, c, _ in make_reader(fh).iter_messages()}
+    three_d = next(v for k, v in configs.items() if k.startswith("3D!"))
+    assert set(three_d["topics"]) <= set(channels)
+    visible = {t for t, s in three_d["topics"].items() if s.get("visible")}
+    assert {"/plan/path", "/real/path", "/plan/robot/model", "/real/robot/model"} <= visible
+    children = {"real/base_link", "plan/base_link"}
+    assert three_d["followTf"] in children
+    map_panel = next(v for k, v in configs.items() if k.startswith("map!"))
+    assert map_panel["followTopic"] in channels
+    assert set(map_panel["topicColors"]) == {"/plan/location", "/real/location"}
+    values = [
+        p["value"]
+        for k, v in configs.items()
+        if k.startswith(("Plot!", "StateTransitions!"))
+        for p in v["paths"]
+    ]
+    for needed in ("soc.soc", "power.power_w", "mode.mode"):
+        assert {f"/plan/{needed}", f"/real/{needed}"} <= set(values), needed
+    for value in values:
+        topic, field = value.split(".", 1)
+        assert topic in messages, value
+        assert field in json.loads(schemas[topic].data)["properties"], value

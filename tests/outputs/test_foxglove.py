@@ -489,7 +489,7 @@ def test_layout_refers_to_written_topics(plan_file: Written) -> None:
     map_panel = next(v for k, v in configs.items() if k.startswith("map!"))
     assert map_panel["followTopic"] == "/location"
     plotted = [p["value"] for k, v in configs.items() if k.startswith("Plot!") for p in v["paths"]]
-    assert {"/soc.soc", "/energy.energy_j"} <= set(plotted)
+    assert {"/soc.soc", "/energy.energy_j", "/power.power_w"} <= set(plotted)
     for value in plotted:
         topic, field = value.split(".", 1)
         assert field in json.loads(data["schemas"][topic].data)["properties"]
