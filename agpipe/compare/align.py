@@ -242,17 +242,24 @@ def run_positions(run: RunStreams, crs_wkt: str | None, params: AlignParams) -> 
         return _from_pose(
             pose, PositionSource.ODOMETRY, f"position: odometry in frame {frame} (the DEM's CRS)"
         )
+    no_fix = ""
     if params.position in ("auto", "gnss") and gnss is not None:
         if not crs_wkt:
             if params.position == "gnss":
                 raise LogError("GNSS positions need a plan with a CRS; this plan has none")
         else:
-            return _from_gnss(gnss, crs_wkt)
+            try:
+                return _from_gnss(gnss, crs_wkt)
+            except LogError as err:
+                # A receiver that never got a fix (status < 0): use the odometry instead.
+                if params.position == "gnss" or pose is None:
+                    raise
+                no_fix = f" ({err}: GNSS not used)"
     if params.position in ("auto", "odometry") and pose is not None:
         return _from_pose(
             pose,
             PositionSource.LOCAL,
-            f"position: odometry in the local frame {frame or '(mixed frames)'}",
+            f"position: odometry in the local frame {frame or '(mixed frames)'}{no_fix}",
         )
     wanted = {"auto": "pose or GNSS", "odometry": "pose", "gnss": "GNSS"}[params.position]
     raise LogError(f"run {run.source}: no {wanted} stream to take positions from")

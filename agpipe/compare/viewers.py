@@ -34,7 +34,7 @@ import numpy.typing as npt
 from agpipe.compare.align import AlignedRun
 from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import Comparison
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PlanTrack, path_knots, plan_track
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PlanTrack, plan_line, plan_track
 from agpipe.types import FloatArray, Terrain
 
 __all__ = [
@@ -292,7 +292,7 @@ def write_compare_mcap(
             frame=frame,
             **_path_arrays(track),
             power_w=track.power_w,
-            line=_plan_line(plan),
+            line=plan_line(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
             start_ns=start_ns,
@@ -314,12 +314,6 @@ def write_compare_mcap(
         record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
         target.writer.write_metadata("agpipe", record)
     return path
-
-
-def _plan_line(plan: PlannedPath) -> tuple[FloatArray, FloatArray, FloatArray, Any]:
-    """The planned path as drawn (with vertical take-offs and landings), CRS metres."""
-    _, knots, fly = path_knots(plan.t_s, plan.x, plan.y, plan.z, plan.fly)
-    return knots[:, 0], knots[:, 1], knots[:, 2], fly
 
 
 def write_compare_rrd(
@@ -367,7 +361,7 @@ def write_compare_rrd(
             frame=frame,
             **_path_arrays(track),
             power_w=track.power_w,
-            line=_plan_line(plan),
+            line=plan_line(plan),
             marker_size_m=marker,
             switch_points=plan.switch_points,
         )

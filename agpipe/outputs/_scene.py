@@ -268,6 +268,20 @@ class PathArrays:
             energy_j=arrays["energy_j"],
         )
 
+    @classmethod
+    def of_line(
+        cls,
+        frame: MapFrame,
+        x: npt.ArrayLike,
+        y: npt.ArrayLike,
+        z: npt.ArrayLike,
+        fly: npt.ArrayLike,
+    ) -> PathArrays:
+        """The corners of a path as drawn (no times or series: those are NaN / 0)."""
+        nan = np.full(np.shape(fly), np.nan)
+        zero = np.zeros(np.shape(fly))
+        return cls.build(frame, t_s=zero, x=x, y=y, z=z, fly=fly, soc=nan, energy_j=nan)
+
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 

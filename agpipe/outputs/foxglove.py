@@ -30,9 +30,9 @@ from agpipe.outputs import _scene
 from agpipe.outputs._files import json_safe, run_metadata
 from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, path_knots, plan_track
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathLine, plan_line, plan_track
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, SwitchPoint, Terrain, Waypoints
+from agpipe.types import Plan, SwitchPoint, Terrain
 
 __all__ = [
     "ENERGY_SCHEMA",
@@ -246,7 +246,7 @@ def add_path_channels(
     messages written per topic.
     """
     path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
-    shape = path if line is None else _line_arrays(frame, line)
+    shape = path if line is None else PathArrays.of_line(frame, *line)
     ctx = target.context
     base = child_frame_id(prefix)
     stamp0 = msg.timestamp(start_ns)
@@ -323,24 +323,6 @@ def add_path_channels(
     if power_ch is not None:
         counts[topic("power")] = n
     return counts
-
-
-PathLine = tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike, npt.ArrayLike]
-"""A path's shape as drawn: x, y (terrain CRS, m), z (m) and fly of each corner."""
-
-
-def _line_arrays(frame: MapFrame, line: PathLine) -> PathArrays:
-    x, y, z, fly = line
-    nan = np.full(np.shape(fly), np.nan)
-    return PathArrays.build(
-        frame, t_s=np.zeros(np.shape(fly)), x=x, y=y, z=z, fly=fly, soc=nan, energy_j=nan
-    )
-
-
-def plan_line(wp: Waypoints) -> PathLine:
-    """The corners of a plan's path as drawn (vertical take-offs and landings)."""
-    _, knots, fly = path_knots(wp.t_s, wp.x, wp.y, wp.z, wp.fly)
-    return knots[:, 0], knots[:, 1], knots[:, 2], fly
 
 
 def write_plan_mcap(

@@ -39,8 +39,7 @@ from rerun.error_utils import catch_and_log_exceptions
 from agpipe.outputs import _scene
 from agpipe.outputs._files import atomic_path, run_metadata
 from agpipe.outputs._scene import MapFrame, PathArrays, Rgba
-from agpipe.outputs.foxglove import PathLine, plan_line
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, plan_track
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathLine, plan_line, plan_track
 from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import Plan, SwitchPoint, Terrain
 
@@ -228,13 +227,7 @@ def log_path_entities(
     """
     path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
     points = path.points().astype(np.float32)
-    shape = path
-    if line is not None:
-        lx, ly, lz, lf = line
-        nan = np.full(np.shape(lf), np.nan)
-        shape = PathArrays.build(
-            frame, t_s=np.zeros(np.shape(lf)), x=lx, y=ly, z=lz, fly=lf, soc=nan, energy_j=nan
-        )
+    shape = path if line is None else PathArrays.of_line(frame, *line)
     shape_points = shape.points().astype(np.float32)
     runs = [(a, b, f) for a, b, f in _scene.mode_runs(shape.fly) if b > a]
     path_entity = entity_path("world", "path", prefix)

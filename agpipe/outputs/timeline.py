@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -29,7 +30,16 @@ import numpy.typing as npt
 from agpipe.errors import ConfigError
 from agpipe.types import FloatArray
 
-__all__ = ["DEFAULT_RATE_HZ", "PlanTrack", "check_rate", "path_knots", "plan_track"]
+__all__ = [
+    "DEFAULT_RATE_HZ",
+    "PathLine",
+    "PlanTrack",
+    "TimedPath",
+    "check_rate",
+    "path_knots",
+    "plan_line",
+    "plan_track",
+]
 
 DEFAULT_RATE_HZ = 10.0
 """Playback rate (samples per second) of the plan and run timelines in the viewer files."""
@@ -61,6 +71,32 @@ class PlanTrack:
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
+
+
+class TimedPath(Protocol):
+    """Waypoints with times: :class:`~agpipe.types.Waypoints` or a compare PlannedPath."""
+
+    @property
+    def t_s(self) -> FloatArray: ...
+    @property
+    def x(self) -> FloatArray: ...
+    @property
+    def y(self) -> FloatArray: ...
+    @property
+    def z(self) -> FloatArray: ...
+    @property
+    def fly(self) -> npt.NDArray[np.bool_]: ...
+
+
+PathLine = tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]
+"""A path's shape as drawn: x, y (CRS, m), z (m) and the mode of each corner."""
+
+
+def plan_line(path: TimedPath) -> PathLine:
+    """The corners of a plan's path as drawn: each waypoint, plus the top of a vertical
+    take-off or landing (see the module docstring)."""
+    _, knots, fly = path_knots(path.t_s, path.x, path.y, path.z, path.fly)
+    return knots[:, 0].copy(), knots[:, 1].copy(), knots[:, 2].copy(), fly
 
 
 def _fold_time_s(length: FloatArray, dt: FloatArray, edge_fly: npt.NDArray[np.bool_]) -> FloatArray:

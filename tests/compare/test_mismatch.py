@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from agpipe.cli.main import app
 from agpipe.compare.inputs import _ingest_without_imu
 from agpipe.outputs.schema import check_table
+from agpipe.scenario import Scenario, plan_scenario
 from tests.compare import scenes
 from tests.compare.conftest import Compared, Scene
 
@@ -182,3 +183,31 @@ def test_a_sim_time_run_is_not_marked_utc(
     assert meta.metadata["time_origin_utc"] == ""
     same = pq.read_table(same_robot.result.out_dir / "metrics.parquet").to_pylist()[0]
     assert same["run_clock"] == "utc"
+
+
+SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs"
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"shared real logs not found at {SHARED}")
+def test_real_logs_against_a_plan_elsewhere_are_mismatches(tmp_path: Path) -> None:
+    """The Husky bag (real GNSS in Canada) and a PX4 flight whose GPS never got a fix (its
+    local position, rigidly fitted, and a clock since boot) against the sample plan in
+    California: both mismatches, with the distance and the clock said as they are."""
+    from agpipe.compare import compare_pair
+    from agpipe.outputs.parquet import write_results
+
+    repo = Path(__file__).resolve().parents[2]
+    sample = repo / "sample_data"
+    scenario = Scenario(
+        "drive_valley", sample / "dem.tif", 396042.5, 3796497.5, 396352.5, 3796497.5,
+        robot=sample / "robots" / "paper.toml",
+    )  # fmt: skip
+    write_results(tmp_path / "plan", [plan_scenario(scenario)])
+    husky = compare_pair(tmp_path / "plan", "drive_valley", SHARED / "husky_outdoor_drive.bag")
+    assert husky.status == "mismatch" and husky.comparison is None
+    assert husky.overlap.reason.startswith("mismatch in space: it starts 4,37")
+    assert husky.run.source.value == "gnss" and husky.run.time.clock == "utc"
+    quad = compare_pair(tmp_path / "plan", "drive_valley", SHARED / "px4_quad_8s_flight_86s.ulg")
+    assert quad.status == "mismatch" and quad.run.source.value == "local-odometry"
+    assert any("GNSS not used" in n for n in quad.run.notes)
+    assert quad.run.time.clock == "sim-time"
