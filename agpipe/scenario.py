@@ -20,16 +20,18 @@ from typing import Any
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
-from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
+from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import plan_path, planner_name
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points
+from agpipe.planning.window import WINDOW_MIN_CELLS, plan_optimal_windowed
 from agpipe.terrain.crs import points_to_grid_crs
 from agpipe.terrain.dem import load_dem
 from agpipe.terrain.grid import cell_of
-from agpipe.types import Plan, PlanStatus
+from agpipe.types import Plan, PlanStatus, Terrain
 
 __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "plan_scenario"]
 
@@ -90,14 +92,45 @@ class TerrainCache:
     """DEMs loaded and prepared once per ``(path, cell_size, resolution)`` (one per worker)."""
 
     grids: dict[tuple[str, float | None, float | None], PlanningGrid] = field(default_factory=dict)
+    terrains: dict[tuple[str, float | None, float | None], Terrain] = field(default_factory=dict)
     robots: dict[str, RobotParams] = field(default_factory=dict)
 
-    def grid(self, dem: Path, cell_size: float | None, resolution: float | None) -> PlanningGrid:
-        key = (str(Path(dem).resolve()), cell_size, resolution)
+    def grid(
+        self,
+        dem: Path,
+        cell_size: float | None,
+        resolution: float | None,
+        *,
+        levels: int | None = None,
+    ) -> PlanningGrid:
+        """The prepared grid of ``dem``; refuses (PlanningError naming the memory needed) a
+        grid whose plan with ``levels`` flight levels (default robot's when None) would not fit
+        in memory."""
+        key = self.key(dem, cell_size, resolution)
         if key not in self.grids:
-            terrain = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+            terrain = self.terrain(dem, cell_size, resolution)
+            rows, cols = terrain.grid.shape
+            check_plan_fits(
+                rows, cols, flight_levels(RobotParams()) if levels is None else levels, str(dem)
+            )
             self.grids[key] = prepare(terrain)
+            self.terrains.pop(key, None)  # the grid holds it
         return self.grids[key]
+
+    @staticmethod
+    def key(
+        dem: Path, cell_size: float | None, resolution: float | None
+    ) -> tuple[str, float | None, float | None]:
+        return (str(Path(dem).resolve()), cell_size, resolution)
+
+    def terrain(self, dem: Path, cell_size: float | None, resolution: float | None) -> Terrain:
+        """The loaded DEM (without derived layers)."""
+        key = self.key(dem, cell_size, resolution)
+        if key in self.grids:
+            return self.grids[key].terrain
+        if key not in self.terrains:
+            self.terrains[key] = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+        return self.terrains[key]
 
     def robot(self, path: Path | None) -> RobotParams:
         key = str(Path(path).resolve()) if path else ""
@@ -138,8 +171,8 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
             f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
         )
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
-    grid = cache.grid(scenario.dem, scenario.cell_size, scenario.resolution)
-    spec = grid.terrain.grid
+    terrain = cache.terrain(scenario.dem, scenario.cell_size, scenario.resolution)
+    spec = terrain.grid
     xs, ys = points_to_grid_crs(
         spec, [scenario.start_x, scenario.goal_x], [scenario.start_y, scenario.goal_y], scenario.crs
     )
@@ -153,7 +186,20 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         goal = cell_of(spec, *goal_xy)
     except PlanningError as err:
         raise PlanningError(f"goal: {err}") from err
-    plan = plan_path(grid, start, goal, robot, scenario.planner)
+    windowed = None
+    key = cache.key(scenario.dem, scenario.cell_size, scenario.resolution)
+    large = terrain.grid.rows * terrain.grid.cols >= WINDOW_MIN_CELLS
+    if scenario.planner == PlannerName.OPTIMAL and large and key not in cache.grids:
+        # Large DEM: the exact optimum inside a proven window (planning/window.py).
+        windowed = plan_optimal_windowed(terrain, start, goal, robot)
+    if windowed is not None:
+        plan, grid, (r0, c0) = windowed
+        start, goal = (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
+    else:
+        grid = cache.grid(
+            scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
+        )
+        plan = plan_path(grid, start, goal, robot, scenario.planner)
     plan = _refine(grid, robot, plan, start, goal, scenario)
     metadata = {
         "scenario_id": scenario.scenario_id,
