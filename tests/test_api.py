@@ -1,0 +1,51 @@
+"""The public API: every re-exported name resolves to its one home, and the example runs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import agpipe
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("name", sorted(set(agpipe.__all__) - {"__version__"}))
+def test_every_public_name_is_its_home_object(name: str) -> None:
+    obj = getattr(agpipe, name)
+    home = agpipe._HOMES[name]
+    assert getattr(sys.modules[home], name) is obj
+
+
+def test_import_agpipe_loads_no_numerics() -> None:
+    heavy = "('numpy', 'numba', 'pyarrow')"
+    code = f"import sys, agpipe; print(sorted(m for m in {heavy} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_all_lists_exactly_the_homes() -> None:
+    assert set(agpipe.__all__) == {"__version__", *agpipe._HOMES}
+
+
+def test_unknown_name_is_an_attribute_error() -> None:
+    with pytest.raises(AttributeError, match="no attribute 'plann'"):
+        agpipe.plann  # noqa: B018
+
+
+def test_example_plans_writes_and_reads_back(tmp_path: Path) -> None:
+    script = REPO / "examples" / "plan_and_read_back.py"
+    out = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "plan")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "energy equal True, waypoints equal True" in out.stdout
+    assert (tmp_path / "plan" / "summary.parquet").is_file()
+    again = agpipe.read_plan(tmp_path / "plan", "onto_plateau")
+    assert again.ok and again.energy_j > 0
