@@ -49,7 +49,10 @@ def test_planners_on_real_dem(shared_data: Path, name: str) -> None:
             continue
         ok_optimal += 1
         check_plan_invariants(grid, best)
-        for planner in ("hybrid", "ground", "air"):
+        default = plan_path(grid, start, goal, ROBOT)
+        assert default.ok and default.planner == "hybrid-energy", default.reason
+        assert default.energy_j <= 1.10 * best.energy_j
+        for planner in ("hybrid-energy", "hybrid", "ground", "air"):
             other = plan_path(grid, start, goal, ROBOT, planner)
             assert other.ok or other.reason, f"{planner} failed without a reason"
             if other.waypoints is not None:
