@@ -162,9 +162,7 @@ def compare(
         def on_pair(pair: RunPair, row: dict[str, Any]) -> None:
             progress.advance(task)
             if row["status"] != "ok":
-                console.print(
-                    f"{pair.scenario_id}: {row['status']}: {row['reason']}", markup=False
-                )
+                console.print(f"{pair.scenario_id}: {row['status']}: {row['reason']}", markup=False)
             else:
                 console.print(metrics_line(pair.scenario_id, row), markup=False)
 

@@ -121,8 +121,11 @@ def plan(
         typer.echo(
             f"{scenario_id}: ok, {p.energy_j / 1000:.1f} kJ, {p.duration_s:.0f} s, "
             f"drive {p.drive_distance_m:.0f} m, fly {p.fly_distance_m:.0f} m, "
-            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, planned in {p.plan_time_s:.2f} s"
+            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, planned in {p.plan_time_s:.2f} s "
+            f"by {p.planner}"
         )
+        if "fallback" in p.metadata:
+            typer.echo(f"{scenario_id}: fallback: {p.metadata['fallback']}")
         return
     typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
     raise typer.Exit(1)
