@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -351,10 +352,13 @@ def bench_cli() -> dict[str, Any]:
             cy = (ds.bounds.bottom + ds.bounds.top) / 2
         args += ["--start", f"{cx - 300},{cy}", "--goal", f"{cx - 200},{cy + 100}"]
         walls = []
+        cpus = []
         for _ in range(4):
             t0 = time.perf_counter()
-            subprocess.run(args, check=False, capture_output=True)
+            child = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            _, _, usage = os.wait4(child.pid, 0)
             walls.append(time.perf_counter() - t0)
+            cpus.append(usage.ru_utime + usage.ru_stime)
         import pyarrow.parquet as pq
 
         plan_s = float(pq.read_table(Path(tmp) / "summary.parquet")["plan_time_s"][0].as_py())
@@ -362,11 +366,15 @@ def bench_cli() -> dict[str, Any]:
     subprocess.run([sys.executable, "-c", "pass"], check=True)
     bare = time.perf_counter() - t0
     warm = min(walls[1:])
+    warm_cpu = min(cpus[1:])
     return {
         "first_run_s": walls[0],
         "warm_run_s": warm,
+        "warm_run_cpu_s": warm_cpu,
         "plan_time_s": plan_s,
         "warm_overhead_s": warm - plan_s,
+        # CPU time of the process beyond planning: what the overhead is on an idle machine.
+        "warm_overhead_cpu_s": warm_cpu - plan_s,
         "bare_python_s": bare,
     }
 

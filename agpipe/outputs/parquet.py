@@ -26,6 +26,7 @@ import pyarrow.parquet as pq
 from agpipe import __version__
 from agpipe.errors import ScenarioError
 from agpipe.files import atomic_path
+from agpipe.outputs.columns import arrow_table
 from agpipe.outputs.schema import arrow_schema
 from agpipe.planning.names import PlannerName
 from agpipe.scenario import ScenarioResult
@@ -138,7 +139,7 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
 def _table(rows: Sequence[dict[str, Any]], schema_name: str) -> pa.Table:
     schema = arrow_schema(schema_name)
     columns = {f.name: [row[f.name] for row in rows] for f in schema}
-    return pa.Table.from_pydict(columns, schema=schema)
+    return arrow_table(columns, schema)
 
 
 def waypoints_table(result: ScenarioResult) -> pa.Table:
@@ -146,9 +147,9 @@ def waypoints_table(result: ScenarioResult) -> pa.Table:
     if wp is None:
         raise ValueError(f"scenario {result.scenario.scenario_id} has no waypoints")
     schema = arrow_schema("waypoints")
-    return pa.Table.from_pydict(
+    return arrow_table(
         {
-            "seq": pa.array(range(len(wp)), pa.int64()),
+            "seq": np.arange(len(wp), dtype=np.int64),
             "t_s": wp.t_s,
             "x": wp.x,
             "y": wp.y,
