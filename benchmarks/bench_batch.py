@@ -7,7 +7,8 @@ Generates ``--scenarios`` start/goal pairs (seeded) on gentle cells of bigtujung
 2.5 km apart, and plans them with ``run_batch`` on a local process pool of each ``--workers``
 size into a fresh folder. Reported per pool size:
 
-* wall time and throughput in scenarios/s (pool start-up included), the speed-up over the first
+* wall time and throughput in scenarios/s and plans per hour (pool start-up included; plans
+  per hour after start-up beside it), the speed-up over the first
   pool size, and the start-up: from the call to the first task starting on a worker (reading the
   CSV, hashing the inputs, starting the fork server and the workers);
 * per worker: the time of its first task (reads the DEM, derives its layers, loads the numba
@@ -115,6 +116,9 @@ def describe(
         "wall_s": wall_s,
         "startup_s": startup_s,
         "scenarios_per_s": len(timings) / wall_s,
+        "plans_per_hour": 3600.0 * len(timings) / wall_s,
+        # Steady state: plans per hour once the pool is up (the start-up paid once per batch).
+        "plans_per_hour_after_startup": 3600.0 * len(timings) / max(wall_s - startup_s, 1e-9),
         "first_task_s": statistics.median(firsts),
         "later_task_ms": 1000.0 * statistics.median(laters) if laters else float("nan"),
         "later_task_mean_ms": 1000.0 * statistics.fmean(laters) if laters else float("nan"),
@@ -163,16 +167,19 @@ def main(argv: list[str] | None = None) -> int:
         + (f" resampled to {args.resolution} m" if args.resolution else "")
         + f", {args.scenarios} scenarios, MCAP {'off' if args.no_mcap else 'on'}",
         "",
-        "| workers | statuses | wall s | start-up s | scen/s | speed-up | first task s "
+        "| workers | statuses | wall s | start-up s | scen/s | plans/h (after start-up) "
+        "| speed-up | first task s "
         "| later task ms median / mean | plan ms mean | MCAP ms mean | worker ovh ms "
         "| batch ovh ms | task CPU ms mean | MCAP share "
         "| RSS MiB after first / middle / last task, peak | DEM loads |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         lines.append(
             f"| {r['workers']} | {r['statuses']} | {r['wall_s']:.2f} | {r['startup_s']:.2f} | "
-            f"{r['scenarios_per_s']:.1f} | {float(r['scenarios_per_s']) / base:.2f}x | "
+            f"{r['scenarios_per_s']:.1f} | {r['plans_per_hour']:.0f} "
+            f"({r['plans_per_hour_after_startup']:.0f}) | "
+            f"{float(r['scenarios_per_s']) / base:.2f}x | "
             f"{r['first_task_s']:.3f} | {r['later_task_ms']:.0f} / {r['later_task_mean_ms']:.0f} | "
             f"{r['plan_mean_ms']:.1f} | {r['mcap_mean_ms']:.1f} | "
             f"{r['worker_overhead_ms']:.1f} | {r['batch_overhead_ms']:.1f} | "
