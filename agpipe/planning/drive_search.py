@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.heap import HEAP_START, heap_grow, heap_sift_up
 from agpipe.planning.neighbours import DC8, DR8, H_OCTILE, H_ZERO, h2d_cells
 
 __all__ = ["DRIVE_BUDGET", "DRIVE_EMPTY", "DRIVE_GOAL", "DRIVE_TARGETS", "drive_search_ws"]
@@ -85,8 +85,32 @@ def drive_search_ws(
     status = DRIVE_EMPTY
     end = -1
     while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
+        u = nodes[0]  # heap_pop_min, inlined by hand (see heap.py)
         size -= 1
+        if size > 0:
+            hkey = keys[size]
+            hnode = nodes[size]
+            i = 0
+            while True:
+                c = 4 * i + 1
+                if c >= size:
+                    break
+                m = c
+                km = keys[c]
+                for j in range(c + 1, min(c + 4, size)):
+                    if keys[j] < km:
+                        km = keys[j]
+                        m = j
+                if km >= hkey:
+                    break
+                keys[i] = km
+                x = nodes[m]
+                nodes[i] = x
+                pos[x] = i
+                i = m
+            keys[i] = hkey
+            nodes[i] = hnode
+            pos[hnode] = i
         stamp[u] = done
         expansions += 1
         if u == goal:
@@ -140,5 +164,17 @@ def drive_search_ws(
             hv = 0.0
             if hkind != H_ZERO:
                 hv = hscale * h2d_cells(ur + DR8[k] - grow, uc + DC8[k] - gcol, hkind)
-            heap_sift_up(keys, nodes, pos, i, ng + hv - _TIE * ng, v)
+            hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+            while i > 0:
+                p = (i - 1) >> 2
+                if keys[p] <= hkey:
+                    break
+                keys[i] = keys[p]
+                x = nodes[p]
+                nodes[i] = x
+                pos[x] = i
+                i = p
+            keys[i] = hkey
+            nodes[i] = v
+            pos[v] = i
     return status, end, best_landable, expansions

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from agpipe.planning.drive_search import drive_search_ws
-from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.heap import HEAP_START, heap_grow, heap_sift_up
 from agpipe.planning.neighbours import (
     DC8,
     DR8,
@@ -220,8 +220,32 @@ def ground_search_ws(
     status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
+        u = nodes[0]  # heap_pop_min, inlined by hand (see heap.py)
         size -= 1
+        if size > 0:
+            hkey = keys[size]
+            hnode = nodes[size]
+            i = 0
+            while True:
+                c = 4 * i + 1
+                if c >= size:
+                    break
+                m = c
+                km = keys[c]
+                for j in range(c + 1, min(c + 4, size)):
+                    if keys[j] < km:
+                        km = keys[j]
+                        m = j
+                if km >= hkey:
+                    break
+                keys[i] = km
+                x = nodes[m]
+                nodes[i] = x
+                pos[x] = i
+                i = m
+            keys[i] = hkey
+            nodes[i] = hnode
+            pos[hnode] = i
         stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal:
@@ -287,7 +311,19 @@ def ground_search_ws(
             hv = 0.0
             if hkind != H_ZERO:
                 hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-            heap_sift_up(keys, nodes, pos, i, ng + hv - _TIE * ng, v)
+            hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+            while i > 0:
+                p = (i - 1) >> 2
+                if keys[p] <= hkey:
+                    break
+                keys[i] = keys[p]
+                x = nodes[p]
+                nodes[i] = x
+                pos[x] = i
+                i = p
+            keys[i] = hkey
+            nodes[i] = v
+            pos[v] = i
             count = 0
         if triggered:
             status = GROUND_TAKEOFF
@@ -423,8 +459,32 @@ def layered_search_ws(
     status = LAYER_NONE
     end = -1
     while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
+        u = nodes[0]  # heap_pop_min, inlined by hand (see heap.py)
         size -= 1
+        if size > 0:
+            hkey = keys[size]
+            hnode = nodes[size]
+            i = 0
+            while True:
+                c = 4 * i + 1
+                if c >= size:
+                    break
+                m = c
+                km = keys[c]
+                for j in range(c + 1, min(c + 4, size)):
+                    if keys[j] < km:
+                        km = keys[j]
+                        m = j
+                if km >= hkey:
+                    break
+                keys[i] = km
+                x = nodes[m]
+                nodes[i] = x
+                pos[x] = i
+                i = m
+            keys[i] = hkey
+            nodes[i] = hnode
+            pos[hnode] = i
         stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal or (trap and u < n and u != start):
@@ -475,14 +535,26 @@ def layered_search_ws(
                             )
                             if climb > 0.0 and z_goal > elev[v]:
                                 hv += climb * (z_goal - elev[v])
-                        key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
                                 keys, nodes = heap_grow(keys, nodes)
-                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            i = size
                             size += 1
                         else:
-                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
+                            i = pos[v]
+                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+                        while i > 0:
+                            p = (i - 1) >> 2
+                            if keys[p] <= hkey:
+                                break
+                            keys[i] = keys[p]
+                            x = nodes[p]
+                            nodes[i] = x
+                            pos[x] = i
+                            i = p
+                        keys[i] = hkey
+                        nodes[i] = v
+                        pos[v] = i
             if takeoff_mask[ui]:
                 v = n + ui * levels
                 sv = stamp[v]
@@ -501,14 +573,26 @@ def layered_search_ws(
                             hv = hscale * h2u + land_min
                             if climb > 0.0 and z_goal > zv:
                                 hv += climb * (z_goal - zv)
-                        key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
                                 keys, nodes = heap_grow(keys, nodes)
-                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            i = size
                             size += 1
                         else:
-                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
+                            i = pos[v]
+                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+                        while i > 0:
+                            p = (i - 1) >> 2
+                            if keys[p] <= hkey:
+                                break
+                            keys[i] = keys[p]
+                            x = nodes[p]
+                            nodes[i] = x
+                            pos[x] = i
+                            i = p
+                        keys[i] = hkey
+                        nodes[i] = v
+                        pos[v] = i
             continue
         # Flight node: 26 neighbours, then the landing edge from level 0.
         k_lo = uk - 1 if uk > 0 else 0
@@ -558,14 +642,26 @@ def layered_search_ws(
                             hv = hscale * h2v + land_min
                             if climb > 0.0 and z_goal > zv:
                                 hv += climb * (z_goal - zv)
-                        key = ng + hv - _TIE * ng
                         if sv != seen:
                             if size == keys.shape[0]:
                                 keys, nodes = heap_grow(keys, nodes)
-                            heap_sift_up(keys, nodes, pos, size, key, v)
+                            i = size
                             size += 1
                         else:
-                            heap_sift_up(keys, nodes, pos, pos[v], key, v)
+                            i = pos[v]
+                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+                        while i > 0:
+                            p = (i - 1) >> 2
+                            if keys[p] <= hkey:
+                                break
+                            keys[i] = keys[p]
+                            x = nodes[p]
+                            nodes[i] = x
+                            pos[x] = i
+                            i = p
+                        keys[i] = hkey
+                        nodes[i] = v
+                        pos[v] = i
         if uk == 0 and landing_mask[ui] and stamp[ui] != done:
             allowed = True
             if trap:
@@ -586,14 +682,26 @@ def layered_search_ws(
                         hv = hscale * h2u
                         if climb > 0.0 and z_goal > elev[ui]:
                             hv += climb * (z_goal - elev[ui])
-                    key = ng + hv - _TIE * ng
                     if sl != seen:
                         if size == keys.shape[0]:
                             keys, nodes = heap_grow(keys, nodes)
-                        heap_sift_up(keys, nodes, pos, size, key, ui)
+                        i = size
                         size += 1
                     else:
-                        heap_sift_up(keys, nodes, pos, pos[ui], key, ui)
+                        i = pos[ui]
+                    hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
+                    while i > 0:
+                        p = (i - 1) >> 2
+                        if keys[p] <= hkey:
+                            break
+                        keys[i] = keys[p]
+                        x = nodes[p]
+                        nodes[i] = x
+                        pos[x] = i
+                        i = p
+                    keys[i] = hkey
+                    nodes[i] = ui
+                    pos[ui] = i
     return status, end, expansions
 
 
