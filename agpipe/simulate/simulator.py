@@ -39,8 +39,6 @@ from agpipe.energy.model import (
 from agpipe.errors import ConfigError, LogError, ScenarioError
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
 from agpipe.simulate.motion import (
-    MODE_NAMES,
-    TRANSITION,
     Kinematics,
     MotionParams,
     TerrainSampler,
@@ -50,7 +48,7 @@ from agpipe.simulate.motion import (
     path_arrays,
     sample_kinematics,
 )
-from agpipe.types import FloatArray, Terrain, Waypoints
+from agpipe.types import FloatArray, Mode, Terrain, Waypoints
 
 __all__ = [
     "BagFormat",
@@ -109,17 +107,20 @@ class NoiseParams:
 
 @dataclass(frozen=True)
 class SensorRates:
-    """Publishing rates in hertz."""
+    """Publishing rates in hertz; ``mode_hz`` 0 publishes /mode at the start and at every
+    change, a positive rate repeats the current mode at that rate (as a robot that publishes
+    its mode as a std_msgs/String at 1 Hz does)."""
 
     imu_hz: float = 100.0
     odom_hz: float = 50.0
     battery_hz: float = 10.0
     gnss_hz: float = 5.0
+    mode_hz: float = 0.0
 
     def __post_init__(self) -> None:
         check_nonneg(self)
         for f in dataclasses.fields(self):
-            if getattr(self, f.name) <= 0.0:
+            if f.name != "mode_hz" and getattr(self, f.name) <= 0.0:
                 raise ConfigError(f"SensorRates.{f.name} must be > 0")
 
 
@@ -431,9 +432,9 @@ def _mode_changes(timeline: Timeline, end_s: float) -> tuple[list[float], list[s
     for t0, m in zip(timeline.t0_s.tolist(), timeline.mode.tolist(), strict=True):
         if t0 > end_s:
             break
-        if not names or names[-1] != MODE_NAMES[m]:
+        if not names or names[-1] != Mode.from_code(m).value:
             times.append(t0)
-            names.append(MODE_NAMES[m])
+            names.append(Mode.from_code(m).value)
     return times, names
 
 
@@ -589,6 +590,10 @@ def simulate_run(
         "motion": dataclasses.asdict(motion),
     }
     mode_t, mode_names = _mode_changes(timeline, end_s)
+    if rates.mode_hz > 0.0:
+        at = grid(rates.mode_hz)
+        codes = timeline.mode[timeline.segment_at(at)]
+        mode_t, mode_names = at.tolist(), [Mode.from_code(int(c)).value for c in codes]
     meta_json = json.dumps(meta, default=str)
     streams = [
         _string_stream(ros, "/agpipe/meta", [0.0], [meta_json], t0_ns),
@@ -627,7 +632,9 @@ def simulate_run(
         ),
         stopped_early=stop_fraction < 1.0 or depleted,
         battery_depleted=depleted,
-        n_switches=int(np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == TRANSITION)),
+        n_switches=int(
+            np.count_nonzero(timeline.mode[timeline.t0_s <= end_s] == Mode.TRANSITION.code)
+        ),
         warnings=tuple(notes),
     )
 
