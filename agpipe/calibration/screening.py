@@ -5,7 +5,8 @@ rules that look at that run only, so a run is treated the same calibrated alone 
 
 - a PX4 SITL log (its battery is PX4's simulated one);
 - no measured power (no battery stream, current not measured and no usable SOC);
-- a clock jump (times going backwards in the battery or pose stream);
+- a clock jump (times going backwards in the battery or pose stream; a forward jump is a gap,
+  reported and never bridged);
 - a bench log: a robot that only flies, powered but never airborne per the mode source;
 - per flight segment: zero power, or constant power (a stuck or simulated sensor) while flying.
 
@@ -93,6 +94,8 @@ def _fly_segments(run: RunStreams, end_s: float) -> list[tuple[float, float]]:
 
 
 def _clock_jump(run: RunStreams) -> str:
+    """A clock that went backwards (the stream had to be sorted). A forward jump of every
+    stream is a gap: reported, and nothing is interpolated or integrated across it."""
     for stream in ("battery", "pose"):
         if any(n.startswith(f"{stream}: times were not strictly increasing") for n in run.notes):
             return f"clock jump: the {stream} times go backwards"

@@ -12,6 +12,7 @@ import pandas as pd
 from agpipe.calibration.dataset import run_from_tables
 from agpipe.calibration.fleet import RunHover, configurations
 from agpipe.calibration.observations import MeasuredPower
+from agpipe.calibration.records import RunStreams
 from agpipe.calibration.report import _atomic
 from agpipe.calibration.screening import screen_run
 from agpipe.config import RobotKind
@@ -54,7 +55,7 @@ def test_battery_power_is_one_function() -> None:
     assert table_power_w(only).tolist() == [5.0, 6.0]
 
 
-def _flight(power: np.ndarray) -> tuple[object, MeasuredPower]:
+def _flight(power: np.ndarray) -> tuple[RunStreams, MeasuredPower]:
     t = np.arange(power.size, dtype=np.float64) * 0.5
     modes = pd.DataFrame(
         {"t_ns": [0, int(5e9), int((t[-1] - 5) * 1e9)], "mode": ["drive", "fly", "drive"]}
@@ -69,12 +70,12 @@ def _flight(power: np.ndarray) -> tuple[object, MeasuredPower]:
 def test_screening_excludes_zero_and_constant_power_flights_and_bench_logs() -> None:
     rng = np.random.default_rng(1)
     run, power = _flight(200.0 + rng.normal(0.0, 5.0, 80))
-    assert screen_run(run, power, "V*I", RobotKind.MULTIROTOR).used_for_energy  # type: ignore[arg-type]
+    assert screen_run(run, power, "V*I", RobotKind.MULTIROTOR).used_for_energy
     run, power = _flight(np.zeros(80))
-    screen = screen_run(run, power, "V*I", RobotKind.MULTIROTOR)  # type: ignore[arg-type]
+    screen = screen_run(run, power, "V*I", RobotKind.MULTIROTOR)
     assert not screen.used_for_energy and screen.reason.startswith("zero power while flying")
     run, power = _flight(np.full(80, 150.0))
-    screen = screen_run(run, power, "V*I", RobotKind.MULTIROTOR)  # type: ignore[arg-type]
+    screen = screen_run(run, power, "V*I", RobotKind.MULTIROTOR)
     assert not screen.used_for_energy and screen.reason.startswith("constant power")
     bench = run_from_tables(
         "b",
@@ -110,3 +111,17 @@ def test_report_files_are_0644_whatever_the_umask(tmp_path: Path) -> None:
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "x.md").stat().st_mode) == 0o644
+
+
+def test_a_clock_that_goes_backwards_excludes_the_run() -> None:
+    rng = np.random.default_rng(2)
+    run, power = _flight(200.0 + rng.normal(0.0, 5.0, 80))
+    t = (np.arange(80) * 0.5e9).astype(np.int64)
+    t[40:] -= int(5e9)  # the clock steps back 5 s
+    battery = pd.DataFrame({"t_ns": t, "voltage_v": 12.0, "current_a": 1.0})
+    modes = pd.DataFrame({"t_ns": [0], "mode": ["fly"]})
+    jumped = run_from_tables("j", {"battery": battery, "mode": modes})
+    screen = screen_run(jumped, power, "V*I", RobotKind.MULTIROTOR)
+    assert not screen.used_for_energy
+    assert screen.reason == "clock jump: the battery times go backwards"
+    assert run.battery is not None
