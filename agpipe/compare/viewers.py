@@ -273,6 +273,7 @@ def write_compare_mcap(
         add_path_channels,
         add_terrain_channels,
         build_terrain_scene,
+        json_number_messages,
         open_mcap_atomic,
     )
 
@@ -308,9 +309,8 @@ def write_compare_mcap(
         for topic, _, key, t_s, values in _series(comparison, real, diff):
             channel = target.channel(topic, schema=_schema(key))
             log_ns = (start_ns + np.rint(t_s * 1e9).astype(np.int64)).tolist()
-            for tns, v in zip(log_ns, values.tolist(), strict=True):
-                payload = {key: v if math.isfinite(v) else None}
-                channel.log(json.dumps(payload).encode("utf-8"), log_time=tns)
+            for tns, payload in zip(log_ns, json_number_messages(key, values), strict=True):
+                channel.log(payload, log_time=tns)
         record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
         target.writer.write_metadata("agpipe", record)
     return path

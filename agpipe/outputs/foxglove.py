@@ -13,7 +13,7 @@ file under a topic prefix, so one file can hold ``/plan/*`` and ``/real/*``.
 
 from __future__ import annotations
 
-import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +27,7 @@ from foxglove import messages as fm
 
 from agpipe.outputs import _fox_messages as msg
 from agpipe.outputs import _scene
-from agpipe.outputs._files import json_safe, run_metadata
+from agpipe.outputs._files import run_metadata
 from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathLine, plan_line, plan_track
@@ -47,6 +47,7 @@ __all__ = [
     "add_terrain_channels",
     "build_terrain_scene",
     "child_frame_id",
+    "json_number_messages",
     "open_mcap_atomic",
     "plan_line",
     "topic_name",
@@ -201,8 +202,17 @@ def add_terrain_channels(
     return counts
 
 
-def _json(payload: Mapping[str, object]) -> bytes:
-    return json.dumps(json_safe(payload), allow_nan=False).encode("utf-8")
+def json_number_messages(key: str, values: npt.ArrayLike) -> list[bytes]:
+    """``{"key": value}`` per value, as ``json.dumps`` writes it (non-finite as ``null``),
+    formatted directly: this is most of a long timeline's writing time otherwise."""
+    head = f'{{"{key}": '.encode()
+    return [
+        head + (repr(v).encode() if math.isfinite(v) else b"null") + b"}"
+        for v in np.asarray(values, np.float64).tolist()
+    ]
+
+
+_MODE_MESSAGES = (b'{"mode": "drive", "fly": 0}', b'{"mode": "fly", "fly": 1}')
 
 
 def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[list[float], list[float]] | None:
@@ -275,13 +285,15 @@ def add_path_channels(
     energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
     mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
     power_ch = target.channel(topic("power"), schema=POWER_SCHEMA) if power_w is not None else None
-    power_l = np.asarray(power_w, np.float64).tolist() if power_w is not None else []
+    power_l = json_number_messages("power_w", power_w) if power_w is not None else []
     lonlat = _lon_lat(path, frame)
     fix_ch = fch.LocationFixChannel(topic("location"), context=ctx) if lonlat else None
 
     log_ns = (start_ns + np.rint(path.t_s * 1e9).astype(np.int64)).tolist()
     points = path.points().tolist()
-    soc_l, energy_l, fly_l = path.soc.tolist(), path.energy_j.tolist(), path.fly.tolist()
+    soc_l = json_number_messages("soc", path.soc)
+    energy_l = json_number_messages("energy_j", path.energy_j)
+    fly_l = path.fly.tolist()
     for i, (tns, p, q, pose) in enumerate(zip(log_ns, points, quats.tolist(), poses, strict=True)):
         stamp = msg.timestamp(tns)
         fly = bool(fly_l[i])
@@ -298,11 +310,11 @@ def add_path_channels(
             ),
             log_time=tns,
         )
-        soc_ch.log(_json({"soc": soc_l[i]}), log_time=tns)
-        energy_ch.log(_json({"energy_j": energy_l[i]}), log_time=tns)
-        mode_ch.log(_json({"mode": "fly" if fly else "drive", "fly": int(fly)}), log_time=tns)
+        soc_ch.log(soc_l[i], log_time=tns)
+        energy_ch.log(energy_l[i], log_time=tns)
+        mode_ch.log(_MODE_MESSAGES[int(fly)], log_time=tns)
         if power_ch is not None:
-            power_ch.log(_json({"power_w": power_l[i]}), log_time=tns)
+            power_ch.log(power_l[i], log_time=tns)
         if fix_ch is not None and lonlat is not None:
             fix_ch.log(
                 fm.LocationFix(

@@ -429,15 +429,15 @@ def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.Mo
     fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
     before = target.read_bytes()
     calls = {"n": 0}
-    real_json = fx._json
+    real_timestamp = fx.msg.timestamp
 
-    def failing_json(payload: dict[str, object]) -> bytes:
+    def failing_timestamp(ns: int) -> object:
         calls["n"] += 1
-        if calls["n"] > 20:  # midway through the per-waypoint messages
+        if calls["n"] > 20:  # midway through the per-sample messages
             raise RuntimeError("disk full (simulated)")
-        return real_json(payload)
+        return real_timestamp(ns)
 
-    monkeypatch.setattr(fx, "_json", failing_json)
+    monkeypatch.setattr(fx.msg, "timestamp", failing_timestamp)
     with pytest.raises(RuntimeError, match="simulated"):
         fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
     assert calls["n"] == 21
@@ -493,3 +493,9 @@ def test_layout_refers_to_written_topics(plan_file: Written) -> None:
     for value in plotted:
         topic, field = value.split(".", 1)
         assert field in json.loads(data["schemas"][topic].data)["properties"]
+
+
+def test_json_number_messages_are_what_json_dumps_writes() -> None:
+    values = [0.1, 1.0, 1e-17, 123456789.123, float("nan"), float("inf"), -0.0, 5e300, 3]
+    expected = [json.dumps({"soc": float(v) if np.isfinite(v) else None}).encode() for v in values]
+    assert fx.json_number_messages("soc", values) == expected
