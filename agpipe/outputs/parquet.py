@@ -15,6 +15,7 @@ simulate, export-rerun and the pipelines' export step use it).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -294,7 +295,9 @@ def _float(row: Mapping[str, Any], key: str) -> float:
     return float(value) if value is not None else math.nan
 
 
-def read_plan(plan_dir: Path, scenario_id: str, *, grid: GridSpec | None = None) -> Plan:
+def read_plan(
+    plan_dir: str | os.PathLike[str], scenario_id: str, *, grid: GridSpec | None = None
+) -> Plan:
     """Scenario ``scenario_id`` of the plan folder ``plan_dir`` (the layout this module writes)
     as the :class:`~agpipe.types.Plan` it was written from.
 
