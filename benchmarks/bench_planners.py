@@ -209,8 +209,8 @@ def table(results: list[dict[str, Any]], study: list[dict[str, Any]]) -> str:
             f"| {r['energy_ok']} ({r['fallbacks']}) | {r['flying_pairs']} "
             f"| {r['ratio_median']:.4f}, {r['ratio_worst']:.4f} "
             f"| {r['ratio_bas_median']:.4f}, {r['ratio_bas_worst']:.4f} "
-            f"| {r['t_energy_median_s']:.2f} / {r['t_energy_p95_s']:.2f} s "
-            f"| {r['t_optimal_median_s']:.2f} / {r['t_optimal_p95_s']:.2f} s "
+            f"| {r['t_energy_median_s']:.3f} / {r['t_energy_p95_s']:.3f} s "
+            f"| {r['t_optimal_median_s']:.3f} / {r['t_optimal_p95_s']:.3f} s "
             f"| {r['hybrid_ok']}, {r['hybrid_ratio_median']:.2f} |"
         )
     lines += [
