@@ -23,6 +23,13 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
+# Before numba is imported anywhere: a read-only install without a writable home still plans.
+from pathlib import Path as _Path
+
+from agpipe.resources import ensure_numba_cache as _ensure_numba_cache
+
+_ensure_numba_cache(_Path(__file__).parent / "planning")
+
 if TYPE_CHECKING:
     from agpipe.api import plan, write_plan
     from agpipe.config import RobotKind, RobotParams, load_robot, save_robot
