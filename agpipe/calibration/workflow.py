@@ -13,6 +13,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from agpipe.calibration.calibrate import CalibrationResult, calibrate_runs
 from agpipe.calibration.dataset import collect_runs
@@ -52,6 +53,7 @@ def calibrate_paths(
     on_stage: Callable[[str], None] | None = None,
     holdout: Sequence[Path] = (),
     runs_csv: Path | None = None,
+    pool: Callable[[], Any] | None = None,
 ) -> CalibrationOutput:
     """Calibrate from ``paths`` (logs, folders of logs, or ingest output folders) and write the
     robot TOML ``out`` and, with ``report``, the report folder.
@@ -73,10 +75,14 @@ def calibrate_paths(
     masses = read_runs_csv(runs_csv, prior_robot) if runs_csv is not None else {}
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
-        runs, failures = collect_runs(paths, Path(work) / "fit", profile, on_log=on_log)
+        runs, failures = collect_runs(
+            paths, Path(work) / "fit", profile, on_log=on_log, pool=pool
+        )
         held: list[RunStreams] = []
         if holdout:
-            held, more = collect_runs(holdout, Path(work) / "holdout", profile, on_log=on_log)
+            held, more = collect_runs(
+                holdout, Path(work) / "holdout", profile, on_log=on_log, pool=pool
+            )
             failures += more
         runs, held = _with_masses(runs, masses), _with_masses(held, masses)
         stage(f"fitting {len(runs)} runs")

@@ -29,6 +29,7 @@ from agpipe.batch import (
     run_batch,
 )
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.files import ensure_output_dir
 
 __all__ = ["ProgressDisplay", "plan_batch", "register", "report_line"]
 
@@ -163,6 +164,7 @@ def plan_batch(
         factory = partial(DaskPool, scheduler)
     else:
         factory = partial(ProcessPool, workers or local_cores())
+    ensure_output_dir(out)  # an unusable --out fails now, not after planning
     from agpipe.outputs.timeline import check_rate
 
     options = BatchOptions(
