@@ -12,6 +12,8 @@ out) are documented in ``docs/outputs.md``:
 - ``world/P/path`` (static): ``LineStrips3D``, one strip per run of one mode.
 - ``world/P/switch_points`` (static): ``Points3D`` with labels.
 - ``world/P/robot``: ``Points3D``, one row per sample on ``time``.
+- ``map/P/path`` (static) and ``map/P/robot`` (per sample on ``time``): ``GeoLineStrings``
+  and ``GeoPoints`` in WGS 84 for the map view; only when the terrain has a CRS.
 - ``plots/soc/P``, ``plots/energy_j/P``, ``plots/power_w/P``, ``plots/mode/P`` (1 flying,
   0 driving): ``Scalars``, one row per sample on ``time``. A plan's samples are its timeline
   at the playback rate (:mod:`agpipe.outputs.timeline`).
@@ -93,7 +95,11 @@ def plan_blueprint(
         entity: rrb.EntityBehavior(visible=False) for entity in hidden
     }
     columns: list[rrb.Container | rrb.View] = [
-        rrb.Spatial3DView(origin="/world", name="Terrain and path", overrides=overrides),
+        rrb.Vertical(
+            rrb.Spatial3DView(origin="/world", name="Terrain and path", overrides=overrides),
+            rrb.MapView(origin="/map", name="Map"),
+            row_shares=[3.0, 1.0],
+        ),
         rrb.Vertical(*(rrb.TimeSeriesView(origin=f"/{o}", name=n) for o, n in plots)),
     ]
     shares = [2.0, 1.0]
@@ -281,6 +287,7 @@ def log_path_entities(
             radii=np.full(len(path), 0.5 * marker_size_m, dtype=np.float32),
         ),
     )
+    counts_map = _log_map(rec, prefix, frame, path, shape, times, path.fly)
     soc_entity = entity_path("plots", "soc", prefix)
     energy_entity = entity_path("plots", "energy_j", prefix)
     rec.send_columns(soc_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.soc))
@@ -300,6 +307,7 @@ def log_path_entities(
         energy_entity: n,
         mode_entity: n,
     }
+    counts |= counts_map
     if power_w is not None:
         power_entity = entity_path("plots", "power_w", prefix)
         rec.send_columns(
@@ -309,6 +317,52 @@ def log_path_entities(
         )
         counts[power_entity] = n
     return counts
+
+
+def _log_map(
+    rec: rr.RecordingStream,
+    prefix: str,
+    frame: MapFrame,
+    path: PathArrays,
+    shape: PathArrays,
+    times: list[rr.TimeColumn],
+    fly: npt.NDArray[np.bool_],
+) -> dict[str, int]:
+    """``map/P/path`` (static line, WGS 84) and ``map/P/robot`` (per sample) for the map
+    view; nothing without a CRS."""
+    if frame.crs is None or len(path) == 0:
+        return {}
+    import rasterio.warp
+
+    def lat_lon(p: PathArrays) -> npt.NDArray[np.float64]:
+        xs = (p.x + frame.origin_x_m).tolist()
+        ys = (p.y + frame.origin_y_m).tolist()
+        lon, lat = rasterio.warp.transform(frame.crs, "EPSG:4326", xs, ys)
+        return np.column_stack([lat, lon]).astype(np.float64)
+
+    line_entity = entity_path("map", "path", prefix)
+    robot_entity = entity_path("map", "robot", prefix)
+    rgb = _rgb(_scene.FLY_RGBA if prefix.strip("/") != "real" else _scene.TAKEOFF_RGBA)
+    rec.log(
+        line_entity,
+        rr.GeoLineStrings(
+            lat_lon=[lat_lon(shape)], colors=[rgb], radii=rr.components.Radius.ui_points(2.0)
+        ),
+        static=True,
+    )
+    colors = np.array(
+        [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in fly.tolist()], dtype=np.uint8
+    ).reshape(-1, 3)
+    rec.send_columns(
+        robot_entity,
+        indexes=times,
+        columns=rr.GeoPoints.columns(
+            positions=lat_lon(path),
+            colors=colors,
+            radii=np.full(len(path), -6.0, dtype=np.float32),  # negative: UI points
+        ),
+    )
+    return {line_entity: 1, robot_entity: len(path)}
 
 
 def write_plan_rrd(

@@ -158,6 +158,8 @@ def test_compare_rrd_has_terrain_both_paths_and_both_series(
         "/plots/error/position_m",
         "/plots/error/soc",
         "/plots/error/energy_j",
+        "/map/plan/path",
+        "/map/real/robot",
     ):
         assert entity in entities, entity
     wp = scene.planned.plan.waypoints
@@ -180,6 +182,7 @@ def test_compare_rrd_has_terrain_both_paths_and_both_series(
     )
     assert views == [
         ("3D", "/world"),
+        ("Map", "/map"),
         ("TimeSeries", "/plots/cross_track_m"),
         ("TimeSeries", "/plots/energy_j"),
         ("TimeSeries", "/plots/error/energy_j"),

@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
+import rasterio.warp
 from rerun.chunk import RrdReader
 
 from agpipe.outputs import _scene
@@ -19,7 +20,7 @@ from agpipe.outputs import rerun as rrw
 from agpipe.terrain.layers import derive_layers
 from agpipe.types import Plan, PlanStatus, Terrain, Waypoints
 from tests.outputs import scenes
-from tests.outputs.scenes import drive_fly_plan
+from tests.outputs.scenes import UTM11, drive_fly_plan
 
 
 def hill_terrain(rows: int = 60, cols: int = 80, cell: float = 10.0) -> Terrain:
@@ -110,6 +111,11 @@ def test_series_are_the_plan_timeline_at_10_hz(rrd_file: Written) -> None:
         np.testing.assert_allclose([v for _, (v,) in rows], values, rtol=1e-12, atol=1e-12)
     robot = entities["/world/robot"]
     assert len(column(robot, "Points3D:positions")) == len(t)
+    # The map view: the same samples in WGS 84 (rasterio as the oracle).
+    geo = column(entities["/map/robot"], "GeoPoints:positions")
+    assert len(geo) == len(t)
+    lon, lat = rasterio.warp.transform(UTM11, "EPSG:4326", [wp.x[0]], [wp.y[0]])
+    np.testing.assert_allclose(geo[0][0], [lat[0], lon[0]], atol=1e-9)
 
 
 def test_terrain_path_and_switch_points(rrd_file: Written) -> None:
@@ -164,6 +170,7 @@ def test_blueprint_puts_3d_view_beside_plots(rrd_file: Written) -> None:
     }
     assert sorted(views.values()) == [
         ("3D", "/world"),
+        ("Map", "/map"),
         ("TimeSeries", "/plots/energy_j"),
         ("TimeSeries", "/plots/mode"),
         ("TimeSeries", "/plots/power_w"),
@@ -173,7 +180,12 @@ def test_blueprint_puts_3d_view_beside_plots(rrd_file: Written) -> None:
     root = next(c for c in containers.values() if "ContainerBlueprint:col_shares" in c)
     assert root["ContainerBlueprint:container_kind"] == [[2]]  # horizontal
     left, right = root["ContainerBlueprint:contents"][0]
-    assert views[left][0] == "3D"
+    # Left: the 3D view above the map view; right: the plots.
+    assert containers[left]["ContainerBlueprint:container_kind"] == [[3]]  # vertical
+    assert [views[v][0] for v in containers[left]["ContainerBlueprint:contents"][0]] == [
+        "3D",
+        "Map",
+    ]
     assert containers[right]["ContainerBlueprint:container_kind"] == [[3]]  # vertical
     assert {views[v][0] for v in containers[right]["ContainerBlueprint:contents"][0]} == {
         "TimeSeries"
