@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/agpipe run pipelines/demo.toml
 
 test: $(STAMP)
-	$(BIN)/ruff check agpipe tests benchmarks
+	$(BIN)/ruff check agpipe tests benchmarks examples
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
