@@ -18,7 +18,7 @@ import signal
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from agpipe.batch.store import StoredResult, mcap_path, rrd_path
@@ -170,7 +170,7 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
         result = plan_scenario(task.scenario, state.cache)
     except AgpipeError as err:
         result = error_result(task.scenario, err)
-    result.metadata["input_hash"] = task.input_hash
+    result = replace(result, metadata={**result.metadata, "input_hash": task.input_hash})
     loaded = len(state.cache.grids) > n_grids
     t1 = time.perf_counter()
     has_waypoints = write_waypoints(task.out_dir, result) is not None

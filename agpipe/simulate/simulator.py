@@ -37,6 +37,7 @@ from agpipe.energy.model import (
     joules_per_soc,
 )
 from agpipe.errors import ConfigError, LogError, ScenarioError
+from agpipe.files import publish_dir
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
 from agpipe.simulate.motion import (
     Kinematics,
@@ -492,11 +493,9 @@ def _write_bag(
                 writer.write(conns[which], stamp, payload)
                 if progress is not None and (done % 2000 == 0 or done == total):
                     progress(done, total)
-        if out.exists() or out.is_symlink():
-            if not overwrite:
-                raise LogError(f"{out} already exists; not overwriting (use overwrite)")
-            os.replace(out, tmpdir / ".previous")
-        os.replace(target, out)
+        if (out.exists() or out.is_symlink()) and not overwrite:
+            raise LogError(f"{out} already exists; not overwriting (use overwrite)")
+        publish_dir(target, out)  # a bag file (ROS1) or a bag folder (ROS2)
     except LogError:
         raise
     except (WriterError1, WriterError2, OSError) as err:
