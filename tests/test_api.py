@@ -49,3 +49,30 @@ def test_example_plans_writes_and_reads_back(tmp_path: Path) -> None:
     assert (tmp_path / "plan" / "summary.parquet").is_file()
     again = agpipe.read_plan(tmp_path / "plan", "onto_plateau")
     assert again.ok and again.energy_j > 0
+
+
+def test_planning_names_resolve_lazily() -> None:
+    import agpipe.planning as planning
+
+    for name in planning.__all__:
+        assert getattr(planning, name) is getattr(sys.modules[planning._HOMES[name]], name)
+    code = "import sys, agpipe.planning.names; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_planning_from_python_matches_the_one_call_api() -> None:
+    from agpipe.planning import PlannerName, plan_path, prepare
+    from agpipe.terrain.grid import cell_of
+
+    dem = REPO / "sample_data" / "dem.tif"
+    robot_file = REPO / "sample_data" / "robots" / "paper.toml"
+    robot = agpipe.load_robot(robot_file)
+    start, goal = (396032.5, 3796697.5), (396202.5, 3796797.5)
+    terrain = agpipe.load_dem(dem)
+    grid = prepare(terrain)
+    cells = cell_of(terrain.grid, *start), cell_of(terrain.grid, *goal)
+    low = plan_path(grid, *cells, robot, PlannerName.OPTIMAL)
+    high = agpipe.plan(dem, start, goal, robot=robot_file, planner="optimal")
+    assert low.ok and high.plan.ok
+    assert low.energy_j == pytest.approx(high.plan.energy_j, rel=1e-9)
