@@ -17,7 +17,7 @@ from agpipe.simulate import (
     NoiseParams,
     SensorRates,
     TerrainSampler,
-    read_plan,
+    read_planned_run,
     simulate_run,
     terrain_sampler,
 )
@@ -83,7 +83,7 @@ def simulate(
     (100 Hz), /fix (5 Hz; only when the plan has a CRS), /mode (on change, or at --mode-rate)
     and /agpipe/meta,
     whose metadata marks the run as simulated."""
-    planned = read_plan(plan, scenario)
+    planned = read_planned_run(plan, scenario)
     true_robot = load_robot(robot)
     terrain: TerrainSampler | None = None
     if dem is not None:

@@ -8,7 +8,7 @@ says the run is simulated. See ``docs/simulate.md`` for every modelling choice.
 Layers: :func:`build_timeline` and :func:`sample_kinematics` (in :mod:`agpipe.simulate.motion`,
 re-exported here) are pure (arrays in, records out);
 :func:`simulate_run` adds noise, serialises messages with rosbags and writes the bag atomically;
-:func:`read_plan` reads one scenario of a plan folder.
+:func:`read_planned_run` reads one scenario of a plan folder.
 """
 
 from __future__ import annotations
@@ -53,17 +53,11 @@ from agpipe.types import FloatArray, Mode, Terrain, Waypoints
 
 __all__ = [
     "BagFormat",
-    "Kinematics",
-    "MotionParams",
     "NoiseParams",
     "PlannedRun",
     "SensorRates",
     "SimulationResult",
-    "TerrainSampler",
-    "Timeline",
-    "build_timeline",
-    "read_plan",
-    "sample_kinematics",
+    "read_planned_run",
     "simulate_run",
     "start_time_ns",
     "terrain_sampler",
@@ -648,7 +642,7 @@ class PlannedRun(NamedTuple):
     dem: str
 
 
-def read_plan(plan_dir: str | os.PathLike[str], scenario_id: str) -> PlannedRun:
+def read_planned_run(plan_dir: str | os.PathLike[str], scenario_id: str) -> PlannedRun:
     """Scenario ``scenario_id`` of a plan folder, read with :func:`agpipe.outputs.read_plan`
     (every problem is one ScenarioError naming the file). Only plans with status ok can be
     run."""

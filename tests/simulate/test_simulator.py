@@ -27,7 +27,7 @@ from agpipe.outputs.schema import arrow_schema
 from agpipe.simulate import (
     NoiseParams,
     build_timeline,
-    read_plan,
+    read_planned_run,
     sample_kinematics,
     simulate_run,
     terrain_sampler,
@@ -437,9 +437,9 @@ def test_existing_output_is_kept(tmp_path: Path, true_robot: RobotParams) -> Non
 def test_bad_inputs_name_what_is_wrong(tmp_path: Path, true_robot: RobotParams) -> None:
     plan = write_plan(tmp_path / "plan")
     with pytest.raises(ScenarioError, match="nowhere"):
-        read_plan(tmp_path / "nowhere", "S1")
+        read_planned_run(tmp_path / "nowhere", "S1")
     with pytest.raises(ScenarioError, match=r"'S9'.*S1"):
-        read_plan(plan, "S9")
+        read_planned_run(plan, "S9")
     with pytest.raises(ConfigError, match="'bogus'"):
         simulate_run(
             waypoints(), true_robot, crs_wkt=CRS_WKT, fmt="bogus", out=tmp_path / "x", seed=0
@@ -462,10 +462,10 @@ def test_bad_inputs_name_what_is_wrong(tmp_path: Path, true_robot: RobotParams) 
 
 
 def test_read_plan_gives_waypoints_and_crs(tmp_path: Path) -> None:
-    planned = read_plan(write_plan(tmp_path / "plan"), "S1")
+    planned = read_planned_run(write_plan(tmp_path / "plan"), "S1")
     assert planned.crs_wkt == CRS_WKT
     assert list(planned.waypoints["mode"]) == [m for *_, m in PATH]
-    empty = read_plan(write_plan(tmp_path / "plan2", crs_wkt=""), "S1")
+    empty = read_planned_run(write_plan(tmp_path / "plan2", crs_wkt=""), "S1")
     assert empty.crs_wkt is None
 
 
