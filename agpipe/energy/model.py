@@ -26,6 +26,7 @@ from agpipe.types import FloatArray
 
 __all__ = [
     "EdgeCoefficients",
+    "affine_edge_energy",
     "drive_coefficients",
     "drive_edge_energy",
     "edge_energy",
@@ -93,6 +94,27 @@ def drive_coefficients(p: EnergyParams) -> EdgeCoefficients:
     return EdgeCoefficients(step, per_m, up, -p.drive_regen_fraction * mg)
 
 
+def affine_edge_energy(
+    step_j: float,
+    per_m_j: float,
+    up_per_m_j: float,
+    down_per_m_j: float,
+    length_m: FloatArray | float,
+    dh_m: FloatArray | float,
+    steps: FloatArray | float,
+) -> FloatArray | float:
+    """The edge energy formula itself, in joules, on arrays or scalars: plain arithmetic that
+    numba compiles too (the drive-edge table kernel calls it per edge), so the formula is
+    written once for numpy and the kernels."""
+    e = (
+        step_j * steps
+        + per_m_j * length_m
+        + up_per_m_j * np.maximum(dh_m, 0.0)
+        + down_per_m_j * np.maximum(-dh_m, 0.0)
+    )
+    return np.maximum(e, 0.0)  # type: ignore[no-any-return]
+
+
 def edge_energy(
     coeffs: EdgeCoefficients,
     length_m: FloatArray | float,
@@ -100,17 +122,18 @@ def edge_energy(
     steps: FloatArray | float = 1.0,
 ) -> FloatArray:
     """Energy in joules of edges of 3D length ``length_m`` rising ``dh_m``; vectorised. The one
-    home of the edge energy formula. ``steps``: how many ``step_j`` each edge pays (1 per grid
-    move; a smoothed curve spreads a run's moves over its pieces)."""
-    length = np.asarray(length_m, dtype=np.float64)
-    dh = np.asarray(dh_m, dtype=np.float64)
-    e = (
-        coeffs.step_j * np.asarray(steps, dtype=np.float64)
-        + coeffs.per_m_j * length
-        + coeffs.up_per_m_j * np.maximum(dh, 0.0)
-        + coeffs.down_per_m_j * np.maximum(-dh, 0.0)
+    home of the edge energy formula (:func:`affine_edge_energy`). ``steps``: how many ``step_j``
+    each edge pays (1 per grid move; a smoothed curve spreads a run's moves over its pieces)."""
+    e = affine_edge_energy(
+        coeffs.step_j,
+        coeffs.per_m_j,
+        coeffs.up_per_m_j,
+        coeffs.down_per_m_j,
+        np.asarray(length_m, dtype=np.float64),
+        np.asarray(dh_m, dtype=np.float64),
+        np.asarray(steps, dtype=np.float64),
     )
-    return np.asarray(np.maximum(e, 0.0), dtype=np.float64)
+    return np.asarray(e, dtype=np.float64)
 
 
 def fly_edge_energy(

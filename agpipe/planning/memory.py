@@ -8,12 +8,14 @@ terrain and layers          57   elevation, valid mask, gx, gy, slope, aspect,
 planning grid flats          32   elev, gx, gy, base as flat float64 (views where the
                                  layer is already NaN-free and contiguous)
 drive-edge table             64   8 float64 edges per cell (one table per robot)
-building the table           80   temporaries of one direction while the table is built
+layer temporaries            24   nearest-fill indices and the flight base's filter
+                                 (the table and the surface layers are built by numba
+                                 passes with no temporaries)
 search workspace      20 (K+1)   g float64 + parent, stamp, heap slot int32 per node
                                  of the layered graph (ground + K levels)
 ========================  =====  ==================================================
 
-so ``233 + 20 (K+1)`` bytes per cell at most: 453 B for the default 10 levels. The workspace is
+so ``177 + 20 (K+1)`` bytes per cell at most: 397 B for the default 10 levels. The workspace is
 allocated lazily (untouched pages cost nothing), so a search that explores a fraction of the
 grid uses that fraction of it; the estimate counts all of it, as the worst case.
 """
@@ -33,7 +35,7 @@ __all__ = [
     "plan_memory_bytes",
 ]
 
-BYTES_PER_CELL_FIXED = 57 + 32 + 64 + 80
+BYTES_PER_CELL_FIXED = 57 + 32 + 64 + 24
 BYTES_PER_NODE = 8 + 4 + 4 + 4
 MEMORY_ENV = "AGPIPE_MEMORY_LIMIT_GB"  # overrides the memory the check allows (GB)
 

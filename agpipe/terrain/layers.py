@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from agpipe.config import LimitParams
@@ -77,33 +78,68 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
             "slopes (at least 2 x 2 cells; widen the bounds or the margin)"
         )
     filled = fill_nodata_nearest(z)
-    d_drow, d_dcol = np.gradient(filled, cell)
-    gx = d_dcol
-    gy = -d_drow
-    slope = np.degrees(np.arctan(np.hypot(gx, gy)))
-    aspect = np.degrees(np.arctan2(-gx, -gy)) % 360.0
-    # Residual of each 3x3 neighbour from the plane through the centre with the local gradient.
-    res_sq = np.zeros_like(filled)
-    padded = np.pad(filled, 1, mode="edge")
-    rows, cols = filled.shape
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            nb = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
-            plane = filled + gx * (dc * cell) + gy * (-dr * cell)
-            res_sq += (nb - plane) ** 2
-    roughness = np.sqrt(res_sq / 9.0)
-    nan = np.where(valid, 0.0, np.nan)
+    gx, gy, slope, aspect, roughness = _surface_layers(filled, valid, float(cell))
     return TerrainLayers(
         elevation_m=z,
         valid=valid,
-        gx=gx + nan,
-        gy=gy + nan,
-        slope_deg=slope + nan,
-        aspect_deg=aspect + nan,
-        roughness_m=roughness + nan,
+        gx=gx,
+        gy=gy,
+        slope_deg=slope,
+        aspect_deg=aspect,
+        roughness_m=roughness,
         flight_base_m=flight_base(z),
         cell_size_m=cell,
     )
+
+
+@njit(cache=True)
+def _surface_layers(
+    f: np.ndarray, valid: np.ndarray, cell: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gradients, slope, aspect and roughness of the filled grid ``f`` in one pass (NaN where
+    not ``valid``). The gradients are ``np.gradient``'s (central differences inside, one-sided
+    at the edges); the roughness is the RMS over the 3x3 neighbourhood (edge cells repeated)
+    of each neighbour's height above the plane through the centre with the local gradient."""
+    rows, cols = f.shape
+    gx = np.empty((rows, cols))
+    gy = np.empty((rows, cols))
+    slope = np.empty((rows, cols))
+    aspect = np.empty((rows, cols))
+    rough = np.empty((rows, cols))
+    to_deg = 180.0 / np.pi
+    for r in range(rows):
+        r0 = max(r - 1, 0)
+        r1 = min(r + 1, rows - 1)
+        for c in range(cols):
+            c0 = max(c - 1, 0)
+            c1 = min(c + 1, cols - 1)
+            if 0 < c < cols - 1:
+                ddc = (f[r, c + 1] - f[r, c - 1]) / (2.0 * cell)
+            else:
+                ddc = (f[r, c1] - f[r, c0]) / cell
+            if 0 < r < rows - 1:
+                ddr = (f[r + 1, c] - f[r - 1, c]) / (2.0 * cell)
+            else:
+                ddr = (f[r1, c] - f[r0, c]) / cell
+            x = ddc
+            y = -ddr
+            res = 0.0
+            for dr in range(-1, 2):
+                rr = min(max(r + dr, 0), rows - 1)
+                for dc in range(-1, 2):
+                    cc = min(max(c + dc, 0), cols - 1)
+                    plane = f[r, c] + x * (dc * cell) + y * (-dr * cell)
+                    d = f[rr, cc] - plane
+                    res += d * d
+            if valid[r, c]:
+                gx[r, c] = x
+                gy[r, c] = y
+                slope[r, c] = np.arctan(np.hypot(x, y)) * to_deg
+                aspect[r, c] = (np.arctan2(-x, -y) * to_deg) % 360.0
+                rough[r, c] = np.sqrt(res / 9.0)
+            else:
+                gx[r, c] = gy[r, c] = slope[r, c] = aspect[r, c] = rough[r, c] = np.nan
+    return gx, gy, slope, aspect, rough
 
 
 def landable_mask(layers: TerrainLayers, limits: LimitParams) -> np.ndarray:

@@ -12,7 +12,13 @@ from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
 
 from agpipe.planning import kernels as K
-from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search_ws
+from agpipe.planning.cost_search import (
+    COST_ENTER,
+    COST_MEAN_LENGTH,
+    HEURISTIC_SHARE,
+    cost_search,
+    grid_search_ws,
+)
 from agpipe.planning.drive_search import drive_search_ws
 from agpipe.planning.edges import generic_edge_table
 from agpipe.planning.graph import Workspace
@@ -86,13 +92,10 @@ def test_cost_search_equals_mcp_and_scipy(contrast: float) -> None:
     mcp_cost = np.where(blocked, np.inf, cost)
     mcp = MCP_Geometric(mcp_cost, fully_connected=True)
     expected, _ = mcp.find_costs([(0, 0)])
-    ours_cost = np.where(blocked, np.nan, cost).ravel()
+    ours_cost = np.where(blocked, np.nan, cost)
     ws = Workspace(n * n)
     # Dijkstra to every cell: the whole cost field equals MCP's.
-    cost_search_ws(
-        ours_cost, n, n, 0, -1, COST_MEAN_LENGTH, K.H_ZERO, 0.0, 1.0,
-        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
-    )  # fmt: skip
+    cost_search(ours_cost, (0, 0), None, COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp, ws.next_gen())
     field = ws.cost_field(n * n).reshape(n, n)
     assert np.array_equal(np.isfinite(field), np.isfinite(expected))
     np.testing.assert_allclose(
@@ -101,9 +104,9 @@ def test_cost_search_equals_mcp_and_scipy(contrast: float) -> None:
     # A* to the far corner: the same cost as MCP and as scipy on the explicit graph.
     table = generic_edge_table(~blocked, cost)
     sp = dijkstra(table_to_csr(table, n * n, n), indices=0)
-    found, _ = cost_search_ws(
-        ours_cost, n, n, 0, n * n - 1, COST_MEAN_LENGTH, K.H_OCTILE, float(cost.min()), 1.0,
-        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    found, _ = cost_search(
+        ours_cost, (0, 0), (n - 1, n - 1), COST_MEAN_LENGTH,
+        ws.g, ws.parent, ws.stamp, ws.next_gen(),
     )  # fmt: skip
     assert found
     assert ws.g[n * n - 1] == pytest.approx(expected[-1, -1], rel=1e-12)
@@ -121,14 +124,72 @@ def test_cost_search_enter_cost_equals_pyastar2d() -> None:
     path = pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True)
     expected = float(weights[path[1:, 0], path[1:, 1]].sum())
     ws = Workspace(n * n)
-    found, _ = cost_search_ws(
-        weights.astype(np.float64).ravel(), n, n, 0, n * n - 1, COST_ENTER, K.H_CHEBYSHEV, 1.0,
-        1.0, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
-    )  # fmt: skip
+    found, _ = cost_search(
+        weights, (0, 0), (n - 1, n - 1), COST_ENTER, ws.g, ws.parent, ws.stamp, ws.next_gen()
+    )
     assert found and ws.g[n * n - 1] == expected
     table = generic_edge_table(~blocked, weights.astype(np.float64), mean_cost_times_length=False)
     sp = dijkstra(table_to_csr(table, n * n, n), indices=0)
     assert ws.g[n * n - 1] == pytest.approx(sp[-1], rel=1e-12)
+
+
+@pytest.mark.parametrize("heuristic", [True, False])
+def test_cost_search_3d_equals_mcp_3d(heuristic: bool) -> None:
+    shape = (24, 20, 9)
+    rng = np.random.default_rng(2)
+    f = ndimage.gaussian_filter(rng.random(shape), 2)
+    cost = 1.0 + (f - f.min()) / (f.max() - f.min()) * 4.0
+    cost[rng.random(shape) < 0.1] = np.inf
+    cost[0, 0, 0] = cost[-1, -1, -1] = 2.0
+    expected, _ = MCP_Geometric(cost, fully_connected=True).find_costs([(0, 0, 0)])
+    ws = Workspace(cost.size)
+    found, _ = cost_search(
+        cost, (0, 0, 0), (23, 19, 8), COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp,
+        ws.next_gen(), heuristic=heuristic, cell=2.5,
+    )  # fmt: skip
+    assert found
+    assert ws.g[cost.size - 1] == pytest.approx(2.5 * expected[-1, -1, -1], rel=1e-12)
+    path = K.reconstruct_path(ws.parent, cost.size - 1)
+    cells = np.array(np.unravel_index(path, shape)).T
+    assert np.abs(np.diff(cells, axis=0)).max() == 1 and np.isfinite(cost.ravel()[path]).all()
+    # The whole field (no goal) equals MCP's, blocked cells unreached.
+    cost_search(cost, (0, 0, 0), None, COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp, ws.next_gen())
+    field = ws.cost_field(cost.size).reshape(shape)
+    assert np.array_equal(np.isfinite(field), np.isfinite(expected))
+    reached = np.isfinite(expected)
+    np.testing.assert_allclose(field[reached], expected[reached], rtol=1e-12)
+
+
+def test_cost_search_keys_past_the_bucket_ring_stay_exact() -> None:
+    """Expensive cells that the estimate of the largest cost misses: their keys lie beyond the
+    ring of buckets and must wait for their turn, not be taken early."""
+    n = 90
+    cost = _field(n, 1.0, 7)
+    rng = np.random.default_rng(8)
+    cost[rng.integers(0, n, 40), rng.integers(0, n, 40)] = 5e4
+    cost[0, 1] = cost[1, 0] = cost[1, 1] = 5e4  # the start is walled in by expensive cells
+    table = generic_edge_table(np.ones((n, n), bool), cost)
+    sp = dijkstra(table_to_csr(table, n * n, n), indices=0)
+    ws = Workspace(n * n)
+    for goal in (n * n - 1, -1):
+        # most = 2: the ring is sized for cells of cost <= 2 (as a sample could suggest).
+        found, _ = grid_search_ws(
+            cost.ravel(), n, n, 1, 0, goal, COST_MEAN_LENGTH, HEURISTIC_SHARE, 1.0, 2.0, 1.0,
+            ws.g, ws.parent, ws.stamp, ws.next_gen(),
+        )  # fmt: skip
+        assert found == (goal >= 0)
+        if goal < 0:
+            np.testing.assert_allclose(ws.cost_field(n * n), sp, rtol=1e-12)
+        else:
+            assert ws.g[n * n - 1] == pytest.approx(sp[-1], rel=1e-12)
+
+
+def test_cost_search_refuses_costs_that_are_not_positive() -> None:
+    cost = np.ones((5, 5))
+    cost[2, 2] = 0.0
+    ws = Workspace(25)
+    with pytest.raises(ValueError, match="positive"):
+        cost_search(cost, (0, 0), (4, 4), COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp, 1)
 
 
 @pytest.mark.parametrize("reverse", [False, True])

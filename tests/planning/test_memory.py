@@ -14,7 +14,7 @@ from tests.cli.test_plan_cli import X0, Y0, write_plateau_tif
 
 
 def test_bound_grows_with_cells_and_levels() -> None:
-    assert plan_memory_bytes(100, 100, 10) == 10_000 * (233 + 20 * 11)
+    assert plan_memory_bytes(100, 100, 10) == 10_000 * (177 + 20 * 11)
     assert plan_memory_bytes(100, 100, 0) < plan_memory_bytes(100, 100, 5)
 
 
