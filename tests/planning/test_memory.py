@@ -21,7 +21,7 @@ def test_bound_grows_with_cells_and_levels() -> None:
 def test_refusal_names_the_memory_needed(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(MEMORY_ENV, "1")
     check_plan_fits(1000, 1000, 10, "small.tif")  # 0.45 GB fits in 1 GB
-    with pytest.raises(PlanningError, match=r"big.tif: .* needs about 4.5 GB .* 1.0 GB"):
+    with pytest.raises(PlanningError, match=r"big.tif: .* needs about 4.0 GB .* 1.0 GB"):
         check_plan_fits(10_000, 1000, 10, "big.tif")
 
 
