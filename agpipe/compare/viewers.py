@@ -24,17 +24,16 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from agpipe.compare.align import AlignedRun
 from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import Comparison
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PlanTrack, plan_line, plan_track
+from agpipe.outputs._files import package_versions
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, TimedPath, Track, plan_drawing
 from agpipe.types import FloatArray, Terrain
 
 __all__ = [
@@ -78,19 +77,13 @@ _VERSIONED = ("agpipe", "foxglove-sdk", "rerun-sdk", "mcap")
 
 
 @dataclass(frozen=True, eq=False)
-class RealSamples:
-    """The run's compared part on the playback grid (plan time ``k / rate_hz`` s): CRS metres
-    interpolated between position samples (grid points inside a gap of more than
-    :data:`MAX_GAP_S` between samples are left out), mode (True flying or folding), measured SOC
-    and energy (J, from plan start; NaN without a battery) and cross-track (m)."""
+class RealSamples(Track):
+    """The run's compared part on the playback grid (plan time ``k / rate_hz`` s): a
+    :class:`~agpipe.outputs.timeline.Track` of CRS metres interpolated between position samples
+    (grid points inside a gap of more than :data:`MAX_GAP_S` between samples are left out), mode
+    (True flying or folding), measured SOC and energy (J, from plan start; NaN without a
+    battery), plus the cross-track distance ``cross_track_m`` (m)."""
 
-    t_s: FloatArray
-    x: FloatArray
-    y: FloatArray
-    z: FloatArray
-    fly: npt.NDArray[np.bool_]
-    soc: FloatArray
-    energy_j: FloatArray
     cross_track_m: FloatArray
 
 
@@ -144,7 +137,7 @@ class Differences:
     energy_j: FloatArray
 
 
-def differences(plan: PlanTrack, real: RealSamples, use_z: bool) -> Differences:
+def differences(plan: TimedPath, real: RealSamples, use_z: bool) -> Differences:
     """The difference series of the real samples within the plan's time span."""
     inside = real.t_s <= plan.t_s[-1] + 1e-9
     t = real.t_s[inside]
@@ -157,22 +150,6 @@ def differences(plan: PlanTrack, real: RealSamples, use_z: bool) -> Differences:
         soc=real.soc[inside] - np.interp(t, plan.t_s, plan.soc),
         energy_j=real.energy_j[inside] - np.interp(t, plan.t_s, plan.energy_j),
     )
-
-
-def _plan_track(plan: PlannedPath, rate_hz: float) -> PlanTrack:
-    return plan_track(
-        plan.t_s, plan.x, plan.y, plan.z, plan.fly, plan.soc, plan.energy_j, rate_hz=rate_hz
-    )
-
-
-def _versions() -> dict[str, str]:
-    out = {}
-    for name in _VERSIONED:
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "not installed"
-    return out
 
 
 def _num(value: float) -> float | None:
@@ -197,7 +174,7 @@ def _record(
         "time_origin_clock": run.time.clock,
         "time_origin_utc": run.time.t0_iso,
         "time_convention": "log_time_ns = time_origin_ns + round(t_s * 1e9), t_s = plan time",
-        "versions": json.dumps(_versions(), sort_keys=True),
+        "versions": json.dumps(package_versions(_VERSIONED), sort_keys=True),
         **extra,
     }
 
@@ -210,22 +187,17 @@ def _frame(plan: PlannedPath, terrain: Terrain | None) -> Any:
     return MapFrame(math.floor(float(plan.x.min())), math.floor(float(plan.y.min())), plan.crs_wkt)
 
 
-def _path_arrays(path: PlanTrack | RealSamples) -> dict[str, Any]:
-    """The per-sample arrays both viewer writers take for a planned or a real path."""
-    return {
-        "t_s": path.t_s,
-        "x": path.x,
-        "y": path.y,
-        "z": path.z,
-        "fly": path.fly,
-        "soc": path.soc,
-        "energy_j": path.energy_j,
-    }
-
-
-def _marker_m(plan: PlannedPath) -> float:
+def _paths(
+    plan: PlannedPath, run: AlignedRun, comparison: Comparison, rate_hz: float
+) -> tuple[dict[str, PathDrawing], RealSamples, Differences]:
+    """The two paths both files draw, ``plan`` and ``real`` (markers two plan cells wide), the
+    real samples and the differences, on the playback grid at ``rate_hz``."""
     cell = plan.cell_size_m
-    return 2.0 * cell if math.isfinite(cell) and cell > 0 else 2.0
+    marker = 2.0 * cell if math.isfinite(cell) and cell > 0 else 2.0
+    planned = plan_drawing(plan, plan.switch_points, marker, rate_hz)
+    real = real_samples(run, comparison, rate_hz)
+    diff = differences(planned.samples, real, run.z_reliable)
+    return {"plan": planned, "real": PathDrawing(real, marker)}, real, diff
 
 
 def _series(
@@ -277,35 +249,15 @@ def write_compare_mcap(
         open_mcap_atomic,
     )
 
-    track = _plan_track(plan, rate_hz)
-    real = real_samples(run, comparison, rate_hz)
-    diff = differences(track, real, run.z_reliable)
+    drawings, real, diff = _paths(plan, run, comparison, rate_hz)
     start_ns = run.time.t0_ns
     scene = build_terrain_scene(terrain) if terrain is not None else None
     frame = scene.frame if scene is not None else _frame(plan, None)
-    marker = _marker_m(plan)
     with open_mcap_atomic(path) as target:
         if scene is not None:
             add_terrain_channels(target, scene, start_ns=start_ns)
-        add_path_channels(
-            target,
-            "/plan",
-            frame=frame,
-            **_path_arrays(track),
-            power_w=track.power_w,
-            line=plan_line(plan),
-            marker_size_m=marker,
-            switch_points=plan.switch_points,
-            start_ns=start_ns,
-        )
-        add_path_channels(
-            target,
-            "/real",
-            frame=frame,
-            **_path_arrays(real),
-            marker_size_m=marker,
-            start_ns=start_ns,
-        )
+        for name, drawing in drawings.items():
+            add_path_channels(target, f"/{name}", drawing, frame=frame, start_ns=start_ns)
         for topic, _, key, t_s, values in _series(comparison, real, diff):
             channel = target.channel(topic, schema=_schema(key))
             log_ns = (start_ns + np.rint(t_s * 1e9).astype(np.int64)).tolist()
@@ -339,11 +291,8 @@ def write_compare_rrd(
         plan_blueprint,
     )
 
-    track = _plan_track(plan, rate_hz)
-    real = real_samples(run, comparison, rate_hz)
-    diff = differences(track, real, run.z_reliable)
+    drawings, real, diff = _paths(plan, run, comparison, rate_hz)
     frame = _frame(plan, terrain)
-    marker = _marker_m(plan)
     blueprint = plan_blueprint(plots=COMPARE_PLOTS, errors=COMPARE_ERROR_PLOTS)
     with open_rrd_atomic(
         path, recording_name=f"compare {plan.scenario_id}", blueprint=blueprint
@@ -355,17 +304,8 @@ def write_compare_rrd(
         rec.send_property("agpipe", values)
         if terrain is not None:
             log_terrain_entities(rec, terrain, frame=frame)
-        log_path_entities(
-            rec,
-            "plan",
-            frame=frame,
-            **_path_arrays(track),
-            power_w=track.power_w,
-            line=plan_line(plan),
-            marker_size_m=marker,
-            switch_points=plan.switch_points,
-        )
-        log_path_entities(rec, "real", frame=frame, **_path_arrays(real), marker_size_m=marker)
+        for name, drawing in drawings.items():
+            log_path_entities(rec, name, drawing, frame=frame)
         for _, entity, _, t_s, scalars in _series(comparison, real, diff):
             if len(t_s) == 0:
                 continue

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -16,10 +16,11 @@ __all__ = ["atomic_path", "json_safe", "package_versions", "run_metadata"]
 _VERSIONED = ("agpipe", "numpy", "foxglove-sdk", "mcap", "rerun-sdk", "rasterio")
 
 
-def package_versions() -> dict[str, str]:
-    """Installed versions of agpipe and the libraries that shape its outputs."""
+def package_versions(names: Sequence[str] = _VERSIONED) -> dict[str, str]:
+    """Installed versions of the distributions ``names`` (default: agpipe and the libraries
+    that shape its outputs); ``not installed`` for a missing one."""
     out: dict[str, str] = {}
-    for name in _VERSIONED:
+    for name in names:
         try:
             out[name] = version(name)
         except PackageNotFoundError:

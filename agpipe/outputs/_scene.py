@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from agpipe.outputs.timeline import PathLine, TimedPath, Track
 from agpipe.types import FloatArray, GridSpec, Terrain
 
 __all__ = [
@@ -208,46 +209,21 @@ def surface_mesh(
     return vertices, triangles, elevation_colors(z).reshape(-1, 4)
 
 
+_SERIES = ("t_s", "x", "y", "z", "soc", "energy_j")
+"""The float series of a :class:`~agpipe.outputs.timeline.TimedPath` (``fly`` is the other)."""
+
+
 @dataclass(frozen=True, eq=False)
-class PathArrays:
-    """One time-parametrised path ready to draw, in the map frame.
-
-    ``x``/``y``/``z`` metres in the map frame, ``t_s`` seconds from the start, ``fly`` True for
-    waypoints reached by flying, ``soc`` in [0, 1], ``energy_j`` cumulative joules. All arrays
-    have one entry per sample.
-    """
-
-    t_s: FloatArray
-    x: FloatArray
-    y: FloatArray
-    z: FloatArray
-    fly: npt.NDArray[np.bool_]
-    soc: FloatArray
-    energy_j: FloatArray
+class PathArrays(Track):
+    """One time-parametrised path ready to draw: a :class:`~agpipe.outputs.timeline.Track`
+    whose ``x``/``y`` are metres in the map frame, checked to be 1-D of one length."""
 
     @classmethod
-    def build(
-        cls,
-        frame: MapFrame,
-        *,
-        t_s: npt.ArrayLike,
-        x: npt.ArrayLike,
-        y: npt.ArrayLike,
-        z: npt.ArrayLike,
-        fly: npt.ArrayLike,
-        soc: npt.ArrayLike,
-        energy_j: npt.ArrayLike,
-    ) -> PathArrays:
-        """Check lengths and finiteness, and shift CRS ``x``/``y`` (m) into ``frame``."""
-        arrays = {
-            "t_s": np.asarray(t_s, dtype=np.float64),
-            "x": np.asarray(x, dtype=np.float64),
-            "y": np.asarray(y, dtype=np.float64),
-            "z": np.asarray(z, dtype=np.float64),
-            "soc": np.asarray(soc, dtype=np.float64),
-            "energy_j": np.asarray(energy_j, dtype=np.float64),
-        }
-        fly_arr = np.asarray(fly, dtype=np.bool_)
+    def build(cls, frame: MapFrame, path: TimedPath) -> PathArrays:
+        """Check lengths and finiteness, and shift the CRS ``x``/``y`` (m) of ``path`` into
+        ``frame``."""
+        arrays = {k: np.asarray(getattr(path, k), dtype=np.float64) for k in _SERIES}
+        fly_arr = np.asarray(path.fly, dtype=np.bool_)
         n = fly_arr.shape[0] if fly_arr.ndim == 1 else -1
         bad = [k for k, v in arrays.items() if v.ndim != 1 or v.shape[0] != n]
         if n < 0 or bad:
@@ -258,32 +234,16 @@ class PathArrays:
             if nonfinite.size:
                 raise ValueError(f"path {key} is not finite at sample {int(nonfinite[0])}")
         mx, my = frame.to_map(arrays["x"], arrays["y"])
-        return cls(
-            t_s=arrays["t_s"],
-            x=mx,
-            y=my,
-            z=arrays["z"],
-            fly=fly_arr,
-            soc=arrays["soc"],
-            energy_j=arrays["energy_j"],
-        )
+        t, z, soc, energy = (arrays[k] for k in ("t_s", "z", "soc", "energy_j"))
+        return cls(t, mx, my, z, fly_arr, soc, energy)
 
     @classmethod
-    def of_line(
-        cls,
-        frame: MapFrame,
-        x: npt.ArrayLike,
-        y: npt.ArrayLike,
-        z: npt.ArrayLike,
-        fly: npt.ArrayLike,
-    ) -> PathArrays:
+    def of_line(cls, frame: MapFrame, line: PathLine) -> PathArrays:
         """The corners of a path as drawn (no times or series: those are NaN / 0)."""
+        x, y, z, fly = line
         nan = np.full(np.shape(fly), np.nan)
         zero = np.zeros(np.shape(fly))
-        return cls.build(frame, t_s=zero, x=x, y=y, z=z, fly=fly, soc=nan, energy_j=nan)
-
-    def __len__(self) -> int:
-        return int(self.t_s.shape[0])
+        return cls.build(frame, Track(t_s=zero, x=x, y=y, z=z, fly=fly, soc=nan, energy_j=nan))
 
     def points(self) -> FloatArray:
         """``(N, 3)`` positions in the map frame (m)."""

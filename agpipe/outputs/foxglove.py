@@ -14,7 +14,7 @@ file under a topic prefix, so one file can hold ``/plan/*`` and ``/real/*``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,9 +30,9 @@ from agpipe.outputs import _scene
 from agpipe.outputs._files import run_metadata
 from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathLine, plan_line, plan_track
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, plan_drawing
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, SwitchPoint, Terrain
+from agpipe.types import Plan, Terrain
 
 __all__ = [
     "ENERGY_SCHEMA",
@@ -41,7 +41,6 @@ __all__ = [
     "POWER_SCHEMA",
     "SOC_SCHEMA",
     "McapTarget",
-    "PathLine",
     "TerrainScene",
     "add_path_channels",
     "add_terrain_channels",
@@ -49,7 +48,6 @@ __all__ = [
     "child_frame_id",
     "json_number_messages",
     "open_mcap_atomic",
-    "plan_line",
     "topic_name",
     "write_plan_mcap",
 ]
@@ -227,36 +225,27 @@ def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[list[float], list[float
 def add_path_channels(
     target: McapTarget,
     prefix: str,
+    drawing: PathDrawing,
     *,
     frame: MapFrame,
-    t_s: npt.ArrayLike,
-    x: npt.ArrayLike,
-    y: npt.ArrayLike,
-    z: npt.ArrayLike,
-    fly: npt.ArrayLike,
-    soc: npt.ArrayLike,
-    energy_j: npt.ArrayLike,
-    marker_size_m: float,
-    switch_points: Sequence[SwitchPoint] = (),
     start_ns: int = PLAN_EPOCH_NS,
-    power_w: npt.ArrayLike | None = None,
-    line: PathLine | None = None,
 ) -> dict[str, int]:
     """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``target``.
 
-    The arrays are the samples of the robot's timeline (for a plan, from
-    :func:`agpipe.outputs.timeline.plan_track`): ``x``/``y`` metres in the terrain CRS
+    ``drawing.samples`` are the robot's timeline (for a plan, from
+    :func:`agpipe.outputs.timeline.plan_drawing`): ``x``/``y`` metres in the terrain CRS
     (shifted into ``frame`` here), ``z`` absolute metres, ``t_s`` seconds from the start,
-    ``fly`` the mode of each sample, ``soc`` in [0, 1], ``energy_j`` cumulative joules and,
-    when given, ``power_w`` watts (NaN is written as JSON null). ``line`` (x, y, z, fly in the
-    terrain CRS) is the path drawn in ``path`` and ``path/poses``; default: the samples.
-    ``marker_size_m`` sizes switch-point spheres and the robot body. The robot moves along the
-    samples through ``map -> child_frame_id(prefix)`` transforms, heading along its motion.
-    LocationFix messages are written only when ``frame.crs`` is set. Returns the number of
-    messages written per topic.
+    ``fly`` the mode of each sample, ``soc`` in [0, 1], ``energy_j`` cumulative joules;
+    ``drawing.power_w``, when given, watts per sample (NaN is written as JSON null).
+    ``drawing.line`` is the path drawn in ``path`` and ``path/poses`` (default: the samples);
+    ``drawing.marker_size_m`` sizes switch-point spheres and the robot body. The robot moves
+    along the samples through ``map -> child_frame_id(prefix)`` transforms, heading along its
+    motion, log times ``start_ns + round(t_s * 1e9)``. LocationFix messages are written only
+    when ``frame.crs`` is set. Returns the number of messages written per topic.
     """
-    path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
-    shape = path if line is None else PathArrays.of_line(frame, *line)
+    path = PathArrays.build(frame, drawing.samples)
+    line, marker_size_m, switch_points = drawing.line, drawing.marker_size_m, drawing.switch_points
+    shape = path if line is None else PathArrays.of_line(frame, line)
     ctx = target.context
     base = child_frame_id(prefix)
     stamp0 = msg.timestamp(start_ns)
@@ -284,6 +273,7 @@ def add_path_channels(
     soc_ch = target.channel(topic("soc"), schema=SOC_SCHEMA)
     energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
     mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
+    power_w = drawing.power_w
     power_ch = target.channel(topic("power"), schema=POWER_SCHEMA) if power_w is not None else None
     power_l = json_number_messages("power_w", power_w) if power_w is not None else []
     lonlat = _lon_lat(path, frame)
@@ -389,25 +379,9 @@ def write_plan_mcap(
     with open_mcap_atomic(path) as target:
         add_terrain_channels(target, scene, start_ns=start_ns)
         if wp is not None and has_path:
-            track = plan_track(
-                wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j, rate_hz=rate_hz
+            drawing = plan_drawing(
+                wp, plan.switch_points, 2.0 * terrain.grid.cell_size_m, rate_hz=rate_hz
             )
-            add_path_channels(
-                target,
-                topic_prefix,
-                frame=scene.frame,
-                t_s=track.t_s,
-                x=track.x,
-                y=track.y,
-                z=track.z,
-                fly=track.fly,
-                soc=track.soc,
-                energy_j=track.energy_j,
-                power_w=track.power_w,
-                line=plan_line(wp),
-                marker_size_m=2.0 * terrain.grid.cell_size_m,
-                switch_points=plan.switch_points,
-                start_ns=start_ns,
-            )
+            add_path_channels(target, topic_prefix, drawing, frame=scene.frame, start_ns=start_ns)
         target.writer.write_metadata("agpipe", record)
     return path

@@ -41,9 +41,9 @@ from rerun.error_utils import catch_and_log_exceptions
 from agpipe.outputs import _scene
 from agpipe.outputs._files import atomic_path, run_metadata
 from agpipe.outputs._scene import MapFrame, PathArrays, Rgba
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathLine, plan_line, plan_track
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, plan_drawing
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, SwitchPoint, Terrain
+from agpipe.types import Plan, Terrain
 
 __all__ = [
     "APPLICATION_ID",
@@ -209,31 +209,22 @@ def _rgb(rgba: Rgba) -> list[int]:
 def log_path_entities(
     rec: rr.RecordingStream,
     prefix: str,
+    drawing: PathDrawing,
     *,
     frame: MapFrame,
-    t_s: npt.ArrayLike,
-    x: npt.ArrayLike,
-    y: npt.ArrayLike,
-    z: npt.ArrayLike,
-    fly: npt.ArrayLike,
-    soc: npt.ArrayLike,
-    energy_j: npt.ArrayLike,
-    marker_size_m: float,
-    switch_points: Sequence[SwitchPoint] = (),
-    power_w: npt.ArrayLike | None = None,
-    line: PathLine | None = None,
 ) -> dict[str, int]:
     """Log one path under ``prefix`` (``""`` or e.g. ``"plan"``); see the module docstring.
 
-    The arrays are the samples of the robot's timeline: ``x``/``y`` metres in the terrain CRS
+    ``drawing.samples`` are the robot's timeline: ``x``/``y`` metres in the terrain CRS
     (shifted into ``frame`` here), ``z`` absolute metres, ``t_s`` seconds from the start,
-    ``soc`` in [0, 1], ``energy_j`` cumulative joules, ``power_w`` watts (optional). ``line``
-    (x, y, z, fly) is the path drawn; default: the samples. ``marker_size_m`` is the diameter
-    of switch points and the robot (m). Returns the number of rows logged per entity.
+    ``soc`` in [0, 1], ``energy_j`` cumulative joules; ``drawing.power_w`` watts (optional),
+    ``drawing.line`` the path drawn (default: the samples), ``drawing.marker_size_m`` the
+    diameter of switch points and the robot (m). Returns the number of rows logged per entity.
     """
-    path = PathArrays.build(frame, t_s=t_s, x=x, y=y, z=z, fly=fly, soc=soc, energy_j=energy_j)
+    path = PathArrays.build(frame, drawing.samples)
+    line, marker_size_m, switch_points = drawing.line, drawing.marker_size_m, drawing.switch_points
     points = path.points().astype(np.float32)
-    shape = path if line is None else PathArrays.of_line(frame, *line)
+    shape = path if line is None else PathArrays.of_line(frame, line)
     shape_points = shape.points().astype(np.float32)
     runs = [(a, b, f) for a, b, f in _scene.mode_runs(shape.fly) if b > a]
     path_entity = entity_path("world", "path", prefix)
@@ -308,6 +299,7 @@ def log_path_entities(
         mode_entity: n,
     }
     counts |= counts_map
+    power_w = drawing.power_w
     if power_w is not None:
         power_entity = entity_path("plots", "power_w", prefix)
         rec.send_columns(
@@ -403,23 +395,8 @@ def write_plan_rrd(
         rec.send_property("agpipe", values)
         log_terrain_entities(rec, terrain, frame=frame, layers=layers)
         if wp is not None and len(wp) > 0:
-            track = plan_track(
-                wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j, rate_hz=rate_hz
+            drawing = plan_drawing(
+                wp, plan.switch_points, 2.0 * terrain.grid.cell_size_m, rate_hz=rate_hz
             )
-            log_path_entities(
-                rec,
-                "",
-                frame=frame,
-                t_s=track.t_s,
-                x=track.x,
-                y=track.y,
-                z=track.z,
-                fly=track.fly,
-                soc=track.soc,
-                energy_j=track.energy_j,
-                power_w=track.power_w,
-                line=plan_line(wp),
-                marker_size_m=2.0 * terrain.grid.cell_size_m,
-                switch_points=plan.switch_points,
-            )
+            log_path_entities(rec, "", drawing, frame=frame)
     return path

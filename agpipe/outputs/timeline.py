@@ -21,6 +21,7 @@ in time over the whole edge (the planner charges the fold to the edge).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -28,15 +29,18 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.errors import ConfigError
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, SwitchPoint
 
 __all__ = [
     "DEFAULT_RATE_HZ",
+    "PathDrawing",
     "PathLine",
     "PlanTrack",
     "TimedPath",
+    "Track",
     "check_rate",
     "path_knots",
+    "plan_drawing",
     "plan_line",
     "plan_track",
 ]
@@ -54,27 +58,11 @@ def check_rate(rate_hz: float) -> float:
     return float(rate_hz)
 
 
-@dataclass(frozen=True, eq=False)
-class PlanTrack:
-    """A path sampled in time. ``t_s`` seconds from the plan's start, ``x``/``y`` metres in
-    the plan CRS, ``z`` absolute metres, ``fly`` the mode of the edge being travelled,
-    ``soc`` in [0, 1], ``energy_j`` cumulative joules, ``power_w`` the edge's power (W)."""
-
-    t_s: FloatArray
-    x: FloatArray
-    y: FloatArray
-    z: FloatArray
-    fly: npt.NDArray[np.bool_]
-    soc: FloatArray
-    energy_j: FloatArray
-    power_w: FloatArray
-
-    def __len__(self) -> int:
-        return int(self.t_s.shape[0])
-
-
 class TimedPath(Protocol):
-    """Waypoints with times: :class:`~agpipe.types.Waypoints` or a compare PlannedPath."""
+    """A path with times and battery series, one entry per point: a :class:`Track`,
+    :class:`~agpipe.types.Waypoints` or a compare PlannedPath. ``t_s`` seconds from the start,
+    ``x``/``y``/``z`` metres, ``fly`` the mode of each point, ``soc`` in [0, 1], ``energy_j``
+    cumulative joules."""
 
     @property
     def t_s(self) -> FloatArray: ...
@@ -86,6 +74,36 @@ class TimedPath(Protocol):
     def z(self) -> FloatArray: ...
     @property
     def fly(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def soc(self) -> FloatArray: ...
+    @property
+    def energy_j(self) -> FloatArray: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """A robot path sampled in time, the record the viewer writers draw: ``t_s`` seconds from
+    the start, ``x``/``y`` metres (the holder says in which frame), ``z`` absolute metres,
+    ``fly`` the mode of each sample, ``soc`` in [0, 1], ``energy_j`` cumulative joules."""
+
+    t_s: FloatArray
+    x: FloatArray
+    y: FloatArray
+    z: FloatArray
+    fly: npt.NDArray[np.bool_]
+    soc: FloatArray
+    energy_j: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class PlanTrack(Track):
+    """A plan's timeline (:func:`plan_track`): a :class:`Track` in the plan CRS whose ``fly``
+    is the mode of the edge being travelled, plus ``power_w`` that edge's power (W)."""
+
+    power_w: FloatArray
 
 
 PathLine = tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]
@@ -162,25 +180,16 @@ def path_knots(
     return np.asarray(times, np.float64), np.asarray(knots, np.float64), np.asarray(modes, bool)
 
 
-def plan_track(
-    t_s: npt.ArrayLike,
-    x: npt.ArrayLike,
-    y: npt.ArrayLike,
-    z: npt.ArrayLike,
-    fly: npt.ArrayLike,
-    soc: npt.ArrayLike,
-    energy_j: npt.ArrayLike,
-    rate_hz: float = DEFAULT_RATE_HZ,
-) -> PlanTrack:
-    """The plan's waypoints (one entry each, edge ``i-1 -> i`` in mode ``fly[i]``) sampled
-    every ``1 / rate_hz`` s from 0 to the plan's end (the end included); see the module
+def plan_track(path: TimedPath, rate_hz: float = DEFAULT_RATE_HZ) -> PlanTrack:
+    """The plan's waypoints ``path`` (one entry each, edge ``i-1 -> i`` in mode ``fly[i]``)
+    sampled every ``1 / rate_hz`` s from 0 to the plan's end (the end included); see the module
     docstring. A plan of one waypoint gives that one sample."""
     rate = check_rate(rate_hz)
-    t = np.asarray(t_s, np.float64)
-    xa, ya, za = (np.asarray(a, np.float64) for a in (x, y, z))
-    f = np.asarray(fly, dtype=bool)
-    s = np.asarray(soc, np.float64)
-    e = np.asarray(energy_j, np.float64)
+    t = np.asarray(path.t_s, np.float64)
+    xa, ya, za = (np.asarray(a, np.float64) for a in (path.x, path.y, path.z))
+    f = np.asarray(path.fly, dtype=bool)
+    s = np.asarray(path.soc, np.float64)
+    e = np.asarray(path.energy_j, np.float64)
     if len(t) < 2 or not t[-1] > t[0]:
         zero = np.zeros(min(len(t), 1))
         return PlanTrack(t[:1], xa[:1], ya[:1], za[:1], f[:1], s[:1], e[:1], zero)
@@ -203,3 +212,33 @@ def plan_track(
         energy_j=np.interp(grid, t, e),
         power_w=np.asarray(power[edge], np.float64),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class PathDrawing:
+    """One path as both viewer writers draw it (:func:`agpipe.outputs.foxglove.add_path_channels`,
+    :func:`agpipe.outputs.rerun.log_path_entities`).
+
+    ``samples`` the robot's timeline (``x``/``y`` metres in the terrain CRS), ``marker_size_m``
+    the diameter of the switch-point markers and the robot (m), ``switch_points`` the take-offs
+    and landings to mark, ``power_w`` watts per sample (None: no power series) and ``line`` the
+    path's shape as drawn (None: the samples).
+    """
+
+    samples: TimedPath
+    marker_size_m: float
+    switch_points: Sequence[SwitchPoint] = ()
+    power_w: FloatArray | None = None
+    line: PathLine | None = None
+
+
+def plan_drawing(
+    path: TimedPath,
+    switch_points: Sequence[SwitchPoint],
+    marker_size_m: float,
+    rate_hz: float = DEFAULT_RATE_HZ,
+) -> PathDrawing:
+    """A plan's waypoints ``path`` drawn: its timeline at ``rate_hz`` (:func:`plan_track`) with
+    the edges' power, its corners (:func:`plan_line`) and its switch points."""
+    track = plan_track(path, rate_hz)
+    return PathDrawing(track, marker_size_m, switch_points, track.power_w, plan_line(path))

@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 
 from agpipe.outputs import _scene
 from agpipe.outputs import foxglove as fx
+from agpipe.outputs.timeline import PathDrawing, Track
 from agpipe.terrain.layers import derive_layers
 from agpipe.types import Plan, PlanStatus, Terrain, Waypoints
 from tests.outputs.scenes import drive_fly_plan, hill_terrain
@@ -196,7 +197,7 @@ def test_every_channel_is_a_documented_foxglove_or_json_schema(plan_file: Writte
 def _track(wp: Waypoints) -> Any:
     from agpipe.outputs.timeline import plan_track
 
-    return plan_track(wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j)
+    return plan_track(wp)
 
 
 def test_message_counts(plan_file: Written) -> None:
@@ -376,11 +377,10 @@ def test_prefixed_plan_and_real_in_one_file(tmp_path: Path) -> None:
     with fx.open_mcap_atomic(path) as target:
         fx.add_terrain_channels(target, scene, start_ns=fx.PLAN_EPOCH_NS)
         for prefix, soc in (("/plan", wp.soc), ("/real", wp.soc - 0.01)):
-            counts = fx.add_path_channels(
-                target, prefix, frame=scene.frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z,
-                fly=wp.fly, soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
-                power_w=np.gradient(wp.energy_j, wp.t_s),
-            )  # fmt: skip
+            samples = Track(wp.t_s, wp.x, wp.y, wp.z, wp.fly, soc, wp.energy_j)
+            power = np.gradient(wp.energy_j, wp.t_s)
+            drawing = PathDrawing(samples, marker_size_m=20.0, power_w=power)
+            counts = fx.add_path_channels(target, prefix, drawing, frame=scene.frame)
             assert counts[f"{prefix}/soc"] == len(wp)
     data = read_mcap(path)
     expected = set(documented_topics("/plan")) | set(documented_topics("/real"))

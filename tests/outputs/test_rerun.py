@@ -17,6 +17,7 @@ from rerun.chunk import RrdReader
 
 from agpipe.outputs import _scene
 from agpipe.outputs import rerun as rrw
+from agpipe.outputs.timeline import PathDrawing, Track
 from agpipe.terrain.layers import derive_layers
 from agpipe.types import Plan, PlanStatus, Terrain, Waypoints
 from tests.outputs import scenes
@@ -229,10 +230,8 @@ def test_prefixed_paths_share_plot_views(tmp_path: Path) -> None:
     with rrw.open_rrd_atomic(path, recording_name="cmp", blueprint=rrw.plan_blueprint()) as rec:
         rrw.log_terrain_entities(rec, terrain, frame=frame)
         for prefix, soc in (("plan", wp.soc), ("real", wp.soc - 0.02)):
-            rrw.log_path_entities(
-                rec, prefix, frame=frame, t_s=wp.t_s, x=wp.x, y=wp.y, z=wp.z, fly=wp.fly,
-                soc=soc, energy_j=wp.energy_j, marker_size_m=20.0,
-            )  # fmt: skip
+            samples = Track(wp.t_s, wp.x, wp.y, wp.z, wp.fly, soc, wp.energy_j)
+            rrw.log_path_entities(rec, prefix, PathDrawing(samples, 20.0), frame=frame)
     entities = chunks_by_entity(path)
     assert {"/world/plan/path", "/world/real/path", "/plots/soc/plan", "/plots/soc/real"} <= set(
         entities

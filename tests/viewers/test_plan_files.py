@@ -55,7 +55,7 @@ def check_plan_mcap(root: Path, path: Path, wp: Waypoints, rate_hz: float) -> di
     topics = data["topics"]
     docs = documented()
     assert set(topics) == set(docs)
-    track = plan_track(wp.t_s, wp.x, wp.y, wp.z, wp.fly, wp.soc, wp.energy_j, rate_hz=rate_hz)
+    track = plan_track(wp, rate_hz=rate_hz)
     end_ns = fx.PLAN_EPOCH_NS + round(float(wp.t_s[-1]) * 1e9)
     for topic, entry in topics.items():
         doc = docs[topic]
