@@ -1,4 +1,4 @@
-"""Every rename agpipe does, and the checks on output folders, in one place.
+"""Every rename agpipe does, the checks on output folders and their locks, in one place.
 
 A file is written under a temporary name in the target's folder and renamed over the target
 only once it is complete, so a crash or an exception never leaves a half-written file and
@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import errno
+import fcntl
 import os
 import re
 import shutil
@@ -30,6 +31,7 @@ __all__ = [
     "atomic_path",
     "clean_stale_staging",
     "ensure_output_dir",
+    "exclusive_lock",
     "publish_dir",
     "replace_file",
     "save_traceback",
@@ -72,6 +74,23 @@ def atomic_path(target: Path) -> Iterator[Path]:
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def exclusive_lock(lock: Path, busy: Exception) -> Iterator[None]:
+    """Hold an exclusive advisory lock (``flock``) on the file ``lock`` for the body (its
+    folder is created if missing); raise ``busy`` at once when another process holds it. The
+    kernel releases the lock when its process dies, so a crashed run never leaves it held."""
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with lock.open("a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise busy from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _remove(path: Path) -> None:

@@ -12,7 +12,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +35,14 @@ from agpipe.terrain.dem import load_dem
 from agpipe.terrain.grid import cell_of
 from agpipe.types import Plan, PlanStatus, Terrain
 
-__all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "plan_scenario"]
+__all__ = [
+    "Scenario",
+    "ScenarioResult",
+    "TerrainCache",
+    "apply_overrides",
+    "file_digest",
+    "plan_scenario",
+]
 
 
 @dataclass(frozen=True)
@@ -65,8 +74,13 @@ class Scenario:
     resolution: float | None = None
     smooth: bool = False
 
-    def input_hash(self) -> str:
-        """Hash of the scenario fields and the contents of the DEM and robot files."""
+    def input_hash(self, digest: Callable[[Path], str] | None = None) -> str:
+        """Hash of the scenario fields and the contents of the DEM and robot files.
+
+        ``digest`` gives a file's SHA-256 hex digest (default :func:`file_digest`, which reads
+        the file; a batch passes :class:`~agpipe.batch.store.InputHasher`'s, which reads each
+        file once)."""
+        file_hash = file_digest if digest is None else digest
         h = hashlib.sha256()
         fields = dataclasses.asdict(self)
         fields["dem"] = str(self.dem)
@@ -74,12 +88,13 @@ class Scenario:
         h.update(json.dumps(fields, sort_keys=True, default=str).encode())
         for path in (self.dem, self.robot):
             if path is not None and Path(path).is_file():
-                h.update(_file_digest(Path(path)).encode())
+                h.update(file_hash(Path(path)).encode())
         h.update(__version__.encode())
         return h.hexdigest()[:20]
 
 
-def _file_digest(path: Path) -> str:
+def file_digest(path: Path) -> str:
+    """SHA-256 hex digest of the file's bytes (read in 1 MiB blocks)."""
     h = hashlib.sha256()
     with path.open("rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -89,11 +104,16 @@ def _file_digest(path: Path) -> str:
 
 @dataclass
 class TerrainCache:
-    """DEMs loaded and prepared once per ``(path, cell_size, resolution)`` (one per worker)."""
+    """DEMs loaded and prepared once per ``(path, cell_size, resolution)`` (one per worker).
+
+    Safe to share between threads (the threads of one Dask worker): each call holds the
+    cache's lock, so a DEM is loaded once however many threads ask for it."""
 
     grids: dict[tuple[str, float | None, float | None], PlanningGrid] = field(default_factory=dict)
     terrains: dict[tuple[str, float | None, float | None], Terrain] = field(default_factory=dict)
     robots: dict[str, RobotParams] = field(default_factory=dict)
+    # Re-entrant: grid() asks terrain() while holding it.
+    lock: threading.RLock = field(default_factory=threading.RLock, repr=False, compare=False)
 
     def grid(
         self,
@@ -107,15 +127,15 @@ class TerrainCache:
         grid whose plan with ``levels`` flight levels (default robot's when None) would not fit
         in memory."""
         key = self.key(dem, cell_size, resolution)
-        if key not in self.grids:
-            terrain = self.terrain(dem, cell_size, resolution)
-            rows, cols = terrain.grid.shape
-            check_plan_fits(
-                rows, cols, flight_levels(RobotParams()) if levels is None else levels, str(dem)
-            )
-            self.grids[key] = prepare(terrain)
-            self.terrains.pop(key, None)  # the grid holds it
-        return self.grids[key]
+        with self.lock:
+            if key not in self.grids:
+                terrain = self.terrain(dem, cell_size, resolution)
+                rows, cols = terrain.grid.shape
+                levels = flight_levels(RobotParams()) if levels is None else levels
+                check_plan_fits(rows, cols, levels, str(dem))
+                self.grids[key] = prepare(terrain)
+                self.terrains.pop(key, None)  # the grid holds it
+            return self.grids[key]
 
     @staticmethod
     def key(
@@ -126,17 +146,19 @@ class TerrainCache:
     def terrain(self, dem: Path, cell_size: float | None, resolution: float | None) -> Terrain:
         """The loaded DEM (without derived layers)."""
         key = self.key(dem, cell_size, resolution)
-        if key in self.grids:
-            return self.grids[key].terrain
-        if key not in self.terrains:
-            self.terrains[key] = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
-        return self.terrains[key]
+        with self.lock:
+            if key in self.grids:
+                return self.grids[key].terrain
+            if key not in self.terrains:
+                self.terrains[key] = load_dem(dem, cell_size_m=cell_size, resolution_m=resolution)
+            return self.terrains[key]
 
     def robot(self, path: Path | None) -> RobotParams:
         key = str(Path(path).resolve()) if path else ""
-        if key not in self.robots:
-            self.robots[key] = load_robot(path)
-        return self.robots[key]
+        with self.lock:
+            if key not in self.robots:
+                self.robots[key] = load_robot(path)
+            return self.robots[key]
 
 
 def apply_overrides(robot: RobotParams, scenario: Scenario) -> RobotParams:

@@ -11,7 +11,7 @@ summary's ``cell_size_m``, and a DEM whose native cell size differs from it is r
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,12 +20,12 @@ import pyarrow.parquet as pq
 from agpipe.batch.store import rrd_path
 from agpipe.errors import AgpipeError, ScenarioError
 from agpipe.outputs.parquet import read_plan
-from agpipe.outputs.rerun import write_plan_rrd
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
+from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import TerrainCache
 
-__all__ = ["ExportOutcome", "export_rerun", "load_grid"]
+__all__ = ["ExportOutcome", "export_rerun", "load_grid", "write_stored_viewers"]
 
 
 @dataclass(frozen=True)
@@ -85,21 +85,30 @@ def export_rerun(
     return outcomes
 
 
+def write_stored_viewers(
+    plan_dir: Path,
+    scenario_id: str,
+    paths: Mapping[ViewerKind, Path],
+    cache: TerrainCache,
+    rate_hz: float = DEFAULT_RATE_HZ,
+) -> None:
+    """Write the viewer files ``paths`` (one per kind) of scenario ``scenario_id`` of the plan
+    folder ``plan_dir``: the plan read back, its terrain loaded again through ``cache`` (see
+    the module docstring). Errors of the plan folder, the DEM or the writers propagate."""
+    plan = read_plan(plan_dir, scenario_id)
+    dem = str(plan.metadata["dem"])
+    grid = load_grid(cache, Path(dem), float(plan.metadata["cell_size_m"]))
+    meta = {"input_hash": str(plan.metadata["input_hash"]), "dem_path": dem}
+    for kind, path in paths.items():
+        write_plan_viewer(
+            kind, path, plan, grid, scenario_id=scenario_id, metadata=meta, rate_hz=rate_hz
+        )
+
+
 def _export_one(out_dir: Path, sid: str, cache: TerrainCache, rate_hz: float) -> ExportOutcome:
     try:
         path = rrd_path(out_dir, sid)
-        plan = read_plan(out_dir, sid)
-        dem = str(plan.metadata["dem"])
-        grid = load_grid(cache, Path(dem), float(plan.metadata["cell_size_m"]))
-        write_plan_rrd(
-            path,
-            scenario_id=sid,
-            plan=plan,
-            terrain=grid.terrain,
-            layers=grid.layers,
-            metadata={"input_hash": str(plan.metadata["input_hash"]), "dem_path": dem},
-            rate_hz=rate_hz,
-        )
+        write_stored_viewers(out_dir, sid, {ViewerKind.RRD: path}, cache, rate_hz)
     except (AgpipeError, OSError, ValueError) as err:
         return ExportOutcome(sid, None, error=str(err))
     return ExportOutcome(sid, path)

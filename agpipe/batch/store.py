@@ -17,16 +17,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import fcntl
-import hashlib
 import json
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agpipe import __version__
 from agpipe.errors import ScenarioError
+from agpipe.files import exclusive_lock
 from agpipe.outputs.parquet import (
     atomic_write_bytes,
     safe_scenario_dir,
@@ -35,7 +33,7 @@ from agpipe.outputs.parquet import (
     write_switch_points,
 )
 from agpipe.outputs.schema import arrow_schema
-from agpipe.scenario import Scenario
+from agpipe.scenario import Scenario, file_digest
 
 __all__ = [
     "InputHasher",
@@ -91,27 +89,15 @@ class InputHasher:
         self._digests: dict[tuple[str, int, int], str] = {}
 
     def __call__(self, scenario: Scenario) -> str:
-        h = hashlib.sha256()
-        fields = dataclasses.asdict(scenario)
-        fields["dem"] = str(scenario.dem)
-        fields["robot"] = str(scenario.robot) if scenario.robot else ""
-        h.update(json.dumps(fields, sort_keys=True, default=str).encode())
-        for path in (scenario.dem, scenario.robot):
-            if path is not None and Path(path).is_file():
-                h.update(self.digest(Path(path)).encode())
-        h.update(__version__.encode())
-        return h.hexdigest()[:20]
+        return scenario.input_hash(self.digest)
 
     def digest(self, path: Path) -> str:
-        """SHA-256 hex digest of the file's bytes."""
+        """SHA-256 hex digest of the file's bytes (:func:`~agpipe.scenario.file_digest`), read
+        once per (path, size, modification time)."""
         st = path.stat()
         key = (str(path.absolute()), st.st_size, st.st_mtime_ns)
         if key not in self._digests:
-            h = hashlib.sha256()
-            with path.open("rb") as fh:
-                for chunk in iter(lambda: fh.read(1 << 20), b""):
-                    h.update(chunk)
-            self._digests[key] = h.hexdigest()
+            self._digests[key] = file_digest(path)
         return self._digests[key]
 
 
@@ -126,18 +112,9 @@ class ResultStore:
     def locked(self) -> Iterator[None]:
         """Hold ``DIR/.agpipe/lock`` for the body; a second batch on ``DIR`` is a ScenarioError."""
         lock = self.out_dir / ".agpipe" / "lock"
-        lock.parent.mkdir(parents=True, exist_ok=True)
-        with lock.open("a") as fh:
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise ScenarioError(
-                    f"another batch is writing {self.out_dir} (lock {lock} is held)"
-                ) from None
-            try:
-                yield
-            finally:
-                fcntl.flock(fh, fcntl.LOCK_UN)
+        busy = ScenarioError(f"another batch is writing {self.out_dir} (lock {lock} is held)")
+        with exclusive_lock(lock, busy):
+            yield
 
     def record_path(self, scenario_id: str) -> Path:
         return self.results_dir / f"{safe_scenario_dir(self.out_dir, scenario_id)}.json"

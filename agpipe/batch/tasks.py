@@ -22,11 +22,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from agpipe.batch.store import StoredResult, mcap_path, rrd_path
-from agpipe.config import RobotParams
 from agpipe.errors import AgpipeError
-from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene, write_plan_mcap
+from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
-from agpipe.outputs.rerun import write_plan_rrd
+from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
 
@@ -38,6 +37,7 @@ __all__ = [
     "init_worker",
     "run_scenario_task",
     "worker_state",
+    "write_result_viewer",
 ]
 
 
@@ -88,34 +88,11 @@ class TaskOutcome:
     timing: TaskTiming
 
 
-class _LockedTerrainCache(TerrainCache):
-    """A TerrainCache safe to share between the threads of one Dask worker."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._lock = threading.Lock()
-
-    def grid(
-        self,
-        dem: Path,
-        cell_size: float | None,
-        resolution: float | None,
-        *,
-        levels: int | None = None,
-    ) -> PlanningGrid:
-        with self._lock:
-            return super().grid(dem, cell_size, resolution, levels=levels)
-
-    def robot(self, path: Path | None) -> RobotParams:
-        with self._lock:
-            return super().robot(path)
-
-
 @dataclass
 class WorkerState:
     """What a worker process keeps between tasks."""
 
-    cache: TerrainCache = field(default_factory=_LockedTerrainCache)
+    cache: TerrainCache = field(default_factory=TerrainCache)
     scenes: dict[int, TerrainScene] = field(default_factory=dict)
     tasks_run: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -175,9 +152,9 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     t1 = time.perf_counter()
     has_waypoints = write_waypoints(task.out_dir, result) is not None
     t2 = time.perf_counter()
-    has_mcap = _viewer_file(task, result, "mcap", state)
+    has_mcap = _viewer_file(task, result, ViewerKind.MCAP, state)
     t3 = time.perf_counter()
-    has_rrd = _viewer_file(task, result, "rrd", state)
+    has_rrd = _viewer_file(task, result, ViewerKind.RRD, state)
     t4 = time.perf_counter()
     sid = task.scenario.scenario_id
     stored = StoredResult(
@@ -230,36 +207,47 @@ def viewer_metadata(result: ScenarioResult) -> dict[str, str]:
     }
 
 
-def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: WorkerState) -> bool:
+def write_result_viewer(
+    out_dir: Path,
+    result: ScenarioResult,
+    kind: ViewerKind,
+    *,
+    rate_hz: float,
+    scene: TerrainScene | None = None,
+) -> Path:
+    """Write ``DIR/mcap/ID.mcap`` or ``DIR/rerun/ID.rrd`` of a planned ``result`` (one with a
+    grid), as ``agpipe plan`` and ``plan-batch`` lay them out, and return the path."""
+    grid = result.grid
+    if grid is None:
+        raise ValueError(f"scenario {result.scenario.scenario_id} has no terrain to show")
+    sid = result.scenario.scenario_id
+    path = (mcap_path if kind is ViewerKind.MCAP else rrd_path)(out_dir, sid)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_plan_viewer(
+        kind,
+        path,
+        result.plan,
+        grid,
+        scenario_id=sid,
+        metadata=viewer_metadata(result),
+        rate_hz=rate_hz,
+        scene=scene,
+    )
+
+
+def _viewer_file(
+    task: ScenarioTask, result: ScenarioResult, kind: ViewerKind, state: WorkerState
+) -> bool:
     """Write (or remove a stale) MCAP or rrd file; True when one was written."""
-    sid = task.scenario.scenario_id
-    wanted = task.write_mcap if kind == "mcap" else task.write_rrd
-    path = mcap_path(task.out_dir, sid) if kind == "mcap" else rrd_path(task.out_dir, sid)
+    wanted = task.write_mcap if kind is ViewerKind.MCAP else task.write_rrd
     grid = result.grid
     if not wanted or grid is None:
         # No terrain (the scenario failed before loading it) means nothing to show.
-        path.unlink(missing_ok=True)
+        sid = task.scenario.scenario_id
+        (mcap_path if kind is ViewerKind.MCAP else rrd_path)(task.out_dir, sid).unlink(
+            missing_ok=True
+        )
         return False
-    meta = viewer_metadata(result)
-    if kind == "mcap":
-        write_plan_mcap(
-            path,
-            scenario_id=sid,
-            plan=result.plan,
-            terrain=grid.terrain,
-            layers=grid.layers,
-            metadata=meta,
-            scene=state.scene(grid),
-            rate_hz=task.rate_hz,
-        )
-    else:
-        write_plan_rrd(
-            path,
-            scenario_id=sid,
-            plan=result.plan,
-            terrain=grid.terrain,
-            layers=grid.layers,
-            metadata=meta,
-            rate_hz=task.rate_hz,
-        )
+    scene = state.scene(grid) if kind is ViewerKind.MCAP else None
+    write_result_viewer(task.out_dir, result, kind, rate_hz=task.rate_hz, scene=scene)
     return True

@@ -159,41 +159,12 @@ def _write_viewers(
     out: Path, result: ScenarioResult, *, mcap: bool, rrd: bool, rate_hz: float
 ) -> None:
     """DIR/mcap/ID.mcap and/or DIR/rerun/ID.rrd, as plan-batch writes them."""
-    from agpipe.batch.store import mcap_path, rrd_path
-    from agpipe.batch.tasks import viewer_metadata
+    from agpipe.batch.tasks import write_result_viewer
+    from agpipe.outputs.viewers import ViewerKind
 
-    grid = result.grid
-    assert grid is not None
-    sid = result.scenario.scenario_id
-    meta = viewer_metadata(result)
-    if mcap:
-        from agpipe.outputs.foxglove import write_plan_mcap
-
-        path = mcap_path(out, sid)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_plan_mcap(
-            path,
-            scenario_id=sid,
-            plan=result.plan,
-            terrain=grid.terrain,
-            layers=grid.layers,
-            metadata=meta,
-            rate_hz=rate_hz,
-        )
-    if rrd:
-        from agpipe.outputs.rerun import write_plan_rrd
-
-        path = rrd_path(out, sid)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_plan_rrd(
-            path,
-            scenario_id=sid,
-            plan=result.plan,
-            terrain=grid.terrain,
-            layers=grid.layers,
-            metadata=meta,
-            rate_hz=rate_hz,
-        )
+    for kind, wanted in ((ViewerKind.MCAP, mcap), (ViewerKind.RRD, rrd)):
+        if wanted:
+            write_result_viewer(out, result, kind, rate_hz=rate_hz)
 
 
 def register(app: typer.Typer) -> None:

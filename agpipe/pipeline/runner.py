@@ -17,15 +17,13 @@ failed stage stops the stages that depend on it, directly or not; the others sti
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import fcntl
 import hashlib
 import json
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from enum import StrEnum
@@ -34,7 +32,13 @@ from typing import Any
 
 from agpipe import __version__
 from agpipe.errors import PipelineError
-from agpipe.files import atomic_path, clean_stale_staging, publish_dir, staging_path
+from agpipe.files import (
+    atomic_path,
+    clean_stale_staging,
+    exclusive_lock,
+    publish_dir,
+    staging_path,
+)
 from agpipe.pipeline.spec import PipelineSpec, StageSpec
 from agpipe.pipeline.stages import StepContext
 
@@ -163,22 +167,6 @@ def _write_state(path: Path, state: dict[str, Any]) -> None:
         tmp.write_text(json.dumps(state, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
-@contextlib.contextmanager
-def _locked(out_dir: Path) -> Iterator[None]:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with (out_dir / _LOCK_NAME).open("w") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise PipelineError(
-                f"{out_dir} is in use by another agpipe run of this pipeline"
-            ) from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def _resolve_inputs(
     spec: PipelineSpec, stage: StageSpec
 ) -> tuple[dict[str, Any], dict[str, list[str]]]:
@@ -255,7 +243,8 @@ def run_pipeline(
     are hashed, ``on_stage`` with each stage's outcome."""
     state_file = spec.out_dir / STATE_NAME
     outcomes: list[StageOutcome] = []
-    with _locked(spec.out_dir):
+    busy = PipelineError(f"{spec.out_dir} is in use by another agpipe run of this pipeline")
+    with exclusive_lock(spec.out_dir / _LOCK_NAME, busy):
         # Staging outputs of a run that was killed (its pid is gone) are never published.
         for folder in {p.parent for stage in spec.stages for _, p in stage.outputs}:
             clean_stale_staging(folder)

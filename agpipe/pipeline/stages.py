@@ -298,10 +298,9 @@ class ExportParams:
 def export_step(params: ExportParams, context: StepContext, *, plans: Path, viewers: Path) -> str:
     import pyarrow.parquet as pq
 
-    from agpipe.batch.export import load_grid
-    from agpipe.outputs.foxglove import write_plan_mcap
-    from agpipe.outputs.parquet import read_plan, safe_scenario_dir
-    from agpipe.outputs.rerun import write_plan_rrd
+    from agpipe.batch.export import write_stored_viewers
+    from agpipe.outputs.parquet import safe_scenario_dir
+    from agpipe.outputs.viewers import ViewerKind
     from agpipe.scenario import TerrainCache
 
     try:
@@ -311,33 +310,15 @@ def export_step(params: ExportParams, context: StepContext, *, plans: Path, view
     cache = TerrainCache()
     written = 0
     viewers.mkdir(parents=True, exist_ok=True)
+    kinds = [
+        k for k, wanted in ((ViewerKind.RRD, params.rrd), (ViewerKind.MCAP, params.mcap)) if wanted
+    ]
     for row in summary.to_pylist():
         sid = str(row["scenario_id"])
         if row["status"] == "error":
             continue
         safe_scenario_dir(viewers, sid)
-        plan = read_plan(plans, sid)
-        dem = str(plan.metadata["dem"])
-        grid = load_grid(cache, Path(dem), float(plan.metadata["cell_size_m"]))
-        meta = {"input_hash": str(plan.metadata["input_hash"]), "dem_path": dem}
-        if params.rrd:
-            write_plan_rrd(
-                viewers / f"{sid}.rrd",
-                scenario_id=sid,
-                plan=plan,
-                terrain=grid.terrain,
-                layers=grid.layers,
-                metadata=meta,
-            )
-        if params.mcap:
-            write_plan_mcap(
-                viewers / f"{sid}.mcap",
-                scenario_id=sid,
-                plan=plan,
-                terrain=grid.terrain,
-                layers=grid.layers,
-                metadata=meta,
-            )
+        write_stored_viewers(plans, sid, {k: viewers / f"{sid}.{k.value}" for k in kinds}, cache)
         written += 1
     return f"wrote viewer files for {written} scenarios"
 
