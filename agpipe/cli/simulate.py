@@ -10,7 +10,7 @@ import numpy as np
 import typer
 from rich.progress import Progress
 
-from agpipe.cli.options import handle_errors
+from agpipe.cli.options import PlanDirOpt, ScenarioOpt, handle_errors
 from agpipe.config import load_robot
 from agpipe.simulate import (
     BagFormat,
@@ -27,10 +27,8 @@ __all__ = ["register", "simulate"]
 
 @handle_errors
 def simulate(
-    plan: Annotated[
-        Path, typer.Option("--plan", help="Plan folder (summary.parquet, waypoints/).")
-    ],
-    scenario: Annotated[str, typer.Option("--scenario", help="Scenario id in the plan folder.")],
+    plan: PlanDirOpt,
+    scenario: ScenarioOpt,
     robot: Annotated[
         Path,
         typer.Option(
@@ -90,12 +88,7 @@ def simulate(
         from agpipe.terrain import load_dem
 
         wp = planned.waypoints
-        box = (
-            float(wp["x"].min()),
-            float(wp["y"].min()),
-            float(wp["x"].max()),
-            float(wp["y"].max()),
-        )
+        box = (float(wp.x.min()), float(wp.y.min()), float(wp.x.max()), float(wp.y.max()))
         cell = (
             planned.cell_size_m
             if planned.crs_wkt is None and np.isfinite(planned.cell_size_m)

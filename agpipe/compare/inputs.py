@@ -22,8 +22,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from agpipe.errors import AgpipeError, LogError, ScenarioError
-from agpipe.types import FloatArray, PlanStatus, SwitchPoint
+from agpipe.errors import AgpipeError, LogError
+from agpipe.types import FloatArray, SwitchPoint
 
 __all__ = [
     "PlannedPath",
@@ -96,16 +96,9 @@ def read_planned_path(plan_dir: Path, scenario_id: str) -> PlannedPath:
     """Scenario ``scenario_id`` of the plan folder ``plan_dir``, read with
     :func:`agpipe.outputs.read_plan`; only an ok plan can be compared. Errors name the file
     and the scenario."""
-    from agpipe.outputs.parquet import read_plan
+    from agpipe.outputs.parquet import read_ok_plan
 
-    plan = read_plan(plan_dir, scenario_id)
-    if plan.status is not PlanStatus.OK or plan.waypoints is None:
-        raise ScenarioError(
-            f"scenario {scenario_id!r} in {plan_dir / 'summary.parquet'} has status "
-            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
-            "compared"
-        )
-    wp = plan.waypoints
+    plan, wp = read_ok_plan(plan_dir, scenario_id, "compared")
     meta = plan.metadata
     return PlannedPath(
         scenario_id=scenario_id,

@@ -37,6 +37,7 @@ __all__ = [
     "PLAN_FOLDER_FACTS",
     "atomic_write_bytes",
     "atomic_write_table",
+    "read_ok_plan",
     "read_plan",
     "safe_scenario_dir",
     "summary_row",
@@ -356,3 +357,20 @@ def read_plan(
         plan_time_s=_float(row, "plan_time_s"),
         metadata=metadata,
     )
+
+
+def read_ok_plan(
+    plan_dir: str | os.PathLike[str], scenario_id: str, use: str
+) -> tuple[Plan, Waypoints]:
+    """:func:`read_plan` of a scenario that must have status ok, and its waypoints. ``use``
+    says what the plan is for (``"compared"``, ``"simulated"``): another status is a
+    ScenarioError naming the summary file, the status, the plan's reason and ``use``."""
+    plan = read_plan(plan_dir, scenario_id)
+    wp = plan.waypoints
+    if plan.status is not PlanStatus.OK or wp is None:
+        raise ScenarioError(
+            f"scenario {scenario_id!r} in {Path(plan_dir) / 'summary.parquet'} has status "
+            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
+            f"{use}"
+        )
+    return plan, wp

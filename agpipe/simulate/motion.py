@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,11 +41,17 @@ TerrainSampler = Callable[[FloatArray, FloatArray], FloatArray]
 """Ground elevation in metres at x, y (metres in the plan's CRS); NaN where unknown."""
 
 
-def check_nonneg(obj: object) -> None:
+def check_nonneg(obj: object, positive: Collection[str] = ()) -> None:
+    """Every field of the dataclass ``obj`` a finite number >= 0, and those named in
+    ``positive`` > 0; else a ConfigError naming the class and the field."""
+    name = type(obj).__name__
     for f in dataclasses.fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
         if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
-            raise ConfigError(f"{type(obj).__name__}.{f.name} = {value!r}: expected >= 0")
+            raise ConfigError(f"{name}.{f.name} = {value!r}: expected >= 0")
+    for field_name in positive:
+        if getattr(obj, field_name) <= 0.0:
+            raise ConfigError(f"{name}.{field_name} must be > 0")
 
 
 @dataclass(frozen=True)
@@ -65,10 +71,7 @@ class MotionParams:
     roll_baseline_m: float = 1.0
 
     def __post_init__(self) -> None:
-        check_nonneg(self)
-        for name in ("smoothing_s", "yaw_smoothing_s", "min_transform_s", "roll_baseline_m"):
-            if getattr(self, name) <= 0.0:
-                raise ConfigError(f"MotionParams.{name} must be > 0")
+        check_nonneg(self, positive=[f.name for f in dataclasses.fields(self)])
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,7 +36,7 @@ from agpipe.config import RobotParams, robot_to_dict
 from agpipe.energy.model import (
     joules_per_soc,
 )
-from agpipe.errors import ConfigError, LogError, ScenarioError
+from agpipe.errors import ConfigError, LogError
 from agpipe.files import publish_dir
 from agpipe.logs.battery_model import BatteryModel, open_circuit_voltage_v, terminal_current_a
 from agpipe.simulate.motion import (
@@ -113,10 +113,10 @@ class SensorRates:
     mode_hz: float = 0.0
 
     def __post_init__(self) -> None:
-        check_nonneg(self)
-        for f in dataclasses.fields(self):
-            if f.name != "mode_hz" and getattr(self, f.name) <= 0.0:
-                raise ConfigError(f"SensorRates.{f.name} must be > 0")
+        # mode_hz 0 means "on change"; every other rate must be positive.
+        check_nonneg(
+            self, positive=[f.name for f in dataclasses.fields(self) if f.name != "mode_hz"]
+        )
 
 
 @dataclass(frozen=True)
@@ -220,6 +220,13 @@ def _interp(t: FloatArray, kin_t: FloatArray, arr: FloatArray) -> FloatArray:
     return np.column_stack([np.interp(t, kin_t, arr[:, j]) for j in range(arr.shape[1])])
 
 
+def _noisy(kin: Kinematics, t: FloatArray, values: FloatArray, std: float, rng: Any) -> FloatArray:
+    """The kinematic series ``values`` at times ``t`` (s) plus zero-mean Gaussian noise of
+    standard deviation ``std`` (the series' unit) on every component."""
+    sampled = _interp(t, kin.t_s, values)
+    return sampled + rng.normal(0.0, std, sampled.shape)
+
+
 def _noisy_quats(
     kin: Kinematics, t: FloatArray, std_rad: float, rng: np.random.Generator
 ) -> FloatArray:
@@ -232,12 +239,10 @@ def _noisy_quats(
 def _imu_stream(
     ros: _Ros, kin: Kinematics, t: FloatArray, start_ns: int, noise: NoiseParams, rng: Any
 ) -> _Stream:
-    n = len(t)
+    # The noise is drawn in this order (orientation, gyro, accel): a seed's bytes depend on it.
     q = _noisy_quats(kin, t, noise.orientation_std_rad, rng)
-    gyro = _interp(t, kin.t_s, kin.angular_velocity_radps)
-    gyro = gyro + rng.normal(0.0, noise.gyro_std_radps, (n, 3))
-    accel = _interp(t, kin.t_s, kin.specific_force_mps2)
-    accel = accel + rng.normal(0.0, noise.accel_std_mps2, (n, 3))
+    gyro = _noisy(kin, t, kin.angular_velocity_radps, noise.gyro_std_radps, rng)
+    accel = _noisy(kin, t, kin.specific_force_mps2, noise.accel_std_mps2, rng)
     stamps = _stamps(start_ns, t)
     Imu, Q = ros.t(IMU_T), ros.t("geometry_msgs/msg/Quaternion")
     V = ros.t("geometry_msgs/msg/Vector3")
@@ -264,13 +269,11 @@ def _imu_stream(
 def _odom_stream(
     ros: _Ros, kin: Kinematics, t: FloatArray, start_ns: int, noise: NoiseParams, rng: Any
 ) -> _Stream:
-    n = len(t)
-    pos = _interp(t, kin.t_s, kin.position_m) + rng.normal(0.0, noise.position_std_m, (n, 3))
+    # The noise is drawn in this order (position, orientation, velocity, rates), as above.
+    pos = _noisy(kin, t, kin.position_m, noise.position_std_m, rng)
     q = _noisy_quats(kin, t, noise.orientation_std_rad, rng)
-    lin = _interp(t, kin.t_s, kin.body_velocity_mps)
-    lin = lin + rng.normal(0.0, noise.velocity_std_mps, (n, 3))
-    omega = _interp(t, kin.t_s, kin.angular_velocity_radps)
-    omega = omega + rng.normal(0.0, noise.gyro_std_radps, (n, 3))
+    lin = _noisy(kin, t, kin.body_velocity_mps, noise.velocity_std_mps, rng)
+    omega = _noisy(kin, t, kin.angular_velocity_radps, noise.gyro_std_radps, rng)
     stamps = _stamps(start_ns, t)
     T = ros.t
     Odom, Pose, PoseCov = (
@@ -633,10 +636,11 @@ def simulate_run(
 
 
 class PlannedRun(NamedTuple):
-    """One scenario of a plan folder: its waypoint table and where it lies."""
+    """One scenario of a plan folder: its waypoints (what :func:`simulate_run` executes) and
+    where it lies."""
 
     scenario_id: str
-    waypoints: pd.DataFrame
+    waypoints: Waypoints
     crs_wkt: str | None
     cell_size_m: float
     dem: str
@@ -646,32 +650,12 @@ def read_planned_run(plan_dir: str | os.PathLike[str], scenario_id: str) -> Plan
     """Scenario ``scenario_id`` of a plan folder, read with :func:`agpipe.outputs.read_plan`
     (every problem is one ScenarioError naming the file). Only plans with status ok can be
     run."""
-    from agpipe.outputs.parquet import read_plan as read_plan_folder
+    from agpipe.outputs.parquet import read_ok_plan
 
-    root = Path(plan_dir)
-    plan = read_plan_folder(root, scenario_id)
-    wp = plan.waypoints
-    if plan.status.value != "ok" or wp is None:
-        raise ScenarioError(
-            f"scenario {scenario_id!r} in {root / 'summary.parquet'} has status "
-            f"{plan.status.value} ({plan.reason or 'no reason given'}); only ok plans can be "
-            "simulated"
-        )
-    table = pd.DataFrame(
-        {
-            "seq": np.arange(len(wp), dtype=np.int64),
-            "t_s": wp.t_s,
-            "x": wp.x,
-            "y": wp.y,
-            "z": wp.z,
-            "mode": wp.modes,
-            "energy_j": wp.energy_j,
-            "soc": wp.soc,
-        }
-    )
+    plan, wp = read_ok_plan(plan_dir, scenario_id, "simulated")
     meta = plan.metadata
     return PlannedRun(
-        scenario_id, table, meta["crs_wkt"], float(meta["cell_size_m"]), str(meta["dem"])
+        scenario_id, wp, meta["crs_wkt"], float(meta["cell_size_m"]), str(meta["dem"])
     )
 
 

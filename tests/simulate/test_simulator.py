@@ -464,7 +464,7 @@ def test_bad_inputs_name_what_is_wrong(tmp_path: Path, true_robot: RobotParams) 
 def test_read_plan_gives_waypoints_and_crs(tmp_path: Path) -> None:
     planned = read_planned_run(write_plan(tmp_path / "plan"), "S1")
     assert planned.crs_wkt == CRS_WKT
-    assert list(planned.waypoints["mode"]) == [m for *_, m in PATH]
+    assert planned.waypoints.modes == [m for *_, m in PATH]
     empty = read_planned_run(write_plan(tmp_path / "plan2", crs_wkt=""), "S1")
     assert empty.crs_wkt is None
 
