@@ -12,7 +12,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn
 
-from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.cli.options import PLAN_DIR_OPTION, SCENARIO_OPTION, OutDirOpt, fail, handle_errors
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.metrics import CompareMetrics, MetricParams
 from agpipe.compare.runner import CompareOptions, RunPair, compare_batch, compare_run
@@ -54,15 +54,8 @@ def metrics_line(scenario_id: str, m: CompareMetrics | Mapping[str, Any]) -> str
 @handle_errors
 def compare(
     out: OutDirOpt,
-    plan: Annotated[
-        Path | None,
-        typer.Option(
-            "--plan", help="Plan folder (agpipe plan / plan-batch output).", file_okay=False
-        ),
-    ] = None,
-    scenario: Annotated[
-        str | None, typer.Option("--scenario", help="Scenario id in the plan folder.")
-    ] = None,
+    plan: Annotated[Path | None, PLAN_DIR_OPTION] = None,
+    scenario: Annotated[str | None, SCENARIO_OPTION] = None,
     run: Annotated[
         Path | None,
         typer.Option(

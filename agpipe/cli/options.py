@@ -12,11 +12,15 @@ import typer
 from agpipe.errors import AgpipeError
 
 __all__ = [
+    "PLAN_DIR_OPTION",
+    "SCENARIO_OPTION",
     "CellSizeOpt",
     "CrsOpt",
     "OutDirOpt",
+    "PlanDirOpt",
     "ResolutionOpt",
     "RobotOpt",
+    "ScenarioOpt",
     "SeedOpt",
     "fail",
     "handle_errors",
@@ -51,6 +55,18 @@ ResolutionOpt = Annotated[
     typer.Option("--resolution", help="Resample the DEM to this cell size in metres.", min=0.0),
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Random seed (optimisers).")]
+
+PLAN_DIR_OPTION = typer.Option(
+    "--plan",
+    help="Plan folder (agpipe plan / plan-batch output: summary.parquet, waypoints/).",
+    file_okay=False,
+)
+"""``--plan DIR``, for ``Annotated[Path, ...]`` or ``Annotated[Path | None, ...]`` (typer
+copies the option for each use)."""
+PlanDirOpt = Annotated[Path, PLAN_DIR_OPTION]
+SCENARIO_OPTION = typer.Option("--scenario", help="Scenario id in the plan folder.")
+"""``--scenario ID`` of a plan folder, as :data:`PLAN_DIR_OPTION`."""
+ScenarioOpt = Annotated[str, SCENARIO_OPTION]
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

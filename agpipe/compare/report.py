@@ -4,10 +4,11 @@ and renamed into place."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -156,87 +157,69 @@ def _save(fig: Any, path: Path) -> Path:
     return atomic_write_bytes(buf.getvalue(), path)
 
 
+@contextlib.contextmanager
+def _plot(path: Path, written: list[Path], xlabel: str, ylabel: str, title: str) -> Iterator[Any]:
+    """A figure of one axes for the body to draw on; then its labels, title and legend, and
+    the PNG written to ``path`` (appended to ``written``)."""
+    fig = _figure()
+    ax = fig.add_subplot(1, 1, 1)
+    yield ax
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    written.append(_save(fig, path))
+
+
 def _plots(
     out_dir: Path, plan: PlannedPath, run: AlignedRun, c: Comparison, max_points: int
 ) -> list[Path]:
     s = c.series
+    m = c.metrics
     x0, y0 = float(plan.x[0]), float(plan.y[0])
-    written = []
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(plan.x - x0, plan.y - y0, "-", color="0.3", lw=2, label="plan")
-    ax.scatter(
-        plan.x[plan.fly] - x0,
-        plan.y[plan.fly] - y0,
-        s=12,
-        color="tab:orange",
-        label="plan: flown waypoints",
-        zorder=3,
-    )
-    keep = np.flatnonzero((run.t_s >= 0.0) & (run.t_s <= run.end_s))
-    keep = keep[:: max(1, len(keep) // max_points)]
-    ax.plot(run.x[keep] - x0, run.y[keep] - y0, "-", color="tab:blue", lw=1, label="real")
-    for m in c.metrics.switches:
-        ax.plot(m.planned.x - x0, m.planned.y - y0, "k^" if m.kind == "takeoff" else "kv", ms=8)
-        if m.real is not None:
-            ax.plot(
-                m.real.x - x0,
-                m.real.y - y0,
-                "^" if m.kind == "takeoff" else "v",
-                color="tab:red",
-                ms=8,
-            )
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x from the plan's start (m)")
-    ax.set_ylabel("y from the plan's start (m)")
-    ax.set_title("Planned and real path (triangles: planned black, real red switches)")
-    ax.legend(loc="best", fontsize=8)
-    written.append(_save(fig, out_dir / "path.png"))
-
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(plan.t_s, plan.soc, color="0.3", lw=2, label="predicted")
-    if len(s.battery_t_s):
-        ax.plot(s.battery_t_s, s.soc_measured, color="tab:blue", lw=1, label="measured")
-    ax.set_xlabel("plan time (s)")
-    ax.set_ylabel("SOC")
-    ax.set_title(f"SOC (RMSE {c.metrics.soc_rmse:.4f})")
-    ax.legend(loc="best", fontsize=8)
-    written.append(_save(fig, out_dir / "soc.png"))
-
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    ax.step(
-        s.plan_power_t_s,
-        s.plan_power_w / 1000.0,
-        where="post",
-        color="0.3",
-        lw=2,
-        label="predicted",
-    )
-    if len(s.battery_t_s):
-        ax.plot(
-            s.battery_t_s, s.power_measured_w / 1000.0, color="tab:blue", lw=0.8, label="measured"
+    written: list[Path] = []
+    title = "Planned and real path (triangles: planned black, real red switches)"
+    xy_labels = ("x from the plan's start (m)", "y from the plan's start (m)")
+    with _plot(out_dir / "path.png", written, *xy_labels, title) as ax:
+        ax.plot(plan.x - x0, plan.y - y0, "-", color="0.3", lw=2, label="plan")
+        ax.scatter(
+            plan.x[plan.fly] - x0,
+            plan.y[plan.fly] - y0,
+            s=12,
+            color="tab:orange",
+            label="plan: flown waypoints",
+            zorder=3,
         )
-    ax.set_xlabel("plan time (s)")
-    ax.set_ylabel("power (kW)")
-    ax.set_title(f"Power (energy error {c.metrics.energy_error_pct:+.2f}%)")
-    ax.legend(loc="best", fontsize=8)
-    written.append(_save(fig, out_dir / "power.png"))
+        keep = np.flatnonzero((run.t_s >= 0.0) & (run.t_s <= run.end_s))
+        keep = keep[:: max(1, len(keep) // max_points)]
+        ax.plot(run.x[keep] - x0, run.y[keep] - y0, "-", color="tab:blue", lw=1, label="real")
+        for sw in m.switches:
+            marker = "^" if sw.kind == "takeoff" else "v"
+            ax.plot(sw.planned.x - x0, sw.planned.y - y0, "k" + marker, ms=8)
+            if sw.real is not None:
+                ax.plot(sw.real.x - x0, sw.real.y - y0, marker, color="tab:red", ms=8)
+        ax.set_aspect("equal", adjustable="datalim")
 
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    every = max(1, len(s.t_s) // max_points)
-    ax.plot(s.t_s[::every], s.cross_track_m[::every], color="tab:blue", lw=1)
-    ax.axhline(plan.cell_size_m, color="0.5", ls="--", lw=1, label="one cell")
-    ax.set_xlabel("plan time (s)")
-    ax.set_ylabel("cross-track error (m)")
-    ax.set_title(
-        f"Cross-track (RMSE {c.metrics.cross_track_rmse_m:.2f} m, "
-        f"max {c.metrics.cross_track_max_m:.2f} m)"
-    )
-    ax.legend(loc="best", fontsize=8)
-    written.append(_save(fig, out_dir / "cross_track.png"))
+    title = f"SOC (RMSE {m.soc_rmse:.4f})"
+    with _plot(out_dir / "soc.png", written, "plan time (s)", "SOC", title) as ax:
+        ax.plot(plan.t_s, plan.soc, color="0.3", lw=2, label="predicted")
+        if len(s.battery_t_s):
+            ax.plot(s.battery_t_s, s.soc_measured, color="tab:blue", lw=1, label="measured")
+
+    title = f"Power (energy error {m.energy_error_pct:+.2f}%)"
+    with _plot(out_dir / "power.png", written, "plan time (s)", "power (kW)", title) as ax:
+        predicted_kw = s.plan_power_w / 1000.0
+        ax.step(s.plan_power_t_s, predicted_kw, where="post", color="0.3", lw=2, label="predicted")
+        if len(s.battery_t_s):
+            measured_kw = s.power_measured_w / 1000.0
+            ax.plot(s.battery_t_s, measured_kw, color="tab:blue", lw=0.8, label="measured")
+
+    title = f"Cross-track (RMSE {m.cross_track_rmse_m:.2f} m, max {m.cross_track_max_m:.2f} m)"
+    path = out_dir / "cross_track.png"
+    with _plot(path, written, "plan time (s)", "cross-track error (m)", title) as ax:
+        every = max(1, len(s.t_s) // max_points)
+        ax.plot(s.t_s[::every], s.cross_track_m[::every], color="tab:blue", lw=1)
+        ax.axhline(plan.cell_size_m, color="0.5", ls="--", lw=1, label="one cell")
     return written
 
 
