@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -106,6 +108,15 @@ def test_metrics_files_read_back(same_robot: Compared, halfway: Compared) -> Non
             assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
             assert f"]({png})" in report
         assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_compare_files_take_the_umask_mode_not_0600(same_robot: Compared) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    files = [p for p in same_robot.result.out_dir.iterdir() if p.is_file()]
+    assert {"report.md", "metrics.json", "compare.mcap", "compare.rrd"} <= {p.name for p in files}
+    modes = {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in files}
+    assert set(modes.values()) == {oct(0o666 & ~umask)}, modes
 
 
 def test_gnss_positions_give_cross_track_of_the_fix_noise(
