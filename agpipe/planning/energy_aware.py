@@ -36,9 +36,10 @@ import numpy.typing as npt
 from agpipe.config import RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.planning import kernels as K
-from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
+from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params
 from agpipe.planning.names import PlannerName
 from agpipe.planning.paths import assemble_plan, edge_costs, failed_plan, node_positions
+from agpipe.planning.searches import layered_search
 from agpipe.types import Plan, PlanStats
 
 __all__ = ["flight_runs", "path_energy", "plan_hybrid_energy"]
@@ -81,33 +82,11 @@ def _relaxed_search(
     full layered numbering, expansions)``."""
     levels = flight_levels(robot)
     landable = grid.landable(robot)
-    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
-    ws = grid.workspace(grid.n * (levels + 1))
-    status, end, exp = K.layered_search_ws(
-        grid.drive_table(robot),
-        grid.elev,
-        grid.base,
-        landable,
-        landable,
-        np.zeros(1),
-        grid.rows,
-        grid.cols,
-        1,
-        start,
-        goal,
-        gp,
-        fp,
-        robot.planner.max_expansions,
-        ws.g,
-        ws.parent,
-        ws.stamp,
-        ws.pos,
-        ws.next_gen(),
-    )
+    status, end, parent, exp = layered_search(grid, robot, start, goal, fp, landable, landable, 1)
     if status != K.LAYER_FOUND:
         return status, np.zeros(0, dtype=np.int64), exp
-    nodes = K.reconstruct_path(ws.parent, end).astype(np.int64)
+    nodes = K.reconstruct_path(parent, end).astype(np.int64)
     n = grid.n
     # One layer: flight node of cell i is n + i; in the full numbering level 0 is n + i*levels.
     nodes = np.where(nodes >= n, n + (nodes - n) * levels, nodes)
@@ -121,7 +100,6 @@ def _staged_flight(
     clipped to the hop); ``(nodes or None, expansions)``."""
     p = robot.planner
     cell = grid.cell_size_m
-    levels = flight_levels(robot)
     tr, tc = divmod(takeoff, grid.cols)
     lr, lc = divmod(landing, grid.cols)
     hkind = K.H_MANHATTAN if p.heuristic == "manhattan" else K.H_OCTILE
@@ -141,32 +119,12 @@ def _staged_flight(
     landing_mask = np.zeros(grid.n, dtype=np.uint8)
     takeoff_mask[takeoff] = 1
     landing_mask[landing] = 1
-    gp = ground_params(robot, cell, takeoff_decision=False)
-    ws = grid.workspace(grid.n * (levels + 1))
-    status, end, exp = K.layered_search_ws(
-        grid.drive_table(robot),
-        grid.elev,
-        grid.base,
-        takeoff_mask,
-        landing_mask,
-        np.zeros(1),
-        grid.rows,
-        grid.cols,
-        levels,
-        takeoff,
-        landing,
-        gp,
-        fp,
-        p.max_expansions,
-        ws.g,
-        ws.parent,
-        ws.stamp,
-        ws.pos,
-        ws.next_gen(),
+    status, end, parent, exp = layered_search(
+        grid, robot, takeoff, landing, fp, takeoff_mask, landing_mask
     )
     if status != K.LAYER_FOUND or end != landing:
         return None, exp
-    return K.reconstruct_path(ws.parent, end).astype(np.int64), exp
+    return K.reconstruct_path(parent, end).astype(np.int64), exp
 
 
 def plan_hybrid_energy(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:

@@ -14,7 +14,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -25,9 +24,10 @@ from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
 from agpipe.planning.edges import DC8, DR8
 from agpipe.planning.energy_aware import plan_hybrid_energy
-from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
+from agpipe.planning.graph import PlanningGrid, flight_params, ground_params
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.paths import assemble_plan, failed_plan
+from agpipe.planning.searches import ParentArray, ground_search, layered_search
 from agpipe.types import Plan, PlanStats
 
 __all__ = [
@@ -44,7 +44,6 @@ __all__ = [
 
 Cell = tuple[int, int]
 IntArray = npt.NDArray[np.int64]
-ParentArray = npt.NDArray[np.signedinteger[Any]]  # a workspace's parent links (int32)
 
 
 def _drivable_edges(table: npt.NDArray[np.float64], node: int, cols: int, outgoing: bool) -> int:
@@ -129,7 +128,7 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     s, g = grid.node(*start), grid.node(*goal)
     gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
     landable = grid.landable(robot)
-    status, end, _, parent, exp = _ground(grid, robot, s, g, gp, landable, -1, 0.0)
+    status, end, _, parent, exp = ground_search(grid, robot, s, g, gp, landable, -1, 0.0)
     stats = _stats(exp, [("ground", time.perf_counter() - t0)])
     if status != K.GROUND_GOAL:
         what = (
@@ -147,82 +146,13 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     )
 
 
-def _layered(
-    grid: PlanningGrid,
-    robot: RobotParams,
-    start: int,
-    goal: int,
-    fp: npt.NDArray[np.float64],
-    takeoff: npt.NDArray[np.uint8],
-    landing: npt.NDArray[np.uint8],
-) -> tuple[int, int, ParentArray, int]:
-    gp = ground_params(robot, grid.cell_size_m, takeoff_decision=False)
-    levels = flight_levels(robot)
-    ws = grid.workspace(grid.n * (levels + 1))
-    status, end, exp = K.layered_search_ws(
-        grid.drive_table(robot),
-        grid.elev,
-        grid.base,
-        takeoff,
-        landing,
-        np.zeros(1),
-        grid.rows,
-        grid.cols,
-        levels,
-        start,
-        goal,
-        gp,
-        fp,
-        robot.planner.max_expansions,
-        ws.g,
-        ws.parent,
-        ws.stamp,
-        ws.pos,
-        ws.next_gen(),
-    )
-    return status, end, ws.parent, exp
-
-
-def _ground(
-    grid: PlanningGrid,
-    robot: RobotParams,
-    start: int,
-    goal: int,
-    gp: npt.NDArray[np.float64],
-    landable: npt.NDArray[np.uint8],
-    exclusion: int,
-    exclusion_cells: float,
-) -> tuple[int, int, int, ParentArray, int]:
-    """Ground A* in the grid's workspace: ``(status, end, best_landable, parent, expansions)``.
-    ``parent`` is the workspace's: read the path before the next search."""
-    ws = grid.workspace(grid.n * (flight_levels(robot) + 1))
-    status, end, best, exp = K.ground_search_ws(
-        grid.drive_table(robot),
-        landable,
-        grid.rows,
-        grid.cols,
-        start,
-        goal,
-        gp,
-        exclusion,
-        exclusion_cells,
-        robot.planner.max_expansions,
-        ws.g,
-        ws.parent,
-        ws.stamp,
-        ws.pos,
-        ws.next_gen(),
-    )
-    return status, end, best, ws.parent, exp
-
-
 def plan_optimal(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
     """Exact minimum-energy path over the layered ground + flight graph (the lower bound)."""
     t0 = time.perf_counter()
     s, g = grid.node(*start), grid.node(*goal)
     landable = grid.landable(robot)
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
-    status, end, parent, exp = _layered(grid, robot, s, g, fp, landable, landable)
+    status, end, parent, exp = layered_search(grid, robot, s, g, fp, landable, landable)
     stats = _stats(exp, [("layered", time.perf_counter() - t0)])
     if status != K.LAYER_FOUND:
         why = (
@@ -246,7 +176,7 @@ def plan_air(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) ->
     takeoff[s] = 1
     landing[g] = 1
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=False)
-    status, end, parent, exp = _layered(grid, robot, s, g, fp, takeoff, landing)
+    status, end, parent, exp = layered_search(grid, robot, s, g, fp, takeoff, landing)
     stats = _stats(exp, [("flight", time.perf_counter() - t0)])
     if status != K.LAYER_FOUND:
         return failed_plan(
@@ -292,7 +222,7 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     gr, gc = goal
     while True:
         tp = time.perf_counter()
-        status, end, best, parent, exp = _ground(
+        status, end, best, parent, exp = ground_search(
             grid, robot, current, g, gp, landable, exclusion, p.takeoff_exclusion_m / cell
         )
         expansions += exp
@@ -393,7 +323,9 @@ def _flight_phase(
         fp = flight_params(
             robot, cell, trap=True, allow_drive=False, h2d_takeoff_m=h2d, soc_ref_j=soc_ref_j
         )
-    status, end, parent, exp = _layered(grid, robot, takeoff, goal, fp, takeoff_mask, landing_mask)
+    status, end, parent, exp = layered_search(
+        grid, robot, takeoff, goal, fp, takeoff_mask, landing_mask
+    )
     if status != K.LAYER_FOUND:
         return None
     return K.reconstruct_path(parent, end), exp

@@ -1,0 +1,94 @@
+"""The planners' calls of the workspace search kernels (one place for their argument order).
+
+The ``*_ws`` kernels take the grid's flat views, the search's own arguments, then the node
+budget and the workspace buffers (``g``, ``parent``, ``stamp``, ``pos``) with a fresh
+generation stamp. Both searches here use the grid's one workspace sized for the full layered
+graph, so ``parent`` is only valid until the next search: read the path first.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from agpipe.config import RobotParams
+from agpipe.planning import kernels as K
+from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params
+
+__all__ = ["ParentArray", "ground_search", "layered_search"]
+
+ParentArray = npt.NDArray[np.signedinteger[Any]]  # a workspace's parent links (int32)
+Mask = npt.NDArray[np.uint8]
+Params = npt.NDArray[np.float64]
+
+
+def _workspace(grid: PlanningGrid, robot: RobotParams) -> Workspace:
+    return grid.workspace(grid.n * (flight_levels(robot) + 1))
+
+
+def _budget_and_buffers(robot: RobotParams, ws: Workspace) -> tuple[Any, ...]:
+    """The kernels' trailing arguments: node budget, workspace buffers, a new generation."""
+    return robot.planner.max_expansions, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen()
+
+
+def layered_search(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    start: int,
+    goal: int,
+    fp: Params,
+    takeoff: Mask,
+    landing: Mask,
+    levels: int | None = None,
+) -> tuple[int, int, ParentArray, int]:
+    """A* over the ground grid plus ``levels`` flight layers (all of the robot's when
+    ``None``), taking off and landing only where the masks are 1: ``(status, end, parent,
+    expansions)``."""
+    ws = _workspace(grid, robot)
+    status, end, exp = K.layered_search_ws(
+        grid.drive_table(robot),
+        grid.elev,
+        grid.base,
+        takeoff,
+        landing,
+        np.zeros(1),
+        grid.rows,
+        grid.cols,
+        flight_levels(robot) if levels is None else levels,
+        start,
+        goal,
+        ground_params(robot, grid.cell_size_m, takeoff_decision=False),
+        fp,
+        *_budget_and_buffers(robot, ws),
+    )
+    return status, end, ws.parent, exp
+
+
+def ground_search(
+    grid: PlanningGrid,
+    robot: RobotParams,
+    start: int,
+    goal: int,
+    gp: Params,
+    landable: Mask,
+    exclusion: int,
+    exclusion_cells: float,
+) -> tuple[int, int, int, ParentArray, int]:
+    """Ground A* (with the take-off decision ``gp`` asks for): ``(status, end, best_landable,
+    parent, expansions)``."""
+    ws = _workspace(grid, robot)
+    status, end, best, exp = K.ground_search_ws(
+        grid.drive_table(robot),
+        landable,
+        grid.rows,
+        grid.cols,
+        start,
+        goal,
+        gp,
+        exclusion,
+        exclusion_cells,
+        *_budget_and_buffers(robot, ws),
+    )
+    return status, end, best, ws.parent, exp
