@@ -101,11 +101,8 @@ class BudgetBAS:
     def minimize(self, fitness: BudgetedFitness, x0: FloatArray, rng: np.random.Generator) -> None:
         p = self.params
         k = fitness.dim
-        span = fitness.upper - fitness.lower
-        flat = span <= 0
         # The end step: the coarsest dimension's resolution, so the last moves are one cell.
-        res = fitness.resolution / np.where(flat, 1.0, span)
-        delta_end = float(min(np.max(np.where(flat, 0.0, res)), p.delta0))
+        delta_end = min(fitness.unit_resolution, p.delta0)
         iterations = max((fitness.remaining - 1) // 3, 1)
         ratio = (delta_end / p.delta0) ** (1.0 / max(iterations - 1, 1)) if delta_end > 0 else 1.0
         x = fitness.to_unit(x0)

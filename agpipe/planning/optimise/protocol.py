@@ -92,6 +92,15 @@ class BudgetedFitness:
     def remaining(self) -> int:
         return self.budget - self.count
 
+    @property
+    def unit_resolution(self) -> float:
+        """The coarsest dimension's ``resolution`` in box units (0 when every dimension is
+        flat): the step below which a move changes nothing, where step schedules end."""
+        span = self.upper - self.lower
+        flat = span <= 0
+        res = self.resolution / np.where(flat, 1.0, span)
+        return float(np.max(np.where(flat, 0.0, res)))
+
     def __call__(self, x: FloatArray, candidate: bool = True) -> float:
         """Fitness of ``x``; ``candidate=False`` evaluations (BAS antennae) count towards the
         budget but are never returned as the optimum."""

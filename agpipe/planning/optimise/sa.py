@@ -40,10 +40,7 @@ class SimulatedAnnealing:
     def minimize(self, fitness: BudgetedFitness, x0: FloatArray, rng: np.random.Generator) -> None:
         p = self.params
         k = fitness.dim
-        span = fitness.upper - fitness.lower
-        flat = span <= 0
-        res = fitness.resolution / np.where(flat, 1.0, span)
-        step_end = float(min(np.max(np.where(flat, 0.0, res)), p.step0)) or p.step0
+        step_end = min(fitness.unit_resolution, p.step0) or p.step0
         steps = max(fitness.remaining - 1, 1)
         step_ratio = (step_end / p.step0) ** (1.0 / steps)
         temp_ratio = p.final_temperature_ratio ** (1.0 / steps)
