@@ -14,9 +14,8 @@ See ``examples/plan_and_read_back.py``.
 
 from __future__ import annotations
 
-from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 try:
     __version__ = version("agpipe")
@@ -26,6 +25,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 # Before numba is imported anywhere: a read-only install without a writable home still plans.
 from pathlib import Path as _Path
 
+from agpipe.lazy import lazy_getattr
 from agpipe.resources import ensure_numba_cache as _ensure_numba_cache
 
 _ensure_numba_cache(_Path(__file__).parent / "planning")
@@ -92,13 +92,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'agpipe' has no attribute {name!r}")
-    value = getattr(import_module(home), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, _HOMES)
 
 
 def __dir__() -> list[str]:
