@@ -1,25 +1,8 @@
-"""Energy model and SOC traces (pure functions)."""
+"""Energy model and SOC traces (pure functions): the names of :mod:`agpipe.energy.model`,
+re-exported from its ``__all__`` (their one list)."""
 
-from agpipe.energy.model import (
-    EdgeCoefficients,
-    drive_coefficients,
-    drive_edge_energy,
-    edge_energy,
-    fly_coefficients,
-    fly_edge_energy,
-    hover_power_w,
-    induced_power_w,
-    joules_per_soc,
-)
+from agpipe.energy import model
+from agpipe.energy.model import *  # noqa: F403 (the names are model.__all__, listed once there)
 
-__all__ = [
-    "EdgeCoefficients",
-    "drive_coefficients",
-    "drive_edge_energy",
-    "edge_energy",
-    "fly_coefficients",
-    "fly_edge_energy",
-    "hover_power_w",
-    "induced_power_w",
-    "joules_per_soc",
-]
+__all__: list[str] = []
+__all__ += model.__all__  # the form type checkers read as a re-export of model's names
