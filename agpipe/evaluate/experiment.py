@@ -41,7 +41,7 @@ from agpipe.planning.names import OptimizerName, PlannerName
 from agpipe.planning.planners import plan_path
 from agpipe.planning.switching import optimise_switch_points
 from agpipe.terrain.dem import load_dem
-from agpipe.terrain.grid import xy
+from agpipe.terrain.grid import window_bounds, xy
 from agpipe.terrain.layers import derive_layers
 from agpipe.types import FloatArray, Plan, Terrain
 
@@ -167,15 +167,8 @@ def _overlaps(a: tuple[int, int], b: tuple[int, int], size: int) -> bool:
 
 
 def _region_terrain(spec: ExperimentSpec, full: Terrain, r0: int, c0: int, size: int) -> Terrain:
-    # Cell-centre corners shrunk inwards by a quarter cell: the window's cells exactly.
-    xs, ys = xy(full.grid, [r0, r0 + size - 1], [c0, c0 + size - 1])
-    q = 0.25 * full.grid.cell_size_m
-    bounds = (
-        float(min(xs)) - q,
-        float(min(ys)) - q,
-        float(max(xs)) + q,
-        float(max(ys)) + q,
-    )
+    # Cell-centre corners widened by a quarter cell only: the window's cells exactly.
+    bounds = window_bounds(full.grid, r0, c0, size, margin_cells=0.25)
     return load_dem(spec.dem, resolution_m=spec.resolution_m, bounds=bounds)
 
 
@@ -242,16 +235,16 @@ def _first_region(
         if progress is not None:
             progress(f"{kind}: window at row {r0}, col {c0}: {len(pairs)} pairs", 0)
         if len(pairs) == spec.pairs_per_region:
-            xs, ys = xy(full.grid, [r0, r0 + size - 1], [c0, c0 + size - 1])
-            half = 0.5 * full.grid.cell_size_m
-            bounds = (
-                float(min(xs)) - half,
-                float(min(ys)) - half,
-                float(max(xs)) + half,
-                float(max(ys)) + half,
-            )
             return Region(
-                kind, (r0, c0, size), bounds, mean, span, grid, tuple(pairs), attempts, outcomes
+                kind,
+                (r0, c0, size),
+                window_bounds(full.grid, r0, c0, size),
+                mean,
+                span,
+                grid,
+                tuple(pairs),
+                attempts,
+                outcomes,
             )
     return None
 

@@ -19,7 +19,7 @@ import numpy.typing as npt
 from agpipe.errors import PlanningError
 from agpipe.types import FloatArray, GridSpec
 
-__all__ = ["bounds", "cell_of", "contains", "fractional_rowcol", "rowcol", "xy"]
+__all__ = ["bounds", "cell_of", "contains", "fractional_rowcol", "rowcol", "window_bounds", "xy"]
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -94,6 +94,22 @@ def bounds(grid: GridSpec) -> tuple[float, float, float, float]:
     # xy() returns centres; shift back by half a cell to get the corners.
     xs, ys = xy(grid, rows - 0.5, cols - 0.5)
     return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
+
+
+def window_bounds(
+    grid: GridSpec, row0: int, col0: int, size: int, margin_cells: float = 0.5
+) -> tuple[float, float, float, float]:
+    """``(xmin, ymin, xmax, ymax)`` (world units) of the ``size`` x ``size`` cells from
+    ``(row0, col0)``: their centres' extent widened by ``margin_cells`` cells on each side
+    (0.5: the window's outer cell edges; less: bounds that select exactly those cells)."""
+    xs, ys = xy(grid, [row0, row0 + size - 1], [col0, col0 + size - 1])
+    margin = margin_cells * grid.cell_size_m
+    return (
+        float(min(xs)) - margin,
+        float(min(ys)) - margin,
+        float(max(xs)) + margin,
+        float(max(ys)) + margin,
+    )
 
 
 def cell_of(grid: GridSpec, x: float, y: float) -> tuple[int, int]:

@@ -11,9 +11,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 from rasterio.transform import rowcol as rio_rowcol
 from rasterio.transform import xy as rio_xy
+from rasterio.windows import Window
+from rasterio.windows import bounds as rio_window_bounds
 
 from agpipe.errors import PlanningError
-from agpipe.terrain.grid import bounds, cell_of, contains, fractional_rowcol, rowcol, xy
+from agpipe.terrain.grid import (
+    bounds,
+    cell_of,
+    contains,
+    fractional_rowcol,
+    rowcol,
+    window_bounds,
+    xy,
+)
 from agpipe.types import GridSpec
 
 # 30 m north-up grid, 40 rows x 50 cols, north-west corner at (1000, 5000).
@@ -116,6 +126,19 @@ def test_bounds_and_contains_edges() -> None:
     )
     # West and north edges are in, east and south edges out (half-open cells), NaN out.
     assert inside.tolist() == [True, True, False, False, False, False]
+
+
+def test_window_bounds_are_rasterios_window_edges_and_select_its_cells() -> None:
+    t = Affine(*NORTH_UP.transform)
+    edges = rio_window_bounds(Window(col_off=7, row_off=3, width=12, height=12), t)
+    assert window_bounds(NORTH_UP, 3, 7, 12) == pytest.approx(edges)
+    # A quarter-cell margin: exactly the window's cells have their centres inside.
+    xmin, ymin, xmax, ymax = window_bounds(NORTH_UP, 3, 7, 12, margin_cells=0.25)
+    rows, cols = np.mgrid[0:40, 0:50]
+    xs, ys = xy(NORTH_UP, rows.ravel(), cols.ravel())
+    inside = (xs >= xmin) & (xs <= xmax) & (ys >= ymin) & (ys <= ymax)
+    expected = (rows.ravel() >= 3) & (rows.ravel() < 15) & (cols.ravel() >= 7) & (cols.ravel() < 19)
+    np.testing.assert_array_equal(inside, expected)
 
 
 def test_bounds_of_rotated_grid_holds_every_corner() -> None:
