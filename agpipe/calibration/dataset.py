@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -56,6 +56,26 @@ def _sorted(df: pd.DataFrame, stream: str, notes: list[str]) -> pd.DataFrame:
     return df
 
 
+_Series = TypeVar("_Series", BatterySeries, PoseSeries, ImuSeries, GnssSeries)
+
+
+def _series(
+    kind: type[_Series], df: pd.DataFrame | None, secs: Callable[[pd.DataFrame], FloatArray]
+) -> _Series | None:
+    """The record of one stream's frame (``None`` without one): each array field is the
+    ingest column of the same name (NaN where the table lacks it), ``t_s`` the times in
+    seconds, ``frame`` the first row's frame id."""
+    if df is None:
+        return None
+    values: dict[str, Any] = {"t_s": secs(df)}
+    for f in fields(kind):
+        if f.name == "frame":
+            values["frame"] = str(df["frame"].iloc[0]) if "frame" in df.columns else ""
+        elif f.name != "t_s":
+            values[f.name] = _column(df, f.name)
+    return kind(**values)
+
+
 def run_from_tables(
     run_id: str, tables: dict[str, pd.DataFrame], index_row: dict[str, Any] | None = None
 ) -> RunStreams:
@@ -76,45 +96,11 @@ def run_from_tables(
     def secs(df: pd.DataFrame) -> FloatArray:
         return np.asarray((df["t_ns"].to_numpy(np.int64) - t0) / 1e9, np.float64)
 
-    battery = pose = imu = gnss = modes = None
-    if "battery" in frames:
-        df = frames["battery"]
-        battery = BatterySeries(
-            secs(df), _column(df, "voltage_v"), _column(df, "current_a"), _column(df, "soc")
-        )
-    if "pose" in frames:
-        df = frames["pose"]
-        pose = PoseSeries(
-            t_s=secs(df),
-            x_m=_column(df, "x_m"),
-            y_m=_column(df, "y_m"),
-            z_m=_column(df, "z_m"),
-            vx_mps=_column(df, "vx_mps"),
-            vy_mps=_column(df, "vy_mps"),
-            vz_mps=_column(df, "vz_mps"),
-            roll_rad=_column(df, "roll_rad"),
-            pitch_rad=_column(df, "pitch_rad"),
-            yaw_rad=_column(df, "yaw_rad"),
-            frame=str(df["frame"].iloc[0]) if "frame" in df.columns else "",
-        )
-    if "imu" in frames:
-        df = frames["imu"]
-        imu = ImuSeries(
-            t_s=secs(df),
-            roll_rad=_column(df, "roll_rad"),
-            pitch_rad=_column(df, "pitch_rad"),
-            yaw_rad=_column(df, "yaw_rad"),
-            ax_mps2=_column(df, "ax_mps2"),
-            ay_mps2=_column(df, "ay_mps2"),
-            az_mps2=_column(df, "az_mps2"),
-            wz_radps=_column(df, "wz_radps"),
-            frame=str(df["frame"].iloc[0]) if "frame" in df.columns else "",
-        )
-    if "gnss" in frames:
-        df = frames["gnss"]
-        gnss = GnssSeries(
-            secs(df), _column(df, "lat_deg"), _column(df, "lon_deg"), _column(df, "alt_m")
-        )
+    battery = _series(BatterySeries, frames.get("battery"), secs)
+    pose = _series(PoseSeries, frames.get("pose"), secs)
+    imu = _series(ImuSeries, frames.get("imu"), secs)
+    gnss = _series(GnssSeries, frames.get("gnss"), secs)
+    modes = None
     if "mode" in frames:
         df = frames["mode"]
         labels = df["mode"].astype(str).str.lower().to_numpy()
@@ -208,9 +194,7 @@ def collect_runs(
             raise CalibrationError(str(err)) from err
         failures += [str(err) for _, err in found.rejected]
         if found.logs:
-            result = ingest_paths(
-                raw, work_dir, profile, on_log=on_log, logs=found.logs, pool=pool
-            )
+            result = ingest_paths(raw, work_dir, profile, on_log=on_log, logs=found.logs, pool=pool)
             failures += [f.reason for f in result.failures]
             if result.runs:
                 runs += load_ingested(work_dir, [r.run_id for r in result.runs])

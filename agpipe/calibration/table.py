@@ -23,36 +23,14 @@ def _finite(table: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in table.items() if not (isinstance(v, float) and not math.isfinite(v))}
 
 
-def _param_row(e: ParamEstimate) -> dict[str, Any]:
-    return _finite(
-        {
-            "status": e.status,
-            "prior": e.prior,
-            "value": e.value,
-            "estimate": e.estimate,
-            "ci_low": e.ci_low,
-            "ci_high": e.ci_high,
-            "std_error": e.std_error,
-            "n_samples": e.n_samples,
-            "reason": e.reason,
-        }
-    )
+# The columns of each outcome's row, in the robot file's order: what the file gets first.
+_OUTCOME = ("status", "prior", "value")
+_PARAM_COLUMNS = (*_OUTCOME, "estimate", "ci_low", "ci_high", "std_error", "n_samples", "reason")
+_LIMIT_COLUMNS = (*_OUTCOME, "observed", "maximum", "percentile", "n_samples", "source", "reason")
 
 
-def _limit_row(e: LimitEstimate) -> dict[str, Any]:
-    return _finite(
-        {
-            "status": e.status,
-            "prior": e.prior,
-            "value": e.value,
-            "observed": e.observed,
-            "maximum": e.maximum,
-            "percentile": e.percentile,
-            "n_samples": e.n_samples,
-            "source": e.source,
-            "reason": e.reason,
-        }
-    )
+def _row(e: ParamEstimate | LimitEstimate, columns: tuple[str, ...]) -> dict[str, Any]:
+    return _finite({k: getattr(e, k) for k in columns})
 
 
 def calibration_table(
@@ -85,9 +63,12 @@ def calibration_table(
         )
         for p in prepared
     }
-    table["parameters"] = {e.name: _param_row(e) for e in energy.estimates}
-    rows = {e.name.replace(" (body attitude)", "_body"): _limit_row(e) for e in limits.estimates}
-    rows[limits.turn_radius.name] = _limit_row(limits.turn_radius)
+    table["parameters"] = {e.name: _row(e, _PARAM_COLUMNS) for e in energy.estimates}
+    rows = {
+        e.name.replace(" (body attitude)", "_body"): _row(e, _LIMIT_COLUMNS)
+        for e in limits.estimates
+    }
+    rows[limits.turn_radius.name] = _row(limits.turn_radius, _LIMIT_COLUMNS)
     table["limits"] = rows
     table["fit"] = {
         r.regime: _finite({"n": r.n, "r2": r.r2, "rmse_w": r.rmse_w, "bias_w": r.bias_w})
