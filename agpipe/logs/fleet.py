@@ -115,6 +115,22 @@ def run_ingest_task(task: IngestTask) -> IngestOutcome:
         )
 
 
+def publish_outcome(
+    outcome: IngestOutcome, out_dir: Path, taken: set[str]
+) -> tuple[IngestOutcome, Any]:
+    """Publish a task's staged run (if it has one) into ``out_dir``, adding its run id to
+    ``taken``: ``(outcome, record)``, ``record`` the :class:`~agpipe.logs.ingest.RunRecord`
+    or ``None``; a run that cannot be published becomes a failed outcome naming it."""
+    if outcome.staged is None:
+        return outcome, None
+    try:
+        record = publish_run(outcome.staged, out_dir, taken)
+    except AgpipeError as err:
+        return IngestOutcome(outcome.log, error=str(err)), None
+    taken.add(record.run_id)
+    return outcome, record
+
+
 def ingest_on_pool(
     logs: Sequence[LogPath],
     out_dir: Path,
@@ -166,14 +182,7 @@ def ingest_on_pool(
                         log, error=f"{log.path}: the worker reading it died ({err!r})"
                     )
             while len(results) in done:
-                outcome = done.pop(len(results))
-                record = None
-                if outcome.staged is not None:
-                    try:
-                        record = publish_run(outcome.staged, out_dir, taken)
-                        taken.add(record.run_id)
-                    except AgpipeError as err:
-                        outcome = IngestOutcome(outcome.log, error=str(err))
+                outcome, record = publish_outcome(done.pop(len(results)), out_dir, taken)
                 results.append((outcome, record))
                 if on_outcome is not None:
                     on_outcome(outcome, record)

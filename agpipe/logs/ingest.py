@@ -375,6 +375,8 @@ def ingest_paths(
         IngestOutcome,
         IngestTask,
         ingest_on_pool,
+        known_digests,
+        publish_outcome,
         run_ingest_task,
     )
 
@@ -392,15 +394,9 @@ def ingest_paths(
             logs, out_dir, chosen, pool(), inference=inference, resume=resume, on_outcome=published
         )
         return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))
-    index = read_runs(out_dir) if resume else None
-    known = (
-        dict(zip(index["source"], index["content_sha256"], strict=True))
-        if index is not None
-        else {}
-    )
+    known = known_digests(out_dir) if resume else {}
     taken: set[str] = set()
     for log in logs:
-
         task = IngestTask(
             log,
             out_dir.absolute(),
@@ -408,13 +404,5 @@ def ingest_paths(
             inference or ModeInference(),
             known.get(str(log.path.resolve())),
         )
-        outcome = run_ingest_task(task)
-        run = None
-        if outcome.staged is not None:
-            try:
-                run = publish_run(outcome.staged, out_dir, taken)
-                taken.add(run.run_id)
-            except AgpipeError as err:
-                outcome = IngestOutcome(log, error=str(err))
-        published(outcome, run)
+        published(*publish_outcome(run_ingest_task(task), out_dir, taken))
     return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))

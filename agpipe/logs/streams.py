@@ -38,6 +38,12 @@ from agpipe.logs.records import FloatArray, Int64Array, RawTopic
 
 __all__ = ["StreamTable", "build_streams"]
 
+# Column names of the pose and imu tables, in their order.
+_POSITION = ("x_m", "y_m", "z_m")
+_VELOCITY = ("vx_mps", "vy_mps", "vz_mps")
+_RATE = ("wx_radps", "wy_radps", "wz_radps")
+_ACCELERATION = ("ax_mps2", "ay_mps2", "az_mps2")
+_ATTITUDE = ("roll_rad", "pitch_rad", "yaw_rad")
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
 
@@ -140,14 +146,35 @@ def _attitude(
     return (nan, nan.copy(), nan.copy()), "no orientation"
 
 
+def _oriented(
+    stream: str,
+    own: _Timed,
+    att: _Timed | None,
+    columns: dict[str, Any],
+    rpy: tuple[FloatArray, FloatArray, FloatArray],
+    frame: Any,
+    how: str,
+    notes: list[str],
+) -> StreamTable:
+    """The table of a stream with an attitude: ``t_ns``, ``columns``, roll/pitch/yaw and the
+    frame; the attitude topic is one of its sources when its orientation was interpolated
+    from there (``how`` says so, see :func:`_attitude`)."""
+    attitude = dict(zip(_ATTITUDE, rpy, strict=True))
+    table = {"t_ns": own.t_ns, **columns, **attitude, "frame": frame}
+    topics = (own.raw.topic,) + ((att.raw.topic,) if att is not None and "interp" in how else ())
+    return StreamTable(
+        stream, table, topics, own.note, [f"{stream}: {n}" for n in notes], own.warnings
+    )
+
+
 def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     slot = profile.slot("pose")
     att_slot = profile.slot("attitude")
     assert slot is not None
     ned = slot.options.frame == "ned"
     notes: list[str] = []
-    x, y, z = (p.value(k) for k in ("x_m", "y_m", "z_m"))
-    v = tuple(p.value(k) for k in ("vx_mps", "vy_mps", "vz_mps"))
+    x, y, z = (p.value(k) for k in _POSITION)
+    v = tuple(p.value(k) for k in _VELOCITY)
     if slot.options.velocity_frame == "body" and all(p.has(f"q{a}") for a in "wxyz"):
         q = (p.value("qw"), p.value("qx"), p.value("qy"), p.value("qz"))
         v = rotate_by_quat(q, (v[0], v[1], v[2]))
@@ -161,20 +188,10 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
         frame = [f"{f}_enu" for f in frame]
         notes.append("positions and velocities converted from NED to ENU")
     columns = {
-        "t_ns": p.t_ns,
-        "x_m": x,
-        "y_m": y,
-        "z_m": z,
-        "vx_mps": v[0],
-        "vy_mps": v[1],
-        "vz_mps": v[2],
-        "roll_rad": rpy[0],
-        "pitch_rad": rpy[1],
-        "yaw_rad": rpy[2],
-        "frame": frame,
+        **dict(zip(_POSITION, (x, y, z), strict=True)),
+        **dict(zip(_VELOCITY, v, strict=True)),
     }
-    topics = (p.raw.topic,) + ((att.raw.topic,) if att is not None and "interp" in how else ())
-    return StreamTable("pose", columns, topics, p.note, [f"pose: {n}" for n in notes], p.warnings)
+    return _oriented("pose", p, att, columns, rpy, frame, how, notes)
 
 
 def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
@@ -182,8 +199,8 @@ def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     att_slot = profile.slot("attitude")
     assert slot is not None
     notes: list[str] = []
-    w = [m.value(f"w{a}_radps") for a in "xyz"]
-    acc = [m.value(f"a{a}_mps2") for a in "xyz"]
+    w = [m.value(k) for k in _RATE]
+    acc = [m.value(k) for k in _ACCELERATION]
     frame = m.text("frame_id", "body")
     if slot.options.frame == "frd":
         w = [w[0], -w[1], -w[2]]
@@ -197,21 +214,8 @@ def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
             rpy = tuple(np.where(absent, np.nan, a) for a in rpy)  # type: ignore[assignment]
             notes.append(f"{int(absent.sum())} samples flag no orientation (covariance -1): NaN")
     notes.append(how)
-    columns = {
-        "t_ns": m.t_ns,
-        "wx_radps": w[0],
-        "wy_radps": w[1],
-        "wz_radps": w[2],
-        "ax_mps2": acc[0],
-        "ay_mps2": acc[1],
-        "az_mps2": acc[2],
-        "roll_rad": rpy[0],
-        "pitch_rad": rpy[1],
-        "yaw_rad": rpy[2],
-        "frame": frame,
-    }
-    topics = (m.raw.topic,) + ((att.raw.topic,) if att is not None and "interp" in how else ())
-    return StreamTable("imu", columns, topics, m.note, [f"imu: {n}" for n in notes], m.warnings)
+    columns = {**dict(zip(_RATE, w, strict=True)), **dict(zip(_ACCELERATION, acc, strict=True))}
+    return _oriented("imu", m, att, columns, rpy, frame, how, notes)
 
 
 def _gnss(g: _Timed) -> StreamTable:
