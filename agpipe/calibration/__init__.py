@@ -12,13 +12,13 @@ from agpipe.calibration.dataset import (
     load_ingested,
     run_from_tables,
 )
-from agpipe.calibration.fit_energy import (
+from agpipe.calibration.estimates import (
     FIT_PARAMETERS,
     EnergyFit,
     ParamEstimate,
     RegimeStats,
-    fit_energy,
 )
+from agpipe.calibration.fit_energy import fit_energy
 from agpipe.calibration.fit_limits import (
     DriveTrack,
     LimitEstimate,

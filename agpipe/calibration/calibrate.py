@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agpipe.calibration.fit_energy import EnergyFit, fit_energy
+from agpipe.calibration.estimates import EnergyFit
+from agpipe.calibration.fit_energy import fit_energy
 from agpipe.calibration.fit_limits import (
     DriveTrack,
     LimitsFit,

@@ -11,8 +11,9 @@ depend on it; after each fit, a parameter whose estimate sits on a bound, or who
 wider than ``max_relative_ci`` of its value, goes back to its prior (the worst first) and the
 rest are fitted again. Every parameter ends as ``fitted`` or ``prior`` with the reason.
 
-Transitions: ``transform_energy_j`` is the robust mean of the measured energy of the fold/unfold
-segments, ``transform_time_s`` their mean duration.
+Transitions: ``transform_energy_j`` and ``transform_time_s`` come from the fold/unfold segments
+(:mod:`agpipe.calibration.fit_switches`); the outcome records are in
+:mod:`agpipe.calibration.estimates`.
 """
 
 from __future__ import annotations
@@ -26,6 +27,14 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
+from agpipe.calibration.estimates import (
+    FIT_PARAMETERS,
+    UNITS,
+    EnergyFit,
+    ParamEstimate,
+    regime_stats,
+)
+from agpipe.calibration.fit_switches import switch_estimates
 from agpipe.calibration.observations import PowerObservations, SwitchObservation
 from agpipe.calibration.power_model import predicted_power_w
 from agpipe.calibration.records import (
@@ -36,80 +45,7 @@ from agpipe.config import EnergyParams, RobotKind
 from agpipe.energy.model import induced_power_w
 from agpipe.types import FloatArray, Mode
 
-__all__ = [
-    "FIT_PARAMETERS",
-    "EnergyFit",
-    "ParamEstimate",
-    "RegimeStats",
-    "concat_observations",
-    "fit_energy",
-    "regime_stats",
-]
-
-FIT_PARAMETERS = (
-    "motor_efficiency",
-    "drag_coefficient",
-    "friction_coefficient",
-    "standby_energy_j",
-)
-_UNITS = {
-    "motor_efficiency": "1",
-    "drag_coefficient": "1",
-    "friction_coefficient": "1",
-    "standby_energy_j": "J per step or W",
-    "transform_energy_j": "J",
-    "transform_time_s": "s",
-    "hover_power_w": "W",
-}
-
-
-@dataclass(frozen=True)
-class ParamEstimate:
-    """One parameter's outcome: ``value`` is what the robot file gets (the estimate when
-    ``status == "fitted"``, else the prior); ``estimate``/``ci_low``/``ci_high``/``std_error``
-    are the last fit attempted (NaN when none was possible); ``n_samples`` the observations
-    that inform it."""
-
-    name: str
-    unit: str
-    prior: float
-    value: float
-    estimate: float
-    ci_low: float
-    ci_high: float
-    std_error: float
-    n_samples: int
-    status: str  # "fitted" | "prior"
-    reason: str
-
-
-@dataclass(frozen=True)
-class RegimeStats:
-    """Fit quality over one regime: sample count, R^2, residual RMSE and mean residual (W)."""
-
-    regime: str
-    n: int
-    r2: float
-    rmse_w: float
-    bias_w: float
-    mean_power_w: float
-
-
-@dataclass(frozen=True, eq=False)
-class EnergyFit:
-    """The calibrated energy parameters, every parameter's outcome, and the fit quality."""
-
-    energy: EnergyParams
-    estimates: tuple[ParamEstimate, ...]
-    regimes: tuple[RegimeStats, ...]
-    overall: RegimeStats
-    notes: tuple[str, ...]
-
-    def estimate(self, name: str) -> ParamEstimate:
-        for e in self.estimates:
-            if e.name == name:
-                return e
-        raise KeyError(name)
+__all__ = ["concat_observations", "fit_energy"]
 
 
 @dataclass(frozen=True)
@@ -401,135 +337,6 @@ def _candidates(
     return [n for n in FIT_PARAMETERS if n not in reasons], reasons
 
 
-def regime_stats(
-    measured: FloatArray, predicted: FloatArray, regime: FloatArray | np.ndarray, name: str
-) -> RegimeStats:
-    """Fit quality of ``predicted`` against ``measured`` (W) for one regime or a group."""
-    ok = np.isfinite(measured) & np.isfinite(predicted)
-    m, p = measured[ok], predicted[ok]
-    del regime
-    if m.size == 0:
-        nan = float("nan")
-        return RegimeStats(name, 0, nan, nan, nan, nan)
-    resid = m - p
-    ss_tot = float(np.sum((m - m.mean()) ** 2))
-    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0.0 else float("nan")
-    return RegimeStats(
-        name,
-        int(m.size),
-        r2,
-        float(np.sqrt(np.mean(resid**2))),
-        float(np.mean(-resid)),
-        float(m.mean()),
-    )
-
-
-def _switch_estimates(
-    switches: Sequence[SwitchObservation],
-    prior: EnergyParams,
-    options: CalibrationOptions,
-    why: str,
-) -> tuple[ParamEstimate, ParamEstimate]:
-    nan = float("nan")
-    energy_prior, time_prior = prior.transform_energy_j, prior.transform_time_s
-    if not switches:
-        return (
-            ParamEstimate(
-                "transform_energy_j",
-                "J",
-                energy_prior,
-                energy_prior,
-                nan,
-                nan,
-                nan,
-                nan,
-                0,
-                "prior",
-                why,
-            ),
-            ParamEstimate(
-                "transform_time_s", "s", time_prior, time_prior, nan, nan, nan, nan, 0, "prior", why
-            ),
-        )
-    energy = np.array([s.energy_j for s in switches])
-    duration = np.array([s.t1_s - s.t0_s for s in switches])
-    out = []
-    for name, values, prior_value in (
-        ("transform_energy_j", energy, energy_prior),
-        ("transform_time_s", duration, time_prior),
-    ):
-        n = values.size
-        if n == 1:
-            value = float(values[0])
-            est = ParamEstimate(
-                name,
-                _UNITS[name],
-                prior_value,
-                prior_value,
-                value,
-                nan,
-                nan,
-                nan,
-                1,
-                "prior",
-                "a single transition: its value is shown but the spread "
-                "between transitions is unknown",
-            )
-            if name == "transform_time_s":
-                est = dataclasses.replace(
-                    est,
-                    value=value,
-                    status="fitted",
-                    reason="measured duration of the one transition",
-                )
-            out.append(est)
-            continue
-        scale = max(
-            1.4826 * float(np.median(np.abs(values - np.median(values)))),
-            1e-6 * max(float(np.abs(values).max()), 1.0),
-        )
-        res = optimize.least_squares(
-            _location_residual,
-            [float(np.median(values))],
-            args=(values, scale),
-            loss="huber",
-            f_scale=1.5,
-        )
-        x = float(res.x[0])
-        se = float(np.std(values, ddof=1)) / math.sqrt(n)
-        tq = float(stats.t.ppf(0.5 + options.confidence / 2.0, n - 1))
-        low, high = options.bounds.get(name, (0.0, math.inf))
-        x = min(max(x, low), high)
-        ci = (max(x - tq * se, low), min(x + tq * se, high))
-        rel = (ci[1] - ci[0]) / 2.0 / max(abs(x), 1e-12)
-        ok = rel <= options.max_relative_ci or name == "transform_time_s"
-        reason = (
-            f"mean of {n} transitions"
-            if ok
-            else f"the {n} transitions differ too much: interval +-{rel:.0%} of the value"
-        )
-        out.append(
-            ParamEstimate(
-                name,
-                _UNITS[name],
-                prior_value,
-                x if ok else prior_value,
-                x,
-                ci[0],
-                ci[1],
-                se,
-                n,
-                "fitted" if ok else "prior",
-                reason,
-            )
-        )
-    return out[0], out[1]
-
-
-def _location_residual(x: FloatArray, values: FloatArray, scale: float) -> FloatArray:
-    return np.asarray((values - x[0]) / scale, np.float64)
-
-
 def fit_energy(
     observations: Sequence[PowerObservations],
     switches: Sequence[SwitchObservation],
@@ -601,7 +408,7 @@ def fit_energy(
         estimates.append(
             ParamEstimate(
                 name,
-                _UNITS[name],
+                UNITS[name],
                 prior_value,
                 fitted.get(name, prior_value),
                 est,
@@ -618,7 +425,7 @@ def fit_energy(
         if len(everything)
         else empty_reason
     )
-    transform, transform_time = _switch_estimates(switches, prior, options, no_switch)
+    transform, transform_time = switch_estimates(switches, prior, options, no_switch)
     estimates = [*_with_hover_power(estimates, prior), transform, transform_time]
     energy = dataclasses.replace(
         energy, transform_energy_j=transform.value, transform_time_s=transform_time.value

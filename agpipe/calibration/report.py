@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from agpipe.calibration.calibrate import CalibrationResult, RunCalibration
-from agpipe.calibration.fit_energy import ParamEstimate
+from agpipe.calibration.estimates import ParamEstimate
 from agpipe.calibration.fit_limits import LimitEstimate
 from agpipe.calibration.power_model import predicted_power_w
 from agpipe.files import atomic_path

@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agpipe.calibration.fit_energy import EnergyFit, concat_observations, fit_energy
+from agpipe.calibration.estimates import EnergyFit
+from agpipe.calibration.fit_energy import concat_observations, fit_energy
 from agpipe.calibration.observations import PowerObservations, SwitchObservation
 from agpipe.calibration.power_model import predicted_power_w
 from agpipe.calibration.records import CalibrationOptions

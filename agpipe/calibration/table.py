@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import agpipe
-from agpipe.calibration.fit_energy import EnergyFit, ParamEstimate
+from agpipe.calibration.estimates import EnergyFit, ParamEstimate
 from agpipe.calibration.fit_limits import LimitEstimate, LimitsFit
 from agpipe.calibration.validate import RunEnergyCheck
 

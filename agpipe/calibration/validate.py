@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agpipe.calibration.fit_energy import EnergyFit, fit_energy
+from agpipe.calibration.estimates import EnergyFit
+from agpipe.calibration.fit_energy import fit_energy
 from agpipe.calibration.observations import PowerObservations, SwitchObservation
 from agpipe.calibration.power_model import predicted_power_w
 from agpipe.calibration.records import CalibrationOptions
