@@ -3,10 +3,11 @@
 What :func:`load_dem` does, in order (each step that changes anything adds a line to
 ``Terrain.notes``; ``docs/terrain.md`` explains the choices):
 
-1. Frame the file: a projected CRS in metres is kept; a projected CRS in feet (or any non-metre
-   linear unit) keeps its projection with metre axes (coordinates scaled, no resampling); a
-   geographic CRS (degrees) is reprojected to the WGS 84 UTM zone of the DEM centre; a raster
-   with no usable CRS (none, LOCAL_CS, engineering) is refused unless ``cell_size_m`` is given.
+1. Frame the file (:mod:`agpipe.terrain.frame`): a projected CRS in metres is kept; a projected
+   CRS in feet (or any non-metre linear unit) keeps its projection with metre axes (coordinates
+   scaled, no resampling); a geographic CRS (degrees) is reprojected to the WGS 84 UTM zone of
+   the DEM centre; a raster with no usable CRS (none, LOCAL_CS, engineering) is refused unless
+   ``cell_size_m`` is given.
 2. Choose the output grid of a *full* load: the source pixels themselves when they are already
    north-up, square and metric; otherwise a north-up grid of square cells anchored at the
    north-west corner of the DEM's footprint. Anchoring on the full DEM (not on the window) makes a
@@ -32,12 +33,19 @@ from rasterio.crs import CRS
 from rasterio.enums import Resampling
 from rasterio.errors import CRSError, NotGeoreferencedWarning, RasterioError
 from rasterio.warp import reproject, transform_bounds
-from rasterio.warp import transform as warp_transform
 from rasterio.windows import Window
 
 from agpipe.errors import DemError
 from agpipe.resources import memory_shortfall
-from agpipe.terrain.crs import parse_crs, utm_crs_for
+from agpipe.terrain.crs import parse_crs
+from agpipe.terrain.frame import (
+    Frame,
+    affine_point,
+    apply_affine,
+    frame_raster,
+    gridspec_coefficients,
+    shift_affine,
+)
 from agpipe.terrain.grid import bounds as grid_bounds
 from agpipe.terrain.grid import fractional_rowcol
 from agpipe.types import FloatArray, GridSpec, Terrain
@@ -66,26 +74,6 @@ _UNIT_NAMES: dict[str, float] = {
 }
 # Pixel sides that differ by less than this (relative) are float noise, not a non-square grid.
 _SQUARE_RTOL = 1e-6
-# An explicit cell_size_m on a georeferenced DEM must agree this well with its ground resolution.
-_CELL_SIZE_RTOL = 0.01
-# Lets GDAL warp a raster without a CRS: source and target share it, so only the affine changes.
-_PLACEHOLDER_CRS = CRS.from_wkt(
-    'LOCAL_CS["agpipe metric grid",UNIT["metre",1],AXIS["Easting",EAST],AXIS["Northing",NORTH]]'
-)
-
-
-@dataclass(frozen=True)
-class _Frame:
-    """How source pixels map into the output CRS (read from the header only)."""
-
-    src_crs: CRS  # CRS of src_transform's coordinates
-    src_transform: Affine  # source pixel -> src_crs coordinates (metres unless geographic)
-    out_crs: CRS  # CRS of the output grid
-    out_wkt: str | None  # None for a raster loaded with an explicit cell size
-    out_label: str
-    geographic: bool
-    pixel_m: tuple[float, float]  # ground size of a source pixel along columns and rows
-    foot_m: float | None  # metres per horizontal unit when that unit is a foot
 
 
 @dataclass(frozen=True)
@@ -192,12 +180,12 @@ def _load(
     if ds.count > 1:
         notes.append(f"read band 1 of {ds.count}")
     horizontal, vertical_unit = _split_compound(ds.crs, notes)
-    frame = _frame(ds, name, horizontal, cell_size_m, notes)
+    frame = frame_raster(ds, name, horizontal, cell_size_m, notes)
     target = _target(name, frame, ds, resolution_m, notes)
     rows, cols = (0, target.shape[0]), (0, target.shape[1])
     if bounds is not None:
         rows, cols = _window(name, frame, target, bounds, bounds_crs, margin_m, notes)
-    out_transform = _shift(target.transform, cols[0], rows[0])
+    out_transform = shift_affine(target.transform, cols[0], rows[0])
     out_shape = (rows[1] - rows[0], cols[1] - cols[0])
     _check_memory(name, ds, target, out_shape)
     if target.warp:
@@ -221,7 +209,7 @@ def _load(
     if factor != 1.0:
         z = z * factor
     grid = GridSpec(
-        transform=_coefficients(out_transform),
+        transform=gridspec_coefficients(out_transform),
         shape=out_shape,
         crs=frame.out_wkt,
         cell_size_m=target.cell_m,
@@ -251,37 +239,6 @@ def _check_memory(name: str, ds: Any, target: _Target, out_shape: tuple[int, int
         )
 
 
-def _apply(t: Affine, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``t * (u, v)`` for arrays (pixel col/row -> x/y, or back with ``~t``)."""
-    return t.a * u + t.b * v + t.c, t.d * u + t.e * v + t.f
-
-
-def _coefficients(t: Affine) -> tuple[float, float, float, float, float, float]:
-    """The ``(a, b, c, d, e, f)`` that :class:`GridSpec` stores."""
-    return float(t.a), float(t.b), float(t.c), float(t.d), float(t.e), float(t.f)
-
-
-def _point(t: Affine, col: float, row: float) -> tuple[float, float]:
-    """World x/y of the fractional pixel position ``(row, col)``."""
-    return t.a * col + t.b * row + t.c, t.d * col + t.e * row + t.f
-
-
-def _shift(t: Affine, col: int, row: int) -> Affine:
-    """Transform of the window whose top-left pixel is ``(row, col)`` of ``t``'s grid."""
-    # Written out rather than composed, as affine 2 and 3 disagree on the composition operator.
-    return Affine(t.a, t.b, t.c + t.a * col + t.b * row, t.d, t.e, t.f + t.d * col + t.e * row)
-
-
-def _crs_label(crs: CRS) -> str:
-    """``EPSG:n`` when the CRS carries that id, else its name (no database search: those take
-    ~60 ms each for a CRS without an id)."""
-    pj = crs.to_dict(projjson=True)
-    ident = pj.get("id")
-    if isinstance(ident, dict) and "authority" in ident and "code" in ident:
-        return f"{ident['authority']}:{ident['code']}"
-    return str(pj.get("name", "unnamed CRS"))
-
-
 def _split_compound(crs: CRS | None, notes: list[str]) -> tuple[CRS | None, float | None]:
     """Horizontal part of a compound CRS and the metres per unit of its vertical part."""
     if crs is None:
@@ -303,137 +260,8 @@ def _split_compound(crs: CRS | None, notes: list[str]) -> tuple[CRS | None, floa
     return CRS.from_dict(horizontal), factor
 
 
-def _frame(
-    ds: Any, name: str, crs: CRS | None, cell_size_m: float | None, notes: list[str]
-) -> _Frame:
-    if crs is None or not (crs.is_geographic or crs.is_projected):
-        return _frame_without_crs(ds, name, crs, cell_size_m, notes)
-    t: Affine = ds.transform
-    if crs.is_geographic:
-        frame = _frame_geographic(ds, crs, t, notes)
-    else:
-        unit_name, factor = crs.linear_units_factor
-        if factor == 1.0:
-            out_crs = crs
-            src_t = t
-        else:
-            out_crs = _metre_axes(crs)
-            src_t = Affine(*(factor * v for v in tuple(t)[:6]))
-            equivalent = out_crs.to_epsg()
-            notes.append(
-                f"horizontal unit {unit_name} converted to metres (x {factor:.12g}); output CRS "
-                f"is {_crs_label(crs)} with metre axes"
-                + (f" (equivalent to EPSG:{equivalent})" if equivalent else "")
-            )
-        is_foot = "foot" in unit_name.lower() or "feet" in unit_name.lower()
-        frame = _Frame(
-            src_crs=out_crs,
-            src_transform=src_t,
-            out_crs=out_crs,
-            out_wkt=out_crs.to_wkt(),
-            out_label=_crs_label(out_crs),
-            geographic=False,
-            pixel_m=(math.hypot(src_t.a, src_t.d), math.hypot(src_t.b, src_t.e)),
-            foot_m=float(factor) if is_foot else None,
-        )
-    if cell_size_m is not None:
-        native = math.sqrt(frame.pixel_m[0] * frame.pixel_m[1])
-        if abs(cell_size_m - native) > _CELL_SIZE_RTOL * native:
-            raise DemError(
-                f"DEM {name} has CRS {_crs_label(crs)} with {native:.3f} m cells; cell_size_m="
-                f"{cell_size_m} is only for rasters without a usable CRS (use resolution_m to "
-                "resample)"
-            )
-        notes.append(f"cell_size_m={cell_size_m} agrees with the file's {native:.3f} m cells")
-    return frame
-
-
-def _frame_geographic(ds: Any, crs: CRS, t: Affine, notes: list[str]) -> _Frame:
-    lon, lat = _point(t, ds.width / 2.0, ds.height / 2.0)
-    out_crs = parse_crs(utm_crs_for(float(lon), float(lat)))
-    # Ground size of the centre pixel, measured in the UTM zone itself.
-    cols = np.array([ds.width / 2.0, ds.width / 2.0 + 1.0, ds.width / 2.0])
-    rows = np.array([ds.height / 2.0, ds.height / 2.0, ds.height / 2.0 + 1.0])
-    lons, lats = _apply(t, cols, rows)
-    xs, ys = warp_transform(crs, out_crs, list(lons), list(lats))
-    pixel_m = (
-        math.hypot(xs[1] - xs[0], ys[1] - ys[0]),
-        math.hypot(xs[2] - xs[0], ys[2] - ys[0]),
-    )
-    label = _crs_label(out_crs)
-    notes.append(
-        f"reprojected from {_crs_label(crs)} (geographic, degrees) to {label}, the UTM zone of "
-        f"the DEM centre ({float(lon):.4f} E, {float(lat):.4f} N); source pixels are "
-        f"{pixel_m[0]:.2f} x {pixel_m[1]:.2f} m on the ground there"
-    )
-    return _Frame(
-        src_crs=crs,
-        src_transform=t,
-        out_crs=out_crs,
-        out_wkt=out_crs.to_wkt(),
-        out_label=label,
-        geographic=True,
-        pixel_m=pixel_m,
-        foot_m=None,
-    )
-
-
-def _frame_without_crs(
-    ds: Any, name: str, crs: CRS | None, cell_size_m: float | None, notes: list[str]
-) -> _Frame:
-    t: Affine = ds.transform
-    claim = "no CRS" if crs is None else f"CRS {crs.to_wkt()}"
-    if t.is_identity:
-        claim += ", no geotransform"
-    else:
-        claim += f", pixel {math.hypot(t.a, t.d):.6g} x {math.hypot(t.b, t.e):.6g} file units"
-    if cell_size_m is None:
-        raise DemError(
-            f"DEM {name} has no usable CRS ({claim}); its units are unknown, so pass "
-            "cell_size_m (--cell-size) to load it with square cells of that many metres"
-        )
-    if t.is_identity:
-        # No geotransform at all: row 0 is the image top, the grid's south-west corner is (0, 0).
-        src_t = Affine(cell_size_m, 0.0, 0.0, 0.0, -cell_size_m, ds.height * cell_size_m)
-        origin = "south-west corner placed at (0, 0)"
-    elif t.b == 0.0 and t.d == 0.0 and t.a > 0.0 and t.e < 0.0:
-        src_t = Affine(cell_size_m, 0.0, t.c, 0.0, -cell_size_m, t.f)
-        origin = f"north-west corner kept at the file's ({t.c:.3f}, {t.f:.3f})"
-    else:
-        raise DemError(
-            f"DEM {name} has no usable CRS and a rotated or flipped geotransform {tuple(t)[:6]}; "
-            "agpipe cannot orient it"
-        )
-    notes.append(
-        f"no usable CRS: cell size {cell_size_m} m given explicitly; the file claimed {claim}; "
-        f"{origin}; grid.crs is None"
-    )
-    return _Frame(
-        src_crs=_PLACEHOLDER_CRS,
-        src_transform=src_t,
-        out_crs=_PLACEHOLDER_CRS,
-        out_wkt=None,
-        out_label="the DEM's own x/y metres",
-        geographic=False,
-        pixel_m=(cell_size_m, cell_size_m),
-        foot_m=None,
-    )
-
-
-def _metre_axes(crs: CRS) -> CRS:
-    """The same projected CRS with metre axes (its projection parameters carry their own units,
-    so only the axes change and coordinates scale by the unit's factor)."""
-    pj = crs.to_dict(projjson=True)
-    cs = pj["coordinate_system"]
-    cs["axis"] = [{**axis, "unit": "metre"} for axis in cs["axis"]]
-    pj.pop("id", None)
-    pj.pop("ids", None)
-    pj["name"] = f"{pj.get('name', 'unnamed')} (metre axes)"
-    return CRS.from_dict(pj)
-
-
 def _target(
-    name: str, frame: _Frame, ds: Any, resolution_m: float | None, notes: list[str]
+    name: str, frame: Frame, ds: Any, resolution_m: float | None, notes: list[str]
 ) -> _Target:
     t = frame.src_transform
     px, py = frame.pixel_m
@@ -472,10 +300,12 @@ def _target(
     return _Target(Affine(cell, 0.0, xmin, 0.0, -cell, ymax), shape, cell, True, resampling)
 
 
-def _footprint(frame: _Frame, width: float, height: float) -> tuple[float, float, float, float]:
+def _footprint(frame: Frame, width: float, height: float) -> tuple[float, float, float, float]:
     """Bounding box in the output CRS of the source pixels ``[0, width) x [0, height)``."""
     t = frame.src_transform
-    xs, ys = _apply(t, np.array([0.0, width, 0.0, width]), np.array([0.0, 0.0, height, height]))
+    xs, ys = apply_affine(
+        t, np.array([0.0, width, 0.0, width]), np.array([0.0, 0.0, height, height])
+    )
     if frame.geographic:
         # The edges of a lon/lat box curve in UTM; densify so the box covers all of them.
         box = transform_bounds(frame.src_crs, frame.out_crs, xs.min(), ys.min(), xs.max(), ys.max())
@@ -485,7 +315,7 @@ def _footprint(frame: _Frame, width: float, height: float) -> tuple[float, float
 
 def _window(
     name: str,
-    frame: _Frame,
+    frame: Frame,
     target: _Target,
     bounds: tuple[float, float, float, float],
     bounds_crs: str | None,
@@ -513,7 +343,7 @@ def _window(
         where = bounds_crs
     xmin, ymin = box[0] - margin_m, box[1] - margin_m
     xmax, ymax = box[2] + margin_m, box[3] + margin_m
-    full = GridSpec(_coefficients(target.transform), target.shape, None, target.cell_m)
+    full = GridSpec(gridspec_coefficients(target.transform), target.shape, None, target.cell_m)
     rows_f, cols_f = fractional_rowcol(full, [xmin, xmax, xmin, xmax], [ymin, ymin, ymax, ymax])
     r0, c0 = math.floor(rows_f.min()), math.floor(cols_f.min())
     # A point (zero-width) box still selects the cell that contains it.
@@ -545,19 +375,19 @@ def _read_band(ds: Any, window: Window) -> FloatArray:
 
 
 def _read_warped(
-    ds: Any, frame: _Frame, target: _Target, out_transform: Affine, out_shape: tuple[int, int]
+    ds: Any, frame: Frame, target: _Target, out_transform: Affine, out_shape: tuple[int, int]
 ) -> FloatArray:
     """Warp the source pixels under the output cells onto them (nodata stays NaN)."""
     rows, cols = out_shape
-    x0, y0 = _point(out_transform, 0.0, 0.0)
-    x1, y1 = _point(out_transform, float(cols), float(rows))
+    x0, y0 = affine_point(out_transform, 0.0, 0.0)
+    x1, y1 = affine_point(out_transform, float(cols), float(rows))
     if frame.geographic:
         box = transform_bounds(frame.out_crs, frame.src_crs, x0, y1, x1, y0)
         corner_x = np.array([box[0], box[2], box[0], box[2]])
         corner_y = np.array([box[1], box[1], box[3], box[3]])
     else:
         corner_x, corner_y = np.array([x0, x1, x0, x1]), np.array([y0, y0, y1, y1])
-    src_cols, src_rows = _apply(~frame.src_transform, corner_x, corner_y)
+    src_cols, src_rows = apply_affine(~frame.src_transform, corner_x, corner_y)
     # Bilinear needs one pixel beyond the cell centres, average one output cell's worth.
     pad = math.ceil(target.cell_m / min(frame.pixel_m)) + 2
     r0 = max(math.floor(float(np.min(src_rows))) - pad, 0)
@@ -572,7 +402,7 @@ def _read_warped(
     # fifth of a pixel; fixed scales make bilinear sample at each cell centre (a plane stays a
     # plane). Coarsening uses the average, which needs no such care.
     options = {"XSCALE": 1, "YSCALE": 1} if target.resampling is Resampling.bilinear else {}
-    src_transform = _shift(frame.src_transform, c0, r0)
+    src_transform = shift_affine(frame.src_transform, c0, r0)
     reproject(
         source=src,
         destination=z,
