@@ -220,7 +220,9 @@ def _interp(t: FloatArray, kin_t: FloatArray, arr: FloatArray) -> FloatArray:
     return np.column_stack([np.interp(t, kin_t, arr[:, j]) for j in range(arr.shape[1])])
 
 
-def _noisy(kin: Kinematics, t: FloatArray, values: FloatArray, std: float, rng: Any) -> FloatArray:
+def _noisy(
+    kin: Kinematics, t: FloatArray, values: FloatArray, std: float, rng: np.random.Generator
+) -> FloatArray:
     """The kinematic series ``values`` at times ``t`` (s) plus zero-mean Gaussian noise of
     standard deviation ``std`` (the series' unit) on every component."""
     sampled = _interp(t, kin.t_s, values)
