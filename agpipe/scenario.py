@@ -15,23 +15,28 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import AgpipeError, PlanningError
+from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
 from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import plan_path, planner_name
-from agpipe.planning.smoothing import smooth_plan
-from agpipe.planning.switching import optimise_switch_points
-from agpipe.planning.window import WINDOW_MIN_CELLS, plan_optimal_windowed
 from agpipe.terrain.crs import points_to_grid_crs
 from agpipe.terrain.dem import load_dem
 from agpipe.terrain.grid import cell_of
 from agpipe.types import Plan, PlanStatus, Terrain
+
+if TYPE_CHECKING:
+    from agpipe.planning import smoothing, switching, window
+else:  # imported when a plan needs them (window.py defines a numba kernel; agpipe.lazy)
+    smoothing = lazy_module("agpipe.planning.smoothing")
+    switching = lazy_module("agpipe.planning.switching")
+    window = lazy_module("agpipe.planning.window")
 
 __all__ = ["Scenario", "ScenarioResult", "TerrainCache", "apply_overrides", "plan_scenario"]
 
@@ -188,10 +193,15 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         raise PlanningError(f"goal: {err}") from err
     windowed = None
     key = cache.key(scenario.dem, scenario.cell_size, scenario.resolution)
-    large = terrain.grid.rows * terrain.grid.cols >= WINDOW_MIN_CELLS
-    if scenario.planner == PlannerName.OPTIMAL and large and key not in cache.grids:
+    cells = terrain.grid.rows * terrain.grid.cols
+    # (planner first: reading window's threshold imports it, and numba with it)
+    if (
+        scenario.planner == PlannerName.OPTIMAL
+        and key not in cache.grids
+        and cells >= window.WINDOW_MIN_CELLS
+    ):
         # Large DEM: the exact optimum inside a proven window (planning/window.py).
-        windowed = plan_optimal_windowed(terrain, start, goal, robot)
+        windowed = window.plan_optimal_windowed(terrain, start, goal, robot)
     if windowed is not None:
         plan, grid, (r0, c0) = windowed
         start, goal = (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
@@ -231,7 +241,7 @@ def _refine(
         and refined.ok
         and refined.switch_points
     ):
-        refined = optimise_switch_points(
+        refined = switching.optimise_switch_points(
             grid,
             robot,
             refined,
@@ -242,7 +252,7 @@ def _refine(
             seed=scenario.seed,
         )
     if scenario.smooth and refined.ok:
-        refined = smooth_plan(grid, robot, refined)
+        refined = smoothing.smooth_plan(grid, robot, refined)
     if refined is plan:
         return plan
     return dataclasses.replace(refined, plan_time_s=plan.plan_time_s + time.perf_counter() - t0)

@@ -1,16 +1,26 @@
 """``agpipe plan-batch`` throughput and per-worker DEM reuse on a real DEM.
 
-    .venv/bin/python benchmarks/bench_batch.py [--scenarios 50] [--workers 1 2] [--no-mcap]
-        [--resolution M] [--dem PATH] [--out FILE.md]
+    .venv/bin/python benchmarks/bench_batch.py [--scenarios 50] [--workers 1 2] [--rounds 2]
+        [--no-mcap] [--resolution M] [--dem PATH] [--out FILE.md] [--json FILE]
+
+Each pool size runs in a fresh Python process, as ``agpipe plan-batch`` does (its own fork
+server, nothing imported or loaded by an earlier run), in ``--rounds`` rounds that alternate the
+sizes (1, 2, 1, 2, ...), so a change in the machine's load hits both; speed-ups are per round
+against the first size of the same round, and the table gives their median with the load
+average (``os.getloadavg``) beside each run. The machine's own ceiling is measured in the same
+run: the same pure-Python loop in one process, then in two at once (``machine 2-process
+scaling``): on an idle 2-core machine about 2x; when other processes hold the cores, less,
+and no pool of two workers can beat it.
 
 Generates ``--scenarios`` start/goal pairs (seeded) on gentle cells of bigtujunga_30m.tif, 0.5 to
 2.5 km apart, and plans them with ``run_batch`` on a local process pool of each ``--workers``
 size into a fresh folder. Reported per pool size:
 
-* wall time and throughput in scenarios/s and plans per hour (pool start-up included; plans
-  per hour after start-up beside it), the speed-up over the first
-  pool size, and the start-up: from the call to the first task starting on a worker (reading the
-  CSV, hashing the inputs, starting the fork server and the workers);
+* wall time and throughput in plans per hour (pool start-up included), the steady-state plans
+  per hour once every worker has finished its first task (what a long batch runs at), the
+  speed-ups of both over the first pool size, the start-up (from the call to the first task
+  starting on a worker: reading the CSV, hashing the inputs, starting the fork server and the
+  workers) and the warm-up (to the end of the last worker's first task);
 * per worker: the time of its first task (reads the DEM, derives its layers, loads the numba
   kernels from their cache) against the median of its later tasks (DEM reused);
 * overhead per scenario beyond its planning: worker time outside ``plan_scenario`` (waypoints,
@@ -29,7 +39,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
+import multiprocessing
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -108,6 +122,11 @@ def describe(
     task_sum = sum(t.task_s for t in timings)
     beyond_plan = sum(t.task_s - t.plan_s for t in timings) / len(timings)
     startup_s = min(t.started_at_s for t in timings) - t0_unix
+    # Steady state: from the end of the last worker's first task to the last task's end.
+    warm_at = max(tasks[0].started_at_s + tasks[0].task_s for tasks in by_worker.values())
+    end_at = max(t.started_at_s + t.task_s for t in timings)
+    steady = [t for t in timings if t.started_at_s >= warm_at]
+    steady_s = end_at - warm_at
     batch_share = max(0.0, (wall_s - startup_s) * workers - task_sum) / len(timings)
     return {
         "workers": workers,
@@ -119,6 +138,9 @@ def describe(
         "plans_per_hour": 3600.0 * len(timings) / wall_s,
         # Steady state: plans per hour once the pool is up (the start-up paid once per batch).
         "plans_per_hour_after_startup": 3600.0 * len(timings) / max(wall_s - startup_s, 1e-9),
+        "warmup_s": warm_at - t0_unix,
+        "steady_plans": len(steady),
+        "steady_plans_per_hour": 3600.0 * len(steady) / steady_s if steady_s > 0 else float("nan"),
         "first_task_s": statistics.median(firsts),
         "later_task_ms": 1000.0 * statistics.median(laters) if laters else float("nan"),
         "later_task_mean_ms": 1000.0 * statistics.fmean(laters) if laters else float("nan"),
@@ -134,52 +156,121 @@ def describe(
         "peak_rss_mb": max(t.peak_rss_mb for t in timings),
         "dem_loads": sum(t.loaded_terrain for t in timings),
         "worker_processes": len(by_worker),
+        "task_cpu_sum_s": sum(t.cpu_s for t in timings),
     }
+
+
+def _spin(queue: multiprocessing.Queue[float]) -> None:
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(3_000_000):
+        s += i * i % 7
+    queue.put(time.perf_counter() - t0)
+
+
+def machine_scaling() -> float:
+    """Throughput of two processes running the same pure-Python loop at once over one alone:
+    what this machine's load leaves for a second worker (2.0 on two idle cores)."""
+    ctx = multiprocessing.get_context("fork")
+    rates = []
+    for n in (1, 2):
+        queue: multiprocessing.Queue[float] = ctx.Queue()
+        procs = [ctx.Process(target=_spin, args=(queue,)) for _ in range(n)]
+        t0 = time.perf_counter()
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join()
+        rates.append(n / (time.perf_counter() - t0))
+    return rates[1] / rates[0]
+
+
+def run_child(args: argparse.Namespace) -> int:
+    """One batch on a pool of ``--child`` workers (in this fresh process); JSON to ``--json``."""
+    options = BatchOptions(write_mcap=not args.no_mcap)
+    load = os.getloadavg()[0]
+    t0_unix = time.time()
+    t0 = time.perf_counter()
+    report = run_batch(args.csv, args.outdir, partial(ProcessPool, args.child), options)
+    row = describe(report, args.child, time.perf_counter() - t0, t0_unix)
+    row["load_before"] = load
+    row["load_after"] = os.getloadavg()[0]
+    args.json.write_text(json.dumps(row))
+    return 0
+
+
+def run_fresh(
+    workers: int, csv_path: Path, out_dir: Path, no_mcap: bool, tmp: Path
+) -> dict[str, float | str]:
+    """:func:`run_child` in a fresh Python process."""
+    result = tmp / f"result_{workers}.json"
+    cmd = [sys.executable, __file__, "--child", str(workers), "--csv", str(csv_path)]
+    cmd += ["--outdir", str(out_dir), "--json", str(result)] + (["--no-mcap"] if no_mcap else [])
+    subprocess.run(cmd, check=True)
+    row: dict[str, float | str] = json.loads(result.read_text())
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenarios", type=int, default=50)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--rounds", type=int, default=2, help="alternating runs of each size")
     parser.add_argument("--dem", type=Path, default=DEFAULT_DEM)
     parser.add_argument("--resolution", type=float, default=None, help="resample to M metres")
     parser.add_argument("--no-mcap", action="store_true")
     parser.add_argument("--out", type=Path, default=None, help="also write the table here")
+    parser.add_argument("--json", type=Path, default=None, help="also write every run here")
+    parser.add_argument("--child", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--csv", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--outdir", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.child:
+        return run_child(args)
     if not args.dem.is_file():
         print(f"skipped: {args.dem} is absent", file=sys.stderr)
         return 0
-    results = []
+    runs: list[dict[str, float | str]] = []
+    ceilings: list[float] = []
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         csv_path = Path(tmp) / "scenarios.csv"
         write_scenarios(csv_path, args.dem, args.scenarios, args.resolution)
-        for workers in args.workers:
-            options = BatchOptions(write_mcap=not args.no_mcap)
-            t0_unix = time.time()
-            t0 = time.perf_counter()
-            report = run_batch(
-                csv_path, Path(tmp) / f"out{workers}", partial(ProcessPool, workers), options
-            )
-            results.append(describe(report, workers, time.perf_counter() - t0, t0_unix))
-    base = float(results[0]["scenarios_per_s"])
+        for rnd in range(args.rounds):
+            ceilings.append(machine_scaling())
+            for workers in args.workers:
+                out_dir = Path(tmp) / f"out_{rnd}_{workers}"
+                row = run_fresh(workers, csv_path, out_dir, args.no_mcap, Path(tmp))
+                row["round"] = rnd
+                runs.append(row)
+    base_workers = args.workers[0]
+    for r in runs:
+        base = next(b for b in runs if b["round"] == r["round"] and b["workers"] == base_workers)
+        r["speedup"] = float(r["plans_per_hour"]) / float(base["plans_per_hour"])
+        r["steady_speedup"] = float(r["steady_plans_per_hour"]) / float(
+            base["steady_plans_per_hour"]
+        )
+    ceiling = statistics.median(ceilings)
     lines = [
         f"plan-batch on {args.dem.name}"
         + (f" resampled to {args.resolution} m" if args.resolution else "")
-        + f", {args.scenarios} scenarios, MCAP {'off' if args.no_mcap else 'on'}",
+        + f", {args.scenarios} scenarios, MCAP {'off' if args.no_mcap else 'on'}, "
+        f"{args.rounds} alternating rounds, each run in a fresh process; machine 2-process "
+        f"scaling in the same run {ceiling:.2f}x (" + ", ".join(f"{c:.2f}" for c in ceilings) + ")",
         "",
-        "| workers | statuses | wall s | start-up s | scen/s | plans/h (after start-up) "
-        "| speed-up | first task s "
+        "| workers | statuses | load avg | wall s | start-up s | warm-up s | plans/h "
+        "| speed-up | steady plans/h | steady speed-up | first task s "
         "| later task ms median / mean | plan ms mean | MCAP ms mean | worker ovh ms "
         "| batch ovh ms | task CPU ms mean | MCAP share "
         "| RSS MiB after first / middle / last task, peak | DEM loads |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in results:
+    for r in sorted(runs, key=lambda r: (r["workers"], r["round"])):
         lines.append(
-            f"| {r['workers']} | {r['statuses']} | {r['wall_s']:.2f} | {r['startup_s']:.2f} | "
-            f"{r['scenarios_per_s']:.1f} | {r['plans_per_hour']:.0f} "
-            f"({r['plans_per_hour_after_startup']:.0f}) | "
-            f"{float(r['scenarios_per_s']) / base:.2f}x | "
+            f"| {r['workers']} | {r['statuses']} | "
+            f"{r['load_before']:.1f}-{r['load_after']:.1f} | {r['wall_s']:.2f} | "
+            f"{r['startup_s']:.2f} | {r['warmup_s']:.2f} | {r['plans_per_hour']:.0f} | "
+            f"{r['speedup']:.2f}x | {r['steady_plans_per_hour']:.0f} | "
+            f"{r['steady_speedup']:.2f}x | "
             f"{r['first_task_s']:.3f} | {r['later_task_ms']:.0f} / {r['later_task_mean_ms']:.0f} | "
             f"{r['plan_mean_ms']:.1f} | {r['mcap_mean_ms']:.1f} | "
             f"{r['worker_overhead_ms']:.1f} | {r['batch_overhead_ms']:.1f} | "
@@ -189,10 +280,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['peak_rss_mb']:.0f} | "
             f"{r['dem_loads']} in {r['worker_processes']} workers |"
         )
+    for workers in args.workers[1:]:
+        mine = [r for r in runs if r["workers"] == workers]
+        lines.append(
+            f"\n{workers} workers over {base_workers}, median of {len(mine)} rounds: "
+            f"{statistics.median(float(r['speedup']) for r in mine):.2f}x plans/h, "
+            f"{statistics.median(float(r['steady_speedup']) for r in mine):.2f}x steady "
+            f"(machine ceiling {ceiling:.2f}x)"
+        )
     text = "\n".join(lines)
     print(text)
     if args.out is not None:
         args.out.write_text(text + "\n")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"runs": runs, "machine_scaling": ceilings}, indent=1))
     return 0
 
 

@@ -76,7 +76,8 @@ class ProcessPool:
     ``"forkserver"``, the default on Linux), so a fresh pool after a crash is ready in
     milliseconds, without forking the batch process and its threads. Each worker runs
     ``initializer`` (default :func:`~agpipe.batch.tasks.init_worker`) once; ``preload`` names
-    the modules the fork server imports for them (default: the task's module and pandas).
+    the modules the fork server imports for them (default: :mod:`agpipe.batch.preload`, the
+    planning stack with numba's compiler loaded) besides the task's own module.
     Workers and the fork server die with this process (:mod:`agpipe.lifeline`), and the
     ``pymp-*`` folders of killed runs are removed when a pool starts.
     """
@@ -97,8 +98,8 @@ class ProcessPool:
         self._ctx = multiprocessing.get_context(method)
         clean_stale_mp_folders()
         if method == "forkserver":
-            # pandas: pyarrow imports it on the first Parquet write, ~0.2 s per worker otherwise.
-            modules = list(preload) if preload is not None else ["agpipe.batch.tasks", "pandas"]
+            # Loaded once here instead of on every worker's first task (agpipe.batch.preload).
+            modules = list(preload) if preload is not None else ["agpipe.batch.preload"]
             mark_parent()
             self._ctx.set_forkserver_preload(["agpipe.lifeline", *modules, task.__module__])
         self._workers = workers

@@ -20,15 +20,22 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from agpipe.batch.store import StoredResult, mcap_path, rrd_path
 from agpipe.config import RobotParams
 from agpipe.errors import AgpipeError
-from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene, write_plan_mcap
+from agpipe.lazy import lazy_module
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
-from agpipe.outputs.rerun import write_plan_rrd
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
+
+if TYPE_CHECKING:
+    from agpipe.outputs import foxglove, rerun
+    from agpipe.outputs.foxglove import TerrainScene
+else:  # imported by the first task that writes one: the batch's own process never does
+    foxglove = lazy_module("agpipe.outputs.foxglove")
+    rerun = lazy_module("agpipe.outputs.rerun")  # rerun-sdk: over 1 s of start-up
 
 __all__ = [
     "ScenarioTask",
@@ -126,7 +133,7 @@ class WorkerState:
         key = id(grid)
         with self.lock:
             if key not in self.scenes:
-                self.scenes[key] = build_terrain_scene(grid.terrain, grid.layers)
+                self.scenes[key] = foxglove.build_terrain_scene(grid.terrain, grid.layers)
             return self.scenes[key]
 
     def next_index(self) -> int:
@@ -242,7 +249,7 @@ def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: W
         return False
     meta = viewer_metadata(result)
     if kind == "mcap":
-        write_plan_mcap(
+        foxglove.write_plan_mcap(
             path,
             scenario_id=sid,
             plan=result.plan,
@@ -253,7 +260,7 @@ def _viewer_file(task: ScenarioTask, result: ScenarioResult, kind: str, state: W
             rate_hz=task.rate_hz,
         )
     else:
-        write_plan_rrd(
+        rerun.write_plan_rrd(
             path,
             scenario_id=sid,
             plan=result.plan,

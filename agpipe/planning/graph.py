@@ -9,17 +9,24 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, fly_coefficients
-from agpipe.planning import kernels as K
-from agpipe.planning.edges import EdgeParams, drive_edge_table
+from agpipe.lazy import lazy_module
 from agpipe.terrain.layers import TerrainLayers, derive_layers, landable_mask
 from agpipe.types import FloatArray, Terrain
+
+if TYPE_CHECKING:
+    from agpipe.planning import edges as E
+    from agpipe.planning import kernels as K
+    from agpipe.planning.edges import EdgeParams
+else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
+    E = lazy_module("agpipe.planning.edges")
+    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = [
     "PlanningGrid",
@@ -105,7 +112,7 @@ class PlanningGrid:
         key = repr(sorted(vars(params).items()))
         table = self._tables.get(key)
         if table is None:
-            table = drive_edge_table(
+            table = E.drive_edge_table(
                 self.terrain.elevation_m,
                 self.gx.reshape(self.rows, self.cols),
                 self.gy.reshape(self.rows, self.cols),
@@ -193,7 +200,7 @@ def drive_edge_params(robot: RobotParams) -> EdgeParams:
     """Energy coefficients and M-index limits of the drive-edge table for ``robot``."""
     c = drive_coefficients(robot.energy)
     lim = robot.limits
-    return EdgeParams(
+    return E.EdgeParams(
         step_j=c.step_j,
         per_m_j=c.per_m_j,
         up_per_m_j=c.up_per_m_j,

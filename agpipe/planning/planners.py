@@ -14,7 +14,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -22,13 +22,19 @@ import numpy.typing as npt
 from agpipe.config import RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import PlanningError
-from agpipe.planning import kernels as K
-from agpipe.planning.edges import DC8, DR8
+from agpipe.lazy import lazy_module
 from agpipe.planning.energy_aware import plan_hybrid_energy
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, ground_params
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.paths import assemble_plan, failed_plan
 from agpipe.types import Plan, PlanStats
+
+if TYPE_CHECKING:
+    from agpipe.planning import edges as E
+    from agpipe.planning import kernels as K
+else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
+    E = lazy_module("agpipe.planning.edges")
+    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = [
     "PLANNERS",
@@ -56,7 +62,7 @@ def _drivable_edges(table: npt.NDArray[np.float64], node: int, cols: int, outgoi
         if np.isnan(table[node * 8 + k]):  # off the grid or nodata: no neighbour there
             continue
         # The edge into ``node`` from its neighbour in direction k runs in direction 7 - k.
-        v = node + int(DR8[k]) * cols + int(DC8[k])
+        v = node + int(E.DR8[k]) * cols + int(E.DC8[k])
         count += bool(table[v * 8 + (7 - k)] >= 0.0)
     return count
 

@@ -11,13 +11,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from agpipe.config import LimitParams
 from agpipe.errors import DemError
 from agpipe.types import FloatArray, Terrain
 
 __all__ = ["TerrainLayers", "derive_layers", "fill_nodata_nearest", "flight_base", "landable_mask"]
+
+# scipy.ndimage is imported only where a DEM has holes: importing it costs about 0.5 s of CPU,
+# more than the rest of `agpipe plan`'s start-up (the 3x3 filters below are numpy, equal to
+# ndimage's maximum_filter / minimum_filter with these modes; tested against them).
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,8 +43,26 @@ def fill_nodata_nearest(z: FloatArray) -> FloatArray:
         return z.copy()
     if invalid.all():
         raise DemError("the DEM window holds no valid cell")
+    from scipy import ndimage
+
     idx = ndimage.distance_transform_edt(invalid, return_distances=False, return_indices=True)
     return np.asarray(z[tuple(idx)], dtype=np.float64)
+
+
+def max3x3(a: np.ndarray) -> np.ndarray:
+    """Maximum over each cell's 3x3 neighbourhood, the edge cells repeated outwards
+    (``scipy.ndimage.maximum_filter(a, size=3, mode="nearest")`` for arrays without NaN)."""
+    p = np.pad(a, 1, mode="edge")
+    rows = np.maximum(np.maximum(p[:-2], p[1:-1]), p[2:])
+    return np.asarray(np.maximum(np.maximum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:]))
+
+
+def all3x3(mask: np.ndarray) -> np.ndarray:
+    """True where the cell and its eight neighbours are all True, outside the grid counting as
+    False (``scipy.ndimage.minimum_filter(mask, size=3, mode="constant") > 0``)."""
+    p = np.pad(mask.astype(bool), 1, mode="constant", constant_values=False)
+    rows = p[:-2] & p[1:-1] & p[2:]
+    return np.asarray(rows[:, :-2] & rows[:, 1:-1] & rows[:, 2:])
 
 
 def flight_base(z: FloatArray) -> FloatArray:
@@ -51,10 +72,10 @@ def flight_base(z: FloatArray) -> FloatArray:
     if not valid.any():
         raise DemError("the DEM window holds no valid cell")
     work = np.where(valid, z, -np.inf)
-    base = ndimage.maximum_filter(work, size=3, mode="nearest")
+    base = max3x3(work)
     missing = ~np.isfinite(base)
     while missing.any():
-        grown = ndimage.maximum_filter(base, size=3, mode="nearest")
+        grown = max3x3(base)
         base = np.where(missing, grown, base)
         still = ~np.isfinite(base)
         if still.sum() == missing.sum():
@@ -110,6 +131,6 @@ def landable_mask(layers: TerrainLayers, limits: LimitParams) -> np.ndarray:
     """Cells where the robot may take off or land: valid, with valid 3x3 neighbours (not the edge of
     a hole), and terrain slope at most ``landing_max_slope_deg``."""
     valid = layers.valid
-    neighbours_valid = ndimage.minimum_filter(valid.astype(np.uint8), size=3, mode="constant") > 0
+    neighbours_valid = all3x3(valid)
     slope_ok = np.where(valid, layers.slope_deg, np.inf) <= limits.landing_max_slope_deg
     return np.asarray(valid & neighbours_valid & slope_ok)
