@@ -25,7 +25,7 @@ from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
 from agpipe.errors import LogError
-from agpipe.logs.extract import ColumnBuffer, compile_request
+from agpipe.logs.extract import ColumnBuffer, compile_request, message_reader
 from agpipe.logs.formats import LogFormat, LogPath
 from agpipe.logs.records import RawTopic, ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.salvage import SalvagedLog
@@ -250,17 +250,17 @@ class BagSource:
         """The hot loop: deserialise, call the compiled getter, append. Every
         ``batch_messages`` messages the rows become numpy columns, which bounds memory."""
         store, ros1 = self._typestore()
-        deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
+        # ROS1 messages are read from their bytes, only the requested fields (extract.py).
         sinks = {
-            t: (b.compiled.request.msgtype, b.compiled.getter, b.times.append, b.rows.append, b)
+            t: (message_reader(b.compiled, store, ros1), b.times.append, b.rows.append, b)
             for t, b in buffers.items()
         }
         batch = self._batch_messages
         count = 0
         for topic, log_ns, raw in self._messages(sinks):
-            msgtype, getter, add_time, add_row, buffer = sinks[topic]
+            read, add_time, add_row, buffer = sinks[topic]
             try:
-                row = getter(deserialize(raw, msgtype))
+                row = read(raw)
             except Exception:  # a corrupt message must not end the read
                 buffer.failed += 1
                 continue
