@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -76,3 +77,20 @@ def test_planning_from_python_matches_the_one_call_api() -> None:
     high = agpipe.plan(dem, start, goal, robot=robot_file, planner="optimal")
     assert low.ok and high.plan.ok
     assert low.energy_j == pytest.approx(high.plan.energy_j, rel=1e-9)
+
+
+def test_planning_unknown_name_is_an_attribute_error_naming_the_package() -> None:
+    import agpipe.planning as planning
+
+    message = "module 'agpipe.planning' has no attribute 'plan_pth'"
+    with pytest.raises(AttributeError, match=re.escape(message)):
+        planning.plan_pth  # noqa: B018
+
+
+def test_energy_exports_exactly_the_models_names() -> None:
+    import agpipe.energy as energy
+    from agpipe.energy import model
+
+    assert energy.__all__ == model.__all__
+    for name in model.__all__:
+        assert getattr(energy, name) is getattr(model, name)
