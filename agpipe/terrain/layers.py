@@ -11,14 +11,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-from scipy import ndimage
 
 from agpipe.config import LimitParams
 from agpipe.errors import DemError
 from agpipe.types import FloatArray, Terrain
 
 __all__ = ["TerrainLayers", "derive_layers", "fill_nodata_nearest", "flight_base", "landable_mask"]
+
+# scipy.ndimage is imported only where a DEM has holes: importing it costs about 0.5 s of CPU,
+# more than the rest of `agpipe plan`'s start-up (the 3x3 filters below are numpy, equal to
+# ndimage's maximum_filter / minimum_filter with these modes; tested against them).
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,8 +43,26 @@ def fill_nodata_nearest(z: FloatArray) -> FloatArray:
         return z.copy()
     if invalid.all():
         raise DemError("the DEM window holds no valid cell")
+    from scipy import ndimage
+
     idx = ndimage.distance_transform_edt(invalid, return_distances=False, return_indices=True)
     return np.asarray(z[tuple(idx)], dtype=np.float64)
+
+
+def max3x3(a: np.ndarray) -> np.ndarray:
+    """Maximum over each cell's 3x3 neighbourhood, the edge cells repeated outwards
+    (``scipy.ndimage.maximum_filter(a, size=3, mode="nearest")`` for arrays without NaN)."""
+    p = np.pad(a, 1, mode="edge")
+    rows = np.maximum(np.maximum(p[:-2], p[1:-1]), p[2:])
+    return np.asarray(np.maximum(np.maximum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:]))
+
+
+def all3x3(mask: np.ndarray) -> np.ndarray:
+    """True where the cell and its eight neighbours are all True, outside the grid counting as
+    False (``scipy.ndimage.minimum_filter(mask, size=3, mode="constant") > 0``)."""
+    p = np.pad(mask.astype(bool), 1, mode="constant", constant_values=False)
+    rows = p[:-2] & p[1:-1] & p[2:]
+    return np.asarray(rows[:, :-2] & rows[:, 1:-1] & rows[:, 2:])
 
 
 def flight_base(z: FloatArray) -> FloatArray:
@@ -52,10 +72,10 @@ def flight_base(z: FloatArray) -> FloatArray:
     if not valid.any():
         raise DemError("the DEM window holds no valid cell")
     work = np.where(valid, z, -np.inf)
-    base = ndimage.maximum_filter(work, size=3, mode="nearest")
+    base = max3x3(work)
     missing = ~np.isfinite(base)
     while missing.any():
-        grown = ndimage.maximum_filter(base, size=3, mode="nearest")
+        grown = max3x3(base)
         base = np.where(missing, grown, base)
         still = ~np.isfinite(base)
         if still.sum() == missing.sum():
@@ -78,7 +98,9 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
             "slopes (at least 2 x 2 cells; widen the bounds or the margin)"
         )
     filled = fill_nodata_nearest(z)
-    gx, gy, slope, aspect, roughness = _surface_layers(filled, valid, float(cell))
+    from agpipe.terrain.surface import surface_layers  # numba: only where layers are derived
+
+    gx, gy, slope, aspect, roughness = surface_layers(filled, valid, float(cell))
     return TerrainLayers(
         elevation_m=z,
         valid=valid,
@@ -92,60 +114,10 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
     )
 
 
-@njit(cache=True)
-def _surface_layers(
-    f: np.ndarray, valid: np.ndarray, cell: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gradients, slope, aspect and roughness of the filled grid ``f`` in one pass (NaN where
-    not ``valid``). The gradients are ``np.gradient``'s (central differences inside, one-sided
-    at the edges); the roughness is the RMS over the 3x3 neighbourhood (edge cells repeated)
-    of each neighbour's height above the plane through the centre with the local gradient."""
-    rows, cols = f.shape
-    gx = np.empty((rows, cols))
-    gy = np.empty((rows, cols))
-    slope = np.empty((rows, cols))
-    aspect = np.empty((rows, cols))
-    rough = np.empty((rows, cols))
-    to_deg = 180.0 / np.pi
-    for r in range(rows):
-        r0 = max(r - 1, 0)
-        r1 = min(r + 1, rows - 1)
-        for c in range(cols):
-            c0 = max(c - 1, 0)
-            c1 = min(c + 1, cols - 1)
-            if 0 < c < cols - 1:
-                ddc = (f[r, c + 1] - f[r, c - 1]) / (2.0 * cell)
-            else:
-                ddc = (f[r, c1] - f[r, c0]) / cell
-            if 0 < r < rows - 1:
-                ddr = (f[r + 1, c] - f[r - 1, c]) / (2.0 * cell)
-            else:
-                ddr = (f[r1, c] - f[r0, c]) / cell
-            x = ddc
-            y = -ddr
-            res = 0.0
-            for dr in range(-1, 2):
-                rr = min(max(r + dr, 0), rows - 1)
-                for dc in range(-1, 2):
-                    cc = min(max(c + dc, 0), cols - 1)
-                    plane = f[r, c] + x * (dc * cell) + y * (-dr * cell)
-                    d = f[rr, cc] - plane
-                    res += d * d
-            if valid[r, c]:
-                gx[r, c] = x
-                gy[r, c] = y
-                slope[r, c] = np.arctan(np.hypot(x, y)) * to_deg
-                aspect[r, c] = (np.arctan2(-x, -y) * to_deg) % 360.0
-                rough[r, c] = np.sqrt(res / 9.0)
-            else:
-                gx[r, c] = gy[r, c] = slope[r, c] = aspect[r, c] = rough[r, c] = np.nan
-    return gx, gy, slope, aspect, rough
-
-
 def landable_mask(layers: TerrainLayers, limits: LimitParams) -> np.ndarray:
     """Cells where the robot may take off or land: valid, with valid 3x3 neighbours (not the edge of
     a hole), and terrain slope at most ``landing_max_slope_deg``."""
     valid = layers.valid
-    neighbours_valid = ndimage.minimum_filter(valid.astype(np.uint8), size=3, mode="constant") > 0
+    neighbours_valid = all3x3(valid)
     slope_ok = np.where(valid, layers.slope_deg, np.inf) <= limits.landing_max_slope_deg
     return np.asarray(valid & neighbours_valid & slope_ok)
