@@ -33,6 +33,7 @@ from agpipe.outputs.parquet import (
     write_switch_points,
 )
 from agpipe.outputs.schema import arrow_schema
+from agpipe.outputs.viewers import ViewerKind
 from agpipe.scenario import Scenario, file_digest
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "StoredResult",
     "mcap_path",
     "rrd_path",
+    "viewer_path",
 ]
 
 _RECORD_FORMAT = 1
@@ -54,6 +56,11 @@ def mcap_path(out_dir: Path, scenario_id: str) -> Path:
 def rrd_path(out_dir: Path, scenario_id: str) -> Path:
     """``DIR/rerun/<id>.rrd`` (the id is checked to be a safe file name)."""
     return out_dir / "rerun" / f"{safe_scenario_dir(out_dir, scenario_id)}.rrd"
+
+
+def viewer_path(out_dir: Path, scenario_id: str, kind: ViewerKind) -> Path:
+    """:func:`mcap_path` or :func:`rrd_path`, by ``kind``."""
+    return (mcap_path if kind is ViewerKind.MCAP else rrd_path)(out_dir, scenario_id)
 
 
 @dataclass(frozen=True)

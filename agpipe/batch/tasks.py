@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from agpipe.batch.store import StoredResult, mcap_path, rrd_path
+from agpipe.batch.store import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
@@ -221,7 +221,7 @@ def write_result_viewer(
     if grid is None:
         raise ValueError(f"scenario {result.scenario.scenario_id} has no terrain to show")
     sid = result.scenario.scenario_id
-    path = (mcap_path if kind is ViewerKind.MCAP else rrd_path)(out_dir, sid)
+    path = viewer_path(out_dir, sid, kind)
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_plan_viewer(
         kind,
@@ -243,10 +243,7 @@ def _viewer_file(
     grid = result.grid
     if not wanted or grid is None:
         # No terrain (the scenario failed before loading it) means nothing to show.
-        sid = task.scenario.scenario_id
-        (mcap_path if kind is ViewerKind.MCAP else rrd_path)(task.out_dir, sid).unlink(
-            missing_ok=True
-        )
+        viewer_path(task.out_dir, task.scenario.scenario_id, kind).unlink(missing_ok=True)
         return False
     scene = state.scene(grid) if kind is ViewerKind.MCAP else None
     write_result_viewer(task.out_dir, result, kind, rate_hz=task.rate_hz, scene=scene)

@@ -37,10 +37,11 @@ from agpipe.compare.report import (
     write_mismatch_report,
     write_report,
 )
-from agpipe.compare.viewers import write_compare_mcap, write_compare_rrd
+from agpipe.compare.viewers import write_compare_viewer
 from agpipe.errors import AgpipeError, DemError, ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
+from agpipe.outputs.viewers import ViewerKind
 from agpipe.types import Terrain
 
 __all__ = [
@@ -196,14 +197,15 @@ def _write_pair(
     files: list[Path] = []
     meta = {"run": run_label}
     rate = options.rate_hz
-    for wanted, writer, name in (
-        (options.write_mcap, write_compare_mcap, "compare.mcap"),
-        (options.write_rrd, write_compare_rrd, "compare.rrd"),
+    for wanted, kind in (
+        (options.write_mcap, ViewerKind.MCAP),
+        (options.write_rrd, ViewerKind.RRD),
     ):
         if wanted:
             files.append(
-                writer(
-                    out_dir / name,
+                write_compare_viewer(
+                    kind,
+                    out_dir / f"compare.{kind.value}",
                     plan=pair.plan,
                     run=pair.run,
                     comparison=comparison,

@@ -25,7 +25,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import Comparison
 from agpipe.outputs._files import package_versions
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, TimedPath, Track, plan_drawing
+from agpipe.outputs.viewers import ViewerKind
 from agpipe.types import FloatArray, Terrain
 
 __all__ = [
@@ -43,8 +44,7 @@ __all__ = [
     "RealSamples",
     "differences",
     "real_samples",
-    "write_compare_mcap",
-    "write_compare_rrd",
+    "write_compare_viewer",
 ]
 
 SERIES_TITLES = {
@@ -230,7 +230,17 @@ def _schema(key: str) -> dict[str, Any]:
     }
 
 
-def write_compare_mcap(
+class _Shown(NamedTuple):
+    """What both files show, computed once: the two paths, the series beyond them and the
+    ``agpipe`` metadata record."""
+
+    drawings: dict[str, PathDrawing]
+    series: list[tuple[str, str, str, FloatArray, FloatArray]]
+    record: dict[str, str]
+
+
+def write_compare_viewer(
+    kind: ViewerKind,
     path: Path,
     *,
     plan: PlannedPath,
@@ -240,7 +250,23 @@ def write_compare_mcap(
     metadata: Mapping[str, str] = {},
     rate_hz: float = DEFAULT_RATE_HZ,
 ) -> Path:
-    """Write the comparison as a Foxglove MCAP at ``path`` (atomically) and return ``path``."""
+    """Write the comparison at ``path`` (atomically) and return ``path``: ``compare.mcap``
+    (Foxglove) for ``kind`` mcap, ``compare.rrd`` (Rerun, with a blueprint of the 3D view beside
+    the SOC, power, mode and energy plots and the error plots) for rrd. ``terrain`` None: no
+    terrain drawn."""
+    drawings, real, diff = _paths(plan, run, comparison, rate_hz)
+    record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
+    shown = _Shown(drawings, _series(comparison, real, diff), record)
+    if kind is ViewerKind.MCAP:
+        _write_mcap(path, shown, _frame(plan, terrain), terrain, run.time.t0_ns)
+    else:
+        _write_rrd(path, shown, _frame(plan, terrain), terrain, plan.scenario_id)
+    return path
+
+
+def _write_mcap(
+    path: Path, shown: _Shown, frame: Any, terrain: Terrain | None, start_ns: int
+) -> None:
     from agpipe.outputs.foxglove import (
         add_path_channels,
         add_terrain_channels,
@@ -249,38 +275,22 @@ def write_compare_mcap(
         open_mcap_atomic,
     )
 
-    drawings, real, diff = _paths(plan, run, comparison, rate_hz)
-    start_ns = run.time.t0_ns
-    scene = build_terrain_scene(terrain) if terrain is not None else None
-    frame = scene.frame if scene is not None else _frame(plan, None)
     with open_mcap_atomic(path) as target:
-        if scene is not None:
-            add_terrain_channels(target, scene, start_ns=start_ns)
-        for name, drawing in drawings.items():
+        if terrain is not None:
+            add_terrain_channels(target, build_terrain_scene(terrain), start_ns=start_ns)
+        for name, drawing in shown.drawings.items():
             add_path_channels(target, f"/{name}", drawing, frame=frame, start_ns=start_ns)
-        for topic, _, key, t_s, values in _series(comparison, real, diff):
+        for topic, _, key, t_s, values in shown.series:
             channel = target.channel(topic, schema=_schema(key))
             log_ns = (start_ns + np.rint(t_s * 1e9).astype(np.int64)).tolist()
             for tns, payload in zip(log_ns, json_number_messages(key, values), strict=True):
                 channel.log(payload, log_time=tns)
-        record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
-        target.writer.write_metadata("agpipe", record)
-    return path
+        target.writer.write_metadata("agpipe", shown.record)
 
 
-def write_compare_rrd(
-    path: Path,
-    *,
-    plan: PlannedPath,
-    run: AlignedRun,
-    comparison: Comparison,
-    terrain: Terrain | None,
-    metadata: Mapping[str, str] = {},
-    rate_hz: float = DEFAULT_RATE_HZ,
-) -> Path:
-    """Write the comparison as a Rerun recording at ``path`` (atomically), with a blueprint of
-    the 3D view beside the SOC, power, mode and energy plots and the error plots, and return
-    ``path``."""
+def _write_rrd(
+    path: Path, shown: _Shown, frame: Any, terrain: Terrain | None, scenario_id: str
+) -> None:
     import rerun as rr
 
     from agpipe.outputs.rerun import (
@@ -291,22 +301,17 @@ def write_compare_rrd(
         plan_blueprint,
     )
 
-    drawings, real, diff = _paths(plan, run, comparison, rate_hz)
-    frame = _frame(plan, terrain)
     blueprint = plan_blueprint(plots=COMPARE_PLOTS, errors=COMPARE_ERROR_PLOTS)
-    with open_rrd_atomic(
-        path, recording_name=f"compare {plan.scenario_id}", blueprint=blueprint
-    ) as rec:
+    with open_rrd_atomic(path, recording_name=f"compare {scenario_id}", blueprint=blueprint) as rec:
         values = rr.AnyValues()
-        record = _record(plan, run, comparison, metadata) | {"rate_hz": repr(rate_hz)}
-        for key, value in record.items():
+        for key, value in shown.record.items():
             values.with_component_from_data(key, [value])
         rec.send_property("agpipe", values)
         if terrain is not None:
             log_terrain_entities(rec, terrain, frame=frame)
-        for name, drawing in drawings.items():
+        for name, drawing in shown.drawings.items():
             log_path_entities(rec, name, drawing, frame=frame)
-        for _, entity, _, t_s, scalars in _series(comparison, real, diff):
+        for _, entity, _, t_s, scalars in shown.series:
             if len(t_s) == 0:
                 continue
             offsets = np.rint(t_s * 1e9).astype(np.int64).astype("timedelta64[ns]")
@@ -315,4 +320,3 @@ def write_compare_rrd(
                 indexes=[rr.TimeColumn(TIMELINE, duration=offsets)],
                 columns=rr.Scalars.columns(scalars=np.asarray(scalars, np.float64)),
             )
-    return path
