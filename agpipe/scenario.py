@@ -14,7 +14,7 @@ import hashlib
 import json
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
 from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
-from agpipe.planning.planners import plan_path, planner_name
+from agpipe.planning.planners import PLANNERS, plan_path
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points
 from agpipe.planning.window import WINDOW_MIN_CELLS, plan_optimal_windowed
@@ -36,11 +36,13 @@ from agpipe.terrain.grid import cell_of
 from agpipe.types import Plan, PlanStatus, Terrain
 
 __all__ = [
+    "NAME_CHOICES",
     "Scenario",
     "ScenarioResult",
     "TerrainCache",
     "apply_overrides",
     "file_digest",
+    "name_problems",
     "plan_scenario",
 ]
 
@@ -161,6 +163,24 @@ class TerrainCache:
             return self.robots[key]
 
 
+NAME_CHOICES: Mapping[str, tuple[str, ...]] = {
+    "planner": tuple(PLANNERS),
+    "optimizer": OPTIMIZER_CHOICES,
+}
+"""The names a scenario's ``planner`` and ``optimizer`` may take (CLI options, CSV cells)."""
+
+
+def name_problems(values: Mapping[str, str | None]) -> dict[str, str]:
+    """For each ``planner``/``optimizer`` in ``values`` that is not one of :data:`NAME_CHOICES`
+    (empty or None: the default, fine), the problem: ``unknown planner 'x' (choose from ...)``.
+    The one check behind ``agpipe plan``, the scenario CSV and :func:`plan_scenario`."""
+    return {
+        name: f"unknown {name} {value!r} (choose from {', '.join(NAME_CHOICES[name])})"
+        for name, value in values.items()
+        if value and value not in NAME_CHOICES[name]
+    }
+
+
 def apply_overrides(robot: RobotParams, scenario: Scenario) -> RobotParams:
     """The scenario's SOC overrides applied to the robot parameters."""
     if scenario.soc0 is not None:
@@ -187,11 +207,9 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     """Plan one scenario. Domain errors (bad DEM, point outside it, bad robot file) propagate as
     :class:`AgpipeError`; an impossible plan is a result with an ``infeasible`` plan."""
     cache = cache if cache is not None else TerrainCache()
-    planner_name(scenario.planner)  # PlanningError naming the choices
-    if scenario.optimizer not in OPTIMIZER_CHOICES:
-        raise PlanningError(
-            f"unknown optimizer {scenario.optimizer!r} (choose from {', '.join(OPTIMIZER_CHOICES)})"
-        )
+    problems = name_problems({"planner": scenario.planner, "optimizer": scenario.optimizer})
+    if problems:
+        raise PlanningError("; ".join(problems.values()))
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
     terrain = cache.terrain(scenario.dem, scenario.cell_size, scenario.resolution)
     spec = terrain.grid

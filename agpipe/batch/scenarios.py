@@ -20,9 +20,7 @@ from typing import Any
 
 from agpipe.errors import ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
-from agpipe.planning.optimise import OPTIMIZER_CHOICES
-from agpipe.planning.planners import PLANNERS
-from agpipe.scenario import Scenario
+from agpipe.scenario import NAME_CHOICES, Scenario, name_problems
 
 __all__ = [
     "OPTIONAL_COLUMNS",
@@ -181,10 +179,8 @@ def _row(
     fields["dem"] = _file(values, "dem", base, problems, required=True)
     fields["robot"] = _file(values, "robot", base, problems)
     fields["smooth"] = _parse(values, "smooth", problems, _boolean)
-    for name, choices in (("planner", tuple(PLANNERS)), ("optimizer", OPTIMIZER_CHOICES)):
-        text = values.get(name, "")
-        if text and text not in choices:
-            problems.append(f"{name}: unknown {name} {text!r} (choose from {', '.join(choices)})")
+    named = name_problems({name: values.get(name) for name in NAME_CHOICES})
+    problems += [f"{name}: {problem}" for name, problem in named.items()]
     for name in ("crs", "planner", "optimizer"):
         fields[name] = values.get(name) or None
     if problems:

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import shlex
-from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from agpipe.cli.options import OutDirOpt, ResolutionOpt, RobotOpt, handle_errors
+from agpipe.cli.options import DemOpt, OutDirOpt, ResolutionOpt, RobotOpt, handle_errors
 from agpipe.config import load_robot
 from agpipe.evaluate import ExperimentSpec, evaluate, total_runs
 from agpipe.planning.names import OptimizerName
@@ -46,7 +45,7 @@ def _optimizers(text: str) -> tuple[str, ...]:
 
 @handle_errors
 def evaluate_command(
-    dem: Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")],
+    dem: DemOpt,
     out: OutDirOpt,
     seeds: Annotated[
         int, typer.Option("--seeds", help="Seeds per optimiser and pair.", min=1)

@@ -16,6 +16,7 @@ __all__ = [
     "SCENARIO_OPTION",
     "CellSizeOpt",
     "CrsOpt",
+    "DemOpt",
     "OutDirOpt",
     "PlanDirOpt",
     "ResolutionOpt",
@@ -37,6 +38,7 @@ RobotOpt = Annotated[
     ),
 ]
 OutDirOpt = Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")]
+DemOpt = Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")]
 CrsOpt = Annotated[
     str | None,
     typer.Option(

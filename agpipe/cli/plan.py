@@ -10,6 +10,7 @@ import typer
 from agpipe.cli.options import (
     CellSizeOpt,
     CrsOpt,
+    DemOpt,
     OutDirOpt,
     ResolutionOpt,
     RobotOpt,
@@ -22,14 +23,14 @@ from agpipe.outputs.parquet import safe_scenario_dir, write_results
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
-from agpipe.scenario import Scenario, ScenarioResult, plan_scenario
+from agpipe.scenario import Scenario, ScenarioResult, name_problems, plan_scenario
 
 __all__ = ["plan", "register"]
 
 
 @handle_errors
 def plan(
-    dem: Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")],
+    dem: DemOpt,
     start: Annotated[
         str,
         typer.Option(
@@ -110,12 +111,9 @@ def plan(
     check_rate(rate)
     sx, sy = parse_xy(start, "--start")
     gx, gy = parse_xy(goal, "--goal")
-    if planner not in PLANNERS:
-        raise typer.BadParameter(f"unknown planner {planner!r}; choose from {', '.join(PLANNERS)}")
-    if optimizer not in OPTIMIZER_CHOICES:
-        raise typer.BadParameter(
-            f"unknown optimizer {optimizer!r}; choose from {', '.join(OPTIMIZER_CHOICES)}"
-        )
+    problems = name_problems({"planner": planner, "optimizer": optimizer})
+    if problems:
+        raise typer.BadParameter("; ".join(problems.values()))
     safe_scenario_dir(out, scenario_id)
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
     scenario = Scenario(
