@@ -35,6 +35,7 @@ from agpipe.types import FloatArray, GridSpec, Plan, PlanStats, PlanStatus, Swit
 
 __all__ = [
     "PLAN_FOLDER_FACTS",
+    "PLAN_NUMBERS",
     "atomic_write_bytes",
     "atomic_write_table",
     "read_ok_plan",
@@ -92,6 +93,19 @@ def waypoints_path(out_dir: Path, scenario_id: str) -> Path:
     return out_dir / "waypoints" / f"scenario_id={scenario_id}" / "part-0.parquet"
 
 
+PLAN_NUMBERS = (
+    "energy_j",
+    "duration_s",
+    "drive_distance_m",
+    "fly_distance_m",
+    "soc_final",
+    "soc_min",
+    "plan_time_s",
+)
+"""The float fields of a :class:`~agpipe.types.Plan` that are summary columns of the same name
+(written by :func:`summary_row`, read back by :func:`read_plan`; NaN stays NaN)."""
+
+
 def _finite(v: float) -> float:
     return float(v) if v is not None else math.nan
 
@@ -114,14 +128,8 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         "fallback": str(plan.metadata.get("fallback", "")),
         # Switching-point optimisation applies to the paper-shaped planners' plans only.
         "optimizer": sc.optimizer if _optimised(plan.planner or sc.planner) else "none",
-        "energy_j": _finite(plan.energy_j),
-        "duration_s": _finite(plan.duration_s),
-        "drive_distance_m": _finite(plan.drive_distance_m),
-        "fly_distance_m": _finite(plan.fly_distance_m),
+        **{key: _finite(getattr(plan, key)) for key in PLAN_NUMBERS},
         "n_switches": int(plan.n_switches),
-        "soc_final": _finite(plan.soc_final),
-        "soc_min": _finite(plan.soc_min),
-        "plan_time_s": _finite(plan.plan_time_s),
         "expansions": int(plan.stats.expansions),
         "seed": int(sc.seed),
         "dem": str(sc.dem),
@@ -348,14 +356,8 @@ def read_plan(
         waypoints=wp,
         switch_points=tuple(points),
         stats=PlanStats(expansions=int(row.get("expansions") or 0)),
-        energy_j=_float(row, "energy_j"),
-        duration_s=_float(row, "duration_s"),
-        drive_distance_m=_float(row, "drive_distance_m"),
-        fly_distance_m=_float(row, "fly_distance_m"),
-        soc_final=_float(row, "soc_final"),
-        soc_min=_float(row, "soc_min"),
-        plan_time_s=_float(row, "plan_time_s"),
         metadata=metadata,
+        **{key: _float(row, key) for key in PLAN_NUMBERS},
     )
 
 
