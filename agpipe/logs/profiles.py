@@ -21,7 +21,15 @@ from enum import StrEnum
 from typing import NamedTuple
 
 from agpipe.errors import ConfigError
-from agpipe.logs.records import FieldSource, TopicInfo, TopicRequest
+from agpipe.logs.records import (
+    ACCELERATION,
+    ANGULAR_RATE,
+    POSITION,
+    VELOCITY,
+    FieldSource,
+    TopicInfo,
+    TopicRequest,
+)
 from agpipe.types import Mode
 
 __all__ = [
@@ -145,11 +153,27 @@ def _xyz(
     return out
 
 
+def _stamped(
+    name: str,
+    msgtypes: tuple[str, ...],
+    topics: tuple[str, ...],
+    values: Mapping[str, tuple[FieldSource, ...]],
+    *,
+    frame: bool = False,
+    options: SlotOptions = SlotOptions(),
+) -> SlotSpec:
+    """A slot of ROS messages with a ``std_msgs/Header``: its stamp times them, and with
+    ``frame`` its ``frame_id`` is the table's frame."""
+    texts = {"frame_id": _f("header.frame_id")} if frame else {}
+    return SlotSpec(
+        name, name, msgtypes, topics, values, texts=texts, stamp="header.stamp", options=options
+    )
+
+
 def _ros_profile() -> Profile:
     quat = {f"q{a}": _f(f"pose.pose.orientation.{a}", f"pose.orientation.{a}") for a in "xyzw"}
     slots = (
-        SlotSpec(
-            "battery",
+        _stamped(
             "battery",
             ("sensor_msgs/msg/BatteryState",),
             ("/battery", "/battery_state", "/battery/state", "/bms/state"),
@@ -160,10 +184,8 @@ def _ros_profile() -> Profile:
                 "status": _f("power_supply_status"),
                 "temperature_c": _f("temperature"),
             },
-            stamp="header.stamp",
         ),
-        SlotSpec(
-            "pose",
+        _stamped(
             "pose",
             (
                 "nav_msgs/msg/Odometry",
@@ -172,31 +194,27 @@ def _ros_profile() -> Profile:
             ),
             ("/odom", "/odometry/filtered", "/odometry", "/pose"),
             {
-                **_xyz("pose.pose.position", ("x_m", "y_m", "z_m"), "pose.position"),
+                **_xyz("pose.pose.position", POSITION, "pose.position"),
                 **quat,
-                **_xyz("twist.twist.linear", ("vx_mps", "vy_mps", "vz_mps")),
+                **_xyz("twist.twist.linear", VELOCITY),
             },
-            texts={"frame_id": _f("header.frame_id")},
-            stamp="header.stamp",
+            frame=True,
             options=SlotOptions(velocity_frame="body"),
         ),
-        SlotSpec(
-            "imu",
+        _stamped(
             "imu",
             ("sensor_msgs/msg/Imu",),
             ("/imu/data", "/imu", "/imu/data_raw"),
             {
-                **_xyz("angular_velocity", ("wx_radps", "wy_radps", "wz_radps")),
-                **_xyz("linear_acceleration", ("ax_mps2", "ay_mps2", "az_mps2")),
+                **_xyz("angular_velocity", ANGULAR_RATE),
+                **_xyz("linear_acceleration", ACCELERATION),
                 **{f"q{a}": _f(f"orientation.{a}") for a in "xyzw"},
                 "orientation_cov0": _f("orientation_covariance[0]"),
             },
-            texts={"frame_id": _f("header.frame_id")},
-            stamp="header.stamp",
+            frame=True,
             options=SlotOptions(frame="flu"),
         ),
-        SlotSpec(
-            "gnss",
+        _stamped(
             "gnss",
             ("sensor_msgs/msg/NavSatFix",),
             ("/fix", "/gps/fix", "/gnss/fix", "/navsat/fix", "/gps"),
@@ -206,7 +224,6 @@ def _ros_profile() -> Profile:
                 "alt_m": _f("altitude"),
                 "status": _f("status.status"),
             },
-            stamp="header.stamp",
         ),
         SlotSpec(
             "mode",
@@ -250,12 +267,8 @@ def _px4_profile(ulog: bool) -> Profile:
             types("VehicleLocalPosition"),
             names("vehicle_local_position", "vehicle_local_position_v1"),
             {
-                "x_m": _f("x"),
-                "y_m": _f("y"),
-                "z_m": _f("z"),
-                "vx_mps": _f("vx"),
-                "vy_mps": _f("vy"),
-                "vz_mps": _f("vz"),
+                **{name: _f(axis) for name, axis in zip(POSITION, "xyz", strict=True)},
+                **{name: _f(f"v{axis}") for name, axis in zip(VELOCITY, "xyz", strict=True)},
                 "yaw_rad": _f("heading"),
             },
             options=SlotOptions(frame="ned"),
@@ -274,8 +287,8 @@ def _px4_profile(ulog: bool) -> Profile:
             types("SensorCombined"),
             names("sensor_combined"),
             {
-                **{f"w{a}_radps": _f(f"gyro_rad[{i}]") for i, a in enumerate("xyz")},
-                **{f"a{a}_mps2": _f(f"accelerometer_m_s2[{i}]") for i, a in enumerate("xyz")},
+                **{name: _f(f"gyro_rad[{i}]") for i, name in enumerate(ANGULAR_RATE)},
+                **{name: _f(f"accelerometer_m_s2[{i}]") for i, name in enumerate(ACCELERATION)},
             },
             options=SlotOptions(frame="frd"),
         ),

@@ -16,6 +16,11 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ACCELERATION",
+    "ANGULAR_RATE",
+    "ATTITUDE",
+    "POSITION",
+    "VELOCITY",
     "FieldSource",
     "FloatArray",
     "Int64Array",
@@ -27,6 +32,14 @@ __all__ = [
 
 Int64Array = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
+
+# The x, y, z value names the pose and imu slots provide, which are also the columns of the
+# pose and imu tables (schemas/pose.json, schemas/imu.json), and roll, pitch, yaw of both.
+POSITION = ("x_m", "y_m", "z_m")
+VELOCITY = ("vx_mps", "vy_mps", "vz_mps")
+ANGULAR_RATE = ("wx_radps", "wy_radps", "wz_radps")
+ACCELERATION = ("ax_mps2", "ay_mps2", "az_mps2")
+ATTITUDE = ("roll_rad", "pitch_rad", "yaw_rad")
 
 
 class FieldSource(NamedTuple):

@@ -34,16 +34,19 @@ from agpipe.logs.modes import (
     mode_from_landed,
 )
 from agpipe.logs.profiles import STREAMS, Profile
-from agpipe.logs.records import FloatArray, Int64Array, RawTopic
+from agpipe.logs.records import (
+    ACCELERATION,
+    ANGULAR_RATE,
+    ATTITUDE,
+    POSITION,
+    VELOCITY,
+    FloatArray,
+    Int64Array,
+    RawTopic,
+)
 
 __all__ = ["StreamTable", "build_streams"]
 
-# Column names of the pose and imu tables, in their order.
-_POSITION = ("x_m", "y_m", "z_m")
-_VELOCITY = ("vx_mps", "vy_mps", "vz_mps")
-_RATE = ("wx_radps", "wy_radps", "wz_radps")
-_ACCELERATION = ("ax_mps2", "ay_mps2", "az_mps2")
-_ATTITUDE = ("roll_rad", "pitch_rad", "yaw_rad")
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
 
@@ -159,7 +162,7 @@ def _oriented(
     """The table of a stream with an attitude: ``t_ns``, ``columns``, roll/pitch/yaw and the
     frame; the attitude topic is one of its sources when its orientation was interpolated
     from there (``how`` says so, see :func:`_attitude`)."""
-    attitude = dict(zip(_ATTITUDE, rpy, strict=True))
+    attitude = dict(zip(ATTITUDE, rpy, strict=True))
     table = {"t_ns": own.t_ns, **columns, **attitude, "frame": frame}
     topics = (own.raw.topic,) + ((att.raw.topic,) if att is not None and "interp" in how else ())
     return StreamTable(
@@ -173,8 +176,8 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     assert slot is not None
     ned = slot.options.frame == "ned"
     notes: list[str] = []
-    x, y, z = (p.value(k) for k in _POSITION)
-    v = tuple(p.value(k) for k in _VELOCITY)
+    x, y, z = (p.value(k) for k in POSITION)
+    v = tuple(p.value(k) for k in VELOCITY)
     if slot.options.velocity_frame == "body" and all(p.has(f"q{a}") for a in "wxyz"):
         q = (p.value("qw"), p.value("qx"), p.value("qy"), p.value("qz"))
         v = rotate_by_quat(q, (v[0], v[1], v[2]))
@@ -188,8 +191,8 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
         frame = [f"{f}_enu" for f in frame]
         notes.append("positions and velocities converted from NED to ENU")
     columns = {
-        **dict(zip(_POSITION, (x, y, z), strict=True)),
-        **dict(zip(_VELOCITY, v, strict=True)),
+        **dict(zip(POSITION, (x, y, z), strict=True)),
+        **dict(zip(VELOCITY, v, strict=True)),
     }
     return _oriented("pose", p, att, columns, rpy, frame, how, notes)
 
@@ -199,8 +202,8 @@ def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     att_slot = profile.slot("attitude")
     assert slot is not None
     notes: list[str] = []
-    w = [m.value(k) for k in _RATE]
-    acc = [m.value(k) for k in _ACCELERATION]
+    w = [m.value(k) for k in ANGULAR_RATE]
+    acc = [m.value(k) for k in ACCELERATION]
     frame = m.text("frame_id", "body")
     if slot.options.frame == "frd":
         w = [w[0], -w[1], -w[2]]
@@ -214,7 +217,10 @@ def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
             rpy = tuple(np.where(absent, np.nan, a) for a in rpy)  # type: ignore[assignment]
             notes.append(f"{int(absent.sum())} samples flag no orientation (covariance -1): NaN")
     notes.append(how)
-    columns = {**dict(zip(_RATE, w, strict=True)), **dict(zip(_ACCELERATION, acc, strict=True))}
+    columns = {
+        **dict(zip(ANGULAR_RATE, w, strict=True)),
+        **dict(zip(ACCELERATION, acc, strict=True)),
+    }
     return _oriented("imu", m, att, columns, rpy, frame, how, notes)
 
 
