@@ -20,14 +20,21 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from agpipe.batch.store import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
-from agpipe.outputs.foxglove import TerrainScene, build_terrain_scene
+from agpipe.lazy import lazy_module
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
+
+if TYPE_CHECKING:
+    from agpipe.outputs import foxglove
+    from agpipe.outputs.foxglove import TerrainScene
+else:  # imported by the first task that writes an MCAP file: the batch's own process never does
+    foxglove = lazy_module("agpipe.outputs.foxglove")
 
 __all__ = [
     "ScenarioTask",
@@ -103,7 +110,7 @@ class WorkerState:
         key = id(grid)
         with self.lock:
             if key not in self.scenes:
-                self.scenes[key] = build_terrain_scene(grid.terrain, grid.layers)
+                self.scenes[key] = foxglove.build_terrain_scene(grid.terrain, grid.layers)
             return self.scenes[key]
 
     def next_index(self) -> int:

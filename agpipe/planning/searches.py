@@ -8,14 +8,19 @@ graph, so ``parent`` is only valid until the next search: read the path first.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
-from agpipe.planning import kernels as K
+from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params
+
+if TYPE_CHECKING:
+    from agpipe.planning import kernels as K
+else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
+    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = ["ParentArray", "ground_search", "layered_search"]
 
