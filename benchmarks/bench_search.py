@@ -7,8 +7,8 @@
    two cell costs x step length), corner to corner.
 2. 2D unit cost: against pyastar2d's C++ A* on its own problem (cost of entering a cell = its
    weight, 8-connected, Chebyshev heuristic), 1000x1000 with 20% random obstacles.
-3. 3D: agpipe's layered/flight search against scikit-image's 3D ``MCP_Geometric`` (26-connected)
-   on a 5 M voxel grid.
+3. 3D: agpipe's 26-connected grid search against scikit-image's 3D ``MCP_Geometric`` on a 5 M
+   voxel grid (the planners' layered kernel beside it).
 4. Real DEM: ``hybrid`` and ``optimal`` on bigtujunga_30m.tif over random start/goal pairs:
    planning time and the energy ratio hybrid/optimal.
 5. CLI: wall time of a warm ``agpipe plan`` minus its in-process planning time.
@@ -18,9 +18,11 @@ are of CPU time (``time.process_time``: every kernel and peer here is single-thr
 this process), so time spent waiting for a core on a shared machine does not count; wall times
 are reported beside them. Read the ratios, not the absolute numbers.
 
-``ours`` in sections 1-2 is :func:`agpipe.planning.cost_search.cost_search_ws` (per-cell costs,
-edges on the fly); the drive-edge-table kernel the energy planners use
-(:func:`agpipe.planning.kernels.ground_search_ws`) is timed beside it (``*_table`` keys).
+``ours`` in sections 1-3 is :func:`agpipe.planning.cost_search.cost_search` (per-cell costs,
+edges on the fly, a bucket queue; 8-connected in 2D, 26-connected in 3D), timed with its scan of
+the costs; the kernels the energy planners run are timed beside it: the drive-edge-table kernel
+(:func:`agpipe.planning.kernels.ground_search_ws`, ``*_table`` keys) in 2D and the layered
+ground + flight-levels kernel (``t_layered_s``) in 3D.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from skimage.graph import MCP_Geometric
 
 from agpipe.config import RobotParams
 from agpipe.planning import kernels as K
-from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search_ws
+from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search
 from agpipe.planning.edges import generic_edge_table
 from agpipe.planning.graph import Workspace, prepare
 from agpipe.planning.planners import plan_path
@@ -99,16 +101,17 @@ def _table_kernel(
 
 
 def _cost_kernel(
-    cost: np.ndarray, n: int, mode: int, hkind: int, hscale: float, ws: Workspace, goal: int
+    cost: np.ndarray, goal: tuple[int, ...], mode: int, heuristic: bool, ws: Workspace
 ) -> Callable[[], Any]:
-    flat = np.ascontiguousarray(cost, dtype=np.float64).ravel()
+    """agpipe's per-cell-cost search from the first cell to ``goal`` (its bounds scan included)."""
+    start = (0,) * cost.ndim
+    flat_goal = int(np.ravel_multi_index(goal, cost.shape))
 
     def run() -> Any:
-        found, exp = cost_search_ws(
-            flat, n, n, 0, goal, mode, hkind, hscale, 1.0,
-            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
-        )  # fmt: skip
-        return float(ws.g[goal]) if found else float("inf"), exp
+        found, exp = cost_search(
+            cost, start, goal, mode, ws.g, ws.parent, ws.stamp, ws.next_gen(), heuristic=heuristic
+        )
+        return float(ws.g[flat_goal]) if found else float("inf"), exp
 
     return run
 
@@ -122,11 +125,12 @@ def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
     t_table, table = best_of(lambda: generic_edge_table(np.ones((n, n), bool), cost), 1)
     ws = Workspace(n * n)
     hmin = float(cost.min())
+    corner = (n - 1, n - 1)
     t_astar, (cost_astar, exp_astar) = best_of(
-        _cost_kernel(cost, n, COST_MEAN_LENGTH, K.H_OCTILE, hmin, ws, goal), repeat, "astar"
+        _cost_kernel(cost, corner, COST_MEAN_LENGTH, True, ws), repeat, "astar"
     )
     t_dij, (cost_dij, exp_dij) = best_of(
-        _cost_kernel(cost, n, COST_MEAN_LENGTH, K.H_ZERO, 0.0, ws, goal), repeat, "dijkstra"
+        _cost_kernel(cost, corner, COST_MEAN_LENGTH, False, ws), repeat, "dijkstra"
     )
     t_tab, (cost_tab, _) = best_of(
         _table_kernel(table, n, generic_gp(K.H_OCTILE, hmin), ws, goal), repeat, "table"
@@ -177,7 +181,7 @@ def bench_unit(n: int, repeat: int) -> dict[str, Any]:
     goal = n * n - 1
     ws = Workspace(n * n)
     t_ours, (cost_ours, exp_ours) = best_of(
-        _cost_kernel(weights, n, COST_ENTER, K.H_CHEBYSHEV, 1.0, ws, goal), repeat, "ours"
+        _cost_kernel(weights, (n - 1, n - 1), COST_ENTER, True, ws), repeat, "ours"
     )
     t_tab, (cost_tab, _) = best_of(
         _table_kernel(table, n, generic_gp(K.H_CHEBYSHEV, 1.0), ws, goal), repeat, "table"
@@ -225,8 +229,11 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
     goal = n + ((rows - 1) * cols + cols - 1) * levels + levels - 1
 
     ws = Workspace(n * (levels + 1))
+    t_ours, (cost_ours, exp_ours) = best_of(
+        _cost_kernel(cost, goal_cell, COST_MEAN_LENGTH, True, ws), repeat, "ours3d"
+    )
 
-    def ours() -> Any:
+    def layered() -> Any:
         out = K.layered_search_ws(
             no_drive,
             np.zeros(n),
@@ -248,10 +255,11 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
             ws.pos,
             ws.next_gen(),
         )
-        return out[0], out[1], ws.g, ws.parent, out[2]
+        return float(ws.g[goal]), out[2]
 
-    t_ours, o = best_of(ours, repeat, "ours3d")
-    cost_ours = float(o[2][goal])
+    # The planners' layered kernel (ground + flight levels, energy terms) on the same voxels,
+    # once: it is the flight search of the energy planners, not a generic 3D grid search.
+    t_layered, (cost_layered, _) = best_of(layered, 1, "layered3d")
 
     def mcp() -> float:
         m = MCP_Geometric(cost, fully_connected=True)
@@ -262,13 +270,16 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
     return {
         "grid": f"{rows}x{cols}x{levels} = {rows * cols * levels / 1e6:.1f} M voxels",
         "cost_ours": cost_ours,
+        "cost_layered": cost_layered,
         "cost_mcp": c_mcp,
-        "expansions_ours": int(o[4]),
+        "expansions_ours": int(exp_ours),
         "t_ours_s": t_ours,
+        "t_layered_s": t_layered,
         "t_mcp_s": t_mcp,
         "wall_ours_s": WALL["ours3d"],
         "wall_mcp_s": WALL["mcp3d"],
         "mcp_over_ours": t_mcp / t_ours,
+        "mcp_over_layered": t_mcp / t_layered,
     }
 
 
