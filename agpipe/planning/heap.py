@@ -1,4 +1,8 @@
-"""The priority queue of every search kernel: a 4-ary min-heap with decrease-key.
+"""The priority queue of the energy planners' kernels: a 4-ary min-heap with decrease-key.
+
+(The per-cell-cost grid search, :mod:`agpipe.planning.cost_search`, uses a bucket queue
+instead: its edges all cost at least a known positive amount, which drive-energy tables with
+regeneration need not.)
 
 Each open node is in the heap once; ``pos[node]`` is its slot, so lowering a node's key moves it
 up in place instead of pushing a duplicate, and the heap stays as small as the search frontier.
@@ -6,9 +10,14 @@ Four children per slot halve the depth of a binary heap, and the children of a s
 two cache lines, so a pop touches fewer lines (measured 1.6-2.2x faster than the binary heap of
 the kernels before, on the benchmarks of ``benchmarks/bench_search.py``).
 
-The sift functions are inlined into the kernels (``inline="always"``): a call per push or pop
-that passes arrays would otherwise cost more than the sift itself. Keys are float64 (the exact
-costs plus the heuristic), nodes and slots int32 (searches stay below 2**31 nodes).
+The sift loops below are the reference; the four hot loops (``kernels.ground_search_ws`` and
+``layered_search_ws``, ``drive_search_ws``, ``fields.flight_field``) write them out by hand,
+because calling them, even with ``inline="always"``, keeps numba's reference counting of the
+heap arrays on every push: measured 1.2x slower on the 1000x1000 drive table of
+``bench_search.py`` (0.277 s against 0.231 s, same run; 0.110 s against 0.088 s at low cost
+contrast). The functions serve the cold sites and the tests, which check that both orders agree.
+Keys are float64 (the exact costs plus the heuristic), nodes and slots int32 (searches stay
+below 2**31 nodes).
 """
 
 from __future__ import annotations
