@@ -115,6 +115,8 @@ def grid_search_ws(
     """
     seen = 2 * gen
     done = seen + 1
+    if not np.isfinite(cost[start]):
+        return False, 0  # a blocked start reaches nothing (MCP: every cost from it is inf)
     dr, dc, dl = neighbour_steps(levels)
     nn = dr.shape[0]
     plane = cols * levels

@@ -36,6 +36,10 @@ class TerrainLayers:
     cell_size_m: float
 
 
+# The layers of terrain/surface.py's one pass, in the order it returns them.
+SURFACE_LAYERS = ("gx", "gy", "slope_deg", "aspect_deg", "roughness_m")
+
+
 def fill_nodata_nearest(z: FloatArray) -> FloatArray:
     """Copy of ``z`` with each NaN replaced by the value of the nearest valid cell."""
     invalid = ~np.isfinite(z)
@@ -100,17 +104,9 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
     filled = fill_nodata_nearest(z)
     from agpipe.terrain.surface import surface_layers  # numba: only where layers are derived
 
-    gx, gy, slope, aspect, roughness = surface_layers(filled, valid, float(cell))
+    surface = dict(zip(SURFACE_LAYERS, surface_layers(filled, valid, float(cell)), strict=True))
     return TerrainLayers(
-        elevation_m=z,
-        valid=valid,
-        gx=gx,
-        gy=gy,
-        slope_deg=slope,
-        aspect_deg=aspect,
-        roughness_m=roughness,
-        flight_base_m=flight_base(z),
-        cell_size_m=cell,
+        elevation_m=z, valid=valid, flight_base_m=flight_base(z), cell_size_m=cell, **surface
     )
 
 

@@ -19,7 +19,8 @@ __all__ = ["surface_layers"]
 def surface_layers(
     f: np.ndarray, valid: np.ndarray, cell: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Gradients, slope, aspect and roughness of the filled grid ``f`` in one pass (NaN where
+    """``gx, gy, slope_deg, aspect_deg, roughness_m`` (the order of
+    :data:`agpipe.terrain.layers.SURFACE_LAYERS`) of the filled grid ``f`` in one pass (NaN where
     not ``valid``). The gradients are ``np.gradient``'s (central differences inside, one-sided
     at the edges); the roughness is the RMS over the 3x3 neighbourhood (edge cells repeated)
     of each neighbour's height above the plane through the centre with the local gradient."""

@@ -249,3 +249,34 @@ def test_layered_flight_search_equals_mcp_3d() -> None:
     expected, _ = mcp.find_costs([(0, 0, 0)])
     assert status == K.LAYER_FOUND and end == goal
     assert ws.g[goal] == pytest.approx(expected[-1, -1, -1], rel=1e-12)
+
+
+def test_cost_search_edge_cases() -> None:
+    ws = Workspace(64)
+    # Start == goal: found at once, cost 0.
+    one = np.full((4, 4), 3.0)
+    assert cost_search(one, (1, 1), (1, 1), COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp,
+                       ws.next_gen()) == (True, 1)  # fmt: skip
+    assert ws.g[5] == 0.0
+    # A goal walled off by blocked cells (NaN and inf): not found, every reachable cell expanded.
+    walled = np.ones((5, 5), dtype=np.float32)
+    walled[:, 2] = np.inf
+    walled[2, 2] = np.nan
+    found, expansions = cost_search(walled, (0, 0), (4, 4), COST_ENTER, ws.g, ws.parent,
+                                    ws.stamp, ws.next_gen())  # fmt: skip
+    assert not found and expansions == 10
+    # A single row and a single column behave as 1D searches.
+    row = np.array([[1.0, 2.0, 3.0, 4.0]])
+    assert cost_search(row, (0, 0), (0, 3), COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp,
+                       ws.next_gen())[0]  # fmt: skip
+    assert ws.g[3] == pytest.approx(0.5 * (1 + 2) + 0.5 * (2 + 3) + 0.5 * (3 + 4))
+    col = row.T.copy()
+    assert cost_search(col, (3, 0), (0, 0), COST_ENTER, ws.g, ws.parent, ws.stamp,
+                       ws.next_gen())[0]  # fmt: skip
+    assert ws.g[0] == 3.0 + 2.0 + 1.0
+    # A blocked start reaches nothing, even with free neighbours; all blocked: no error either.
+    free_but_start = np.ones((3, 3))
+    free_but_start[0, 0] = np.inf
+    for grid in (free_but_start, np.full((3, 3), np.inf)):
+        assert cost_search(grid, (0, 0), (2, 2), COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp,
+                           ws.next_gen()) == (False, 0)  # fmt: skip
