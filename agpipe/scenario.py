@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
@@ -197,7 +197,10 @@ def apply_overrides(robot: RobotParams, scenario: Scenario) -> RobotParams:
 
 @dataclass(frozen=True, eq=False)
 class ScenarioResult:
-    """A scenario's plan with the context the writers need."""
+    """A scenario's plan with the context the writers need: the grid and robot it was planned
+    with (None when planning stopped before them), start and goal in the DEM's CRS (m), and
+    the scenario's :meth:`Scenario.input_hash` when the caller computed it (``""`` otherwise;
+    set with :func:`dataclasses.replace`, the record is frozen)."""
 
     scenario: Scenario
     plan: Plan
@@ -205,7 +208,7 @@ class ScenarioResult:
     robot: RobotParams | None
     start_xy: tuple[float, float] = (float("nan"), float("nan"))
     goal_xy: tuple[float, float] = (float("nan"), float("nan"))
-    metadata: dict[str, Any] = field(default_factory=dict)
+    input_hash: str = ""
 
 
 def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> ScenarioResult:
@@ -251,16 +254,7 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         )
         plan = plan_path(grid, start, goal, robot, scenario.planner)
     plan = _refine(grid, robot, plan, start, goal, scenario)
-    metadata = {
-        "scenario_id": scenario.scenario_id,
-        "dem": str(scenario.dem),
-        "dem_notes": list(grid.terrain.notes),
-        "robot": robot.name,
-        "param_hash": robot.param_hash(),
-        "agpipe_version": __version__,
-        "seed": scenario.seed,
-    }
-    return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy, metadata)
+    return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy)
 
 
 def _refine(

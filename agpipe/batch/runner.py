@@ -25,7 +25,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
 from typing import Any, Protocol
@@ -289,8 +289,7 @@ def _record(
         reason = f"the worker process died while planning this scenario ({err})"
     else:
         reason = f"planning raised {type(err).__name__}: {err}"
-    result = error_result(task.scenario, reason)
-    result.metadata["input_hash"] = task.input_hash
+    result = replace(error_result(task.scenario, reason), input_hash=task.input_hash)
     stored = StoredResult(
         row.scenario_id, task.input_hash, summary_row(result), (), False, False, False, final=False
     )

@@ -154,7 +154,7 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
         result = plan_scenario(task.scenario, state.cache)
     except AgpipeError as err:
         result = error_result(task.scenario, err)
-    result = replace(result, metadata={**result.metadata, "input_hash": task.input_hash})
+    result = replace(result, input_hash=task.input_hash)
     loaded = len(state.cache.grids) > n_grids
     t1 = time.perf_counter()
     has_waypoints = write_waypoints(task.out_dir, result) is not None
@@ -204,9 +204,9 @@ def viewer_metadata(result: ScenarioResult) -> dict[str, str]:
     """The scenario facts added to the viewer files' ``agpipe`` metadata record."""
     sc = result.scenario
     return {
-        "input_hash": str(result.metadata.get("input_hash", "")),
-        "param_hash": str(result.metadata.get("param_hash", "")),
-        "robot": str(result.metadata.get("robot", "")),
+        "input_hash": result.input_hash,
+        "param_hash": result.robot.param_hash() if result.robot is not None else "",
+        "robot": result.robot.name if result.robot is not None else "",
         "optimizer": sc.optimizer,
         "seed": str(sc.seed),
         "evaluations": str(sc.evaluations),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -133,8 +134,7 @@ def plan(
         resolution=resolution,
         smooth=smooth,
     )
-    result = plan_scenario(scenario)
-    result.metadata["input_hash"] = scenario.input_hash()
+    result = replace(plan_scenario(scenario), input_hash=scenario.input_hash())
     write_results(out, [result])
     if (mcap or rrd) and result.grid is not None:
         _write_viewers(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)

@@ -141,7 +141,7 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         "goal_y": result.goal_xy[1],
         "robot": result.robot.name if result.robot is not None else "",
         "param_hash": result.robot.param_hash() if result.robot is not None else "",
-        "input_hash": str(result.metadata.get("input_hash", "")),
+        "input_hash": result.input_hash,
         "agpipe_version": __version__,
     }
 
