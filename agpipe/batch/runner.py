@@ -36,6 +36,7 @@ from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scena
 from agpipe.batch.store import InputHasher, ResultStore, StoredResult
 from agpipe.batch.tasks import ScenarioTask, TaskOutcome, TaskTiming
 from agpipe.outputs.parquet import summary_row
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.scenario import error_result
 
 __all__ = ["BatchObserver", "BatchOptions", "BatchReport", "RowOutcome", "run_batch"]
@@ -54,7 +55,7 @@ class BatchOptions:
     write_mcap: bool = True
     write_rrd: bool = False
     summary_interval_s: float = 1.0
-    rate_hz: float = 10.0  # playback rate of the viewer files (agpipe.outputs.timeline)
+    rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
     max_worker_deaths: int = 3
 
 

@@ -26,6 +26,7 @@ from agpipe.batch.store import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.lazy import lazy_module
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
@@ -58,7 +59,7 @@ class ScenarioTask:
     out_dir: Path
     write_mcap: bool = True
     write_rrd: bool = False
-    rate_hz: float = 10.0  # playback rate of the viewer files (Hz)
+    rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
 
 
 @dataclass(frozen=True)

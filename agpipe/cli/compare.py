@@ -16,7 +16,7 @@ from agpipe.cli.options import PLAN_DIR_OPTION, SCENARIO_OPTION, OutDirOpt, fail
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.metrics import CompareMetrics, MetricParams
 from agpipe.compare.runner import CompareOptions, RunPair, compare_batch, compare_run
-from agpipe.outputs.timeline import check_rate
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["compare", "metrics_line", "register"]
 
@@ -118,7 +118,7 @@ def compare(
             "--rate",
             help="Playback rate (Hz) of the plan and the run in compare.mcap and compare.rrd.",
         ),
-    ] = 10.0,
+    ] = DEFAULT_RATE_HZ,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write compare.mcap.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Do not write compare.rrd.")] = False,
 ) -> None:

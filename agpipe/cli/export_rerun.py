@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from agpipe.batch.export import ExportOutcome, export_rerun
 from agpipe.cli.options import handle_errors
-from agpipe.outputs.timeline import check_rate
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["export_rerun_command", "register"]
 
@@ -29,7 +29,7 @@ def export_rerun_command(
         typer.Option(
             "--rate", help="Playback rate (Hz) of each plan's timeline in the .rrd files."
         ),
-    ] = 10.0,
+    ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Write DIR/rerun/<scenario_id>.rrd for every ok or infeasible scenario of DIR, from
     DIR/summary.parquet, the waypoints dataset and DIR/switch_points.parquet; each DEM is read

@@ -21,6 +21,7 @@ from agpipe.cli.options import (
 )
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
@@ -98,7 +99,7 @@ def plan(
             "--rate",
             help="Playback rate (Hz) of the plan's timeline in the MCAP and .rrd files.",
         ),
-    ] = 10.0,
+    ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
     DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet; with --mcap / --rrd also the
@@ -107,8 +108,6 @@ def plan(
     Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
     input.
     """
-    from agpipe.outputs.timeline import check_rate
-
     check_rate(rate)
     sx, sy = parse_xy(start, "--start")
     gx, gy = parse_xy(goal, "--goal")

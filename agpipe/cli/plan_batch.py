@@ -30,6 +30,7 @@ from agpipe.batch import (
 )
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.files import ensure_output_dir
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["ProgressDisplay", "plan_batch", "register", "report_line"]
 
@@ -147,7 +148,7 @@ def plan_batch(
             "--rate",
             help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
         ),
-    ] = 10.0,
+    ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
     order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
@@ -165,7 +166,6 @@ def plan_batch(
     else:
         factory = partial(ProcessPool, workers or local_cores())
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
-    from agpipe.outputs.timeline import check_rate
 
     options = BatchOptions(
         resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
