@@ -98,30 +98,17 @@ def derive_layers(terrain: Terrain) -> TerrainLayers:
             "slopes (at least 2 x 2 cells; widen the bounds or the margin)"
         )
     filled = fill_nodata_nearest(z)
-    d_drow, d_dcol = np.gradient(filled, cell)
-    gx = d_dcol
-    gy = -d_drow
-    slope = np.degrees(np.arctan(np.hypot(gx, gy)))
-    aspect = np.degrees(np.arctan2(-gx, -gy)) % 360.0
-    # Residual of each 3x3 neighbour from the plane through the centre with the local gradient.
-    res_sq = np.zeros_like(filled)
-    padded = np.pad(filled, 1, mode="edge")
-    rows, cols = filled.shape
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
-            nb = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
-            plane = filled + gx * (dc * cell) + gy * (-dr * cell)
-            res_sq += (nb - plane) ** 2
-    roughness = np.sqrt(res_sq / 9.0)
-    nan = np.where(valid, 0.0, np.nan)
+    from agpipe.terrain.surface import surface_layers  # numba: only where layers are derived
+
+    gx, gy, slope, aspect, roughness = surface_layers(filled, valid, float(cell))
     return TerrainLayers(
         elevation_m=z,
         valid=valid,
-        gx=gx + nan,
-        gy=gy + nan,
-        slope_deg=slope + nan,
-        aspect_deg=aspect + nan,
-        roughness_m=roughness + nan,
+        gx=gx,
+        gy=gy,
+        slope_deg=slope,
+        aspect_deg=aspect,
+        roughness_m=roughness,
         flight_base_m=flight_base(z),
         cell_size_m=cell,
     )
