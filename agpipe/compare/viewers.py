@@ -33,6 +33,7 @@ from agpipe.compare.align import AlignedRun
 from agpipe.compare.inputs import PlannedPath
 from agpipe.compare.metrics import Comparison
 from agpipe.outputs._files import package_versions
+from agpipe.outputs._scene import MapFrame
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, TimedPath, Track, plan_drawing
 from agpipe.outputs.viewers import ViewerKind
 from agpipe.types import FloatArray, Terrain
@@ -179,9 +180,8 @@ def _record(
     }
 
 
-def _frame(plan: PlannedPath, terrain: Terrain | None) -> Any:
-    from agpipe.outputs._scene import MapFrame
-
+def _frame(plan: PlannedPath, terrain: Terrain | None) -> MapFrame:
+    """The terrain's map frame, or without one a frame at the plan's south-west corner."""
     if terrain is not None:
         return MapFrame.of_grid(terrain.grid)
     return MapFrame(math.floor(float(plan.x.min())), math.floor(float(plan.y.min())), plan.crs_wkt)
@@ -265,7 +265,7 @@ def write_compare_viewer(
 
 
 def _write_mcap(
-    path: Path, shown: _Shown, frame: Any, terrain: Terrain | None, start_ns: int
+    path: Path, shown: _Shown, frame: MapFrame, terrain: Terrain | None, start_ns: int
 ) -> None:
     from agpipe.outputs.foxglove import (
         add_path_channels,
@@ -289,7 +289,7 @@ def _write_mcap(
 
 
 def _write_rrd(
-    path: Path, shown: _Shown, frame: Any, terrain: Terrain | None, scenario_id: str
+    path: Path, shown: _Shown, frame: MapFrame, terrain: Terrain | None, scenario_id: str
 ) -> None:
     import rerun as rr
 
