@@ -29,24 +29,18 @@ a path of that graph, so ``optimal <= hybrid-energy <= the step-1 relaxation``.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import joules_per_soc
-from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params
+from agpipe.planning.lazy_kernels import K
 from agpipe.planning.names import PlannerName
 from agpipe.planning.paths import assemble_plan, edge_costs, failed_plan, node_positions
 from agpipe.planning.searches import layered_search
 from agpipe.types import Plan, PlanStats
-
-if TYPE_CHECKING:
-    from agpipe.planning import kernels as K
-else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
-    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = ["flight_runs", "path_energy", "plan_hybrid_energy"]
 

@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from agpipe.planning.drive_search import drive_search_ws
-from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
+from agpipe.planning.heap import heap_grow, heap_new, heap_pop_min, heap_push, heap_sift_up
 from agpipe.planning.neighbours import DC8, DR8, H_ZERO
 
 __all__ = ["DC8", "DR8", "flight_field", "follow_links", "ground_field"]
@@ -61,7 +61,7 @@ def ground_field(
     no_landing = np.zeros(n, dtype=np.uint8)  # the kernel reads it per node
     _, _, _, expansions = drive_search_ws(
         table, no_landing, rows, cols, source, -1, H_ZERO, 0.0, max_expansions, reverse,
-        targets, n_targets, g, parent, stamp, pos, 1,
+        targets, n_targets, 0, -1.0, -1, 0.0, g, parent, stamp, pos, 1,
     )  # fmt: skip
     dist = np.full(n, np.inf)
     link = np.full(n, -1, dtype=np.int64)
@@ -102,8 +102,7 @@ def flight_field(
     link = np.full(total, -1, dtype=np.int64)
     closed = np.zeros(total, dtype=np.uint8)
     pos = np.empty(total, dtype=np.int32)
-    keys = np.empty(HEAP_START, dtype=np.float64)
-    nodes = np.empty(HEAP_START, dtype=np.int32)
+    keys, nodes = heap_new()
     dist[source] = source_cost_j
     heap_sift_up(keys, nodes, pos, 0, source_cost_j, source)
     size = 1
@@ -112,6 +111,8 @@ def flight_field(
     while size > 0:
         u = heap_pop_min(keys, nodes, pos, size)
         size -= 1
+        if size + 26 > keys.shape[0]:  # room for this expansion's pushes (26 at most)
+            keys, nodes = heap_grow(keys, nodes)
         closed[u] = 1
         expansions += 1
         if targets[u]:
@@ -155,13 +156,7 @@ def flight_field(
                         fresh = dist[v] == np.inf
                         dist[v] = nd
                         link[v] = u
-                        if fresh:
-                            if size == keys.shape[0]:
-                                keys, nodes = heap_grow(keys, nodes)
-                            heap_sift_up(keys, nodes, pos, size, nd, v)
-                            size += 1
-                        else:
-                            heap_sift_up(keys, nodes, pos, pos[v], nd, v)
+                        size = heap_push(keys, nodes, pos, size, fresh, nd, v)
     return dist, link, expansions
 
 

@@ -16,17 +16,12 @@ import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, fly_coefficients
-from agpipe.lazy import lazy_module
+from agpipe.planning.lazy_kernels import E, K
 from agpipe.terrain.layers import TerrainLayers, derive_layers, landable_mask
 from agpipe.types import FloatArray, Terrain
 
 if TYPE_CHECKING:
-    from agpipe.planning import edges as E
-    from agpipe.planning import kernels as K
     from agpipe.planning.edges import EdgeParams
-else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
-    E = lazy_module("agpipe.planning.edges")
-    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = [
     "PlanningGrid",
@@ -216,7 +211,7 @@ def drive_edge_params(robot: RobotParams) -> EdgeParams:
 def ground_params(
     robot: RobotParams, cell_size_m: float, *, takeoff_decision: bool, heuristic: bool = True
 ) -> FloatArray:
-    """Parameter vector of :func:`kernels.ground_search` for ``robot``."""
+    """Parameter vector of :func:`kernels.ground_search_ws` for ``robot``."""
     lim = robot.limits
     gp = np.zeros(K.G_SIZE, dtype=np.float64)
     gp[K.G_COS_TURN] = (

@@ -10,12 +10,13 @@ Four children per slot halve the depth of a binary heap, and the children of a s
 two cache lines, so a pop touches fewer lines (measured 1.6-2.2x faster than the binary heap of
 the kernels before, on the benchmarks of ``benchmarks/bench_search.py``).
 
-The sift loops below are the reference; the four hot loops (``kernels.ground_search_ws`` and
-``layered_search_ws``, ``drive_search_ws``, ``fields.flight_field``) write them out by hand,
-because calling them, even with ``inline="always"``, keeps numba's reference counting of the
-heap arrays on every push: measured 1.2x slower on the 1000x1000 drive table of
-``bench_search.py`` (0.277 s against 0.231 s, same run; 0.110 s against 0.088 s at low cost
-contrast). The functions serve the cold sites and the tests, which check that both orders agree.
+Every kernel calls these functions (``inline="always"``). A push never reallocates: a kernel
+grows the heap once per expansion by its most pushes (8 on the ground, 27 in the layered graph),
+so the functions take no array they could replace. That was what made calls slower than the
+loops written out by hand before (numba counts references of arrays a call may replace);
+measured in one process against those loops: the layered kernel 1.4x faster (120x120x40 voxels,
+0.21 s against 0.30 s), the 2D drive-table kernel at cost 1..10 up to 1.1x slower (0.24 s
+against 0.22 s, with the take-off counter now in the same loop) and equal at cost 1..1.25.
 Keys are float64 (the exact costs plus the heuristic), nodes and slots int32 (searches stay
 below 2**31 nodes).
 """
@@ -25,9 +26,25 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["HEAP_START", "heap_grow", "heap_pop_min", "heap_sift_up"]
+__all__ = [
+    "HEAP_START",
+    "TIE",
+    "heap_grow",
+    "heap_new",
+    "heap_pop_min",
+    "heap_push",
+    "heap_relax",
+    "heap_sift_up",
+]
 
 HEAP_START = 4096  # initial slots; doubled when full
+TIE = 1e-12  # share of the cost taken off a key: ties in f go to the larger cost
+
+
+@njit(inline="always")
+def heap_new() -> tuple[np.ndarray, np.ndarray]:
+    """An empty heap's key and node arrays (:data:`HEAP_START` slots)."""
+    return np.empty(HEAP_START, dtype=np.float64), np.empty(HEAP_START, dtype=np.int32)
 
 
 @njit(cache=True)
@@ -42,6 +59,16 @@ def heap_grow(keys: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 @njit(inline="always")
+def _put(
+    keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, i: int, key: float, node: int
+) -> None:
+    """Slot ``i`` holds ``node`` with ``key``."""
+    keys[i] = key
+    nodes[i] = node
+    pos[node] = i
+
+
+@njit(inline="always")
 def heap_sift_up(
     keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, i: int, key: float, node: int
 ) -> None:
@@ -49,17 +76,42 @@ def heap_sift_up(
     went down) and move it up to its place."""
     while i > 0:
         p = (i - 1) >> 2
-        kp = keys[p]
-        if kp <= key:
+        if keys[p] <= key:
             break
-        keys[i] = kp
-        x = nodes[p]
-        nodes[i] = x
-        pos[x] = i
+        _put(keys, nodes, pos, i, keys[p], nodes[p])
         i = p
-    keys[i] = key
-    nodes[i] = node
-    pos[node] = i
+    _put(keys, nodes, pos, i, key, node)
+
+
+@njit(inline="always")
+def heap_push(
+    keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int, fresh: bool, key: float,
+    node: int,
+) -> int:  # fmt: skip
+    """Put ``node`` with ``key`` in the heap: a new slot when ``fresh``, else lowered in its own
+    slot; returns the heap's new size. The caller made room: a kernel grows the heap once per
+    expansion by its most pushes, so a push never reallocates."""
+    if fresh:
+        heap_sift_up(keys, nodes, pos, size, key, node)
+        return size + 1
+    heap_sift_up(keys, nodes, pos, pos[node], key, node)
+    return size
+
+
+@njit(inline="always")
+def heap_relax(
+    g: np.ndarray, parent: np.ndarray, stamp: np.ndarray, keys: np.ndarray, nodes: np.ndarray,
+    pos: np.ndarray, size: int, seen: int, fresh: bool, v: int, u: int, cost: float, h: float,
+) -> int:  # fmt: skip
+    """Record the better cost ``cost`` of ``v`` reached from ``u`` in the search workspace
+    (``g``, ``parent``, ``stamp = seen``) and push or lower ``v`` with the key ``cost + h``,
+    ties broken towards the larger cost (the deeper node; it changes no cost by more than a
+    relative 1e-12): the one way every kernel records an improvement. Returns the heap's new
+    size."""
+    g[v] = cost
+    parent[v] = u
+    stamp[v] = seen
+    return heap_push(keys, nodes, pos, size, fresh, cost + h - TIE * cost, v)
 
 
 @njit(inline="always")
@@ -86,12 +138,7 @@ def heap_pop_min(keys: np.ndarray, nodes: np.ndarray, pos: np.ndarray, size: int
                     m = j
             if km >= key:
                 break
-            keys[i] = km
-            x = nodes[m]
-            nodes[i] = x
-            pos[x] = i
+            _put(keys, nodes, pos, i, km, nodes[m])
             i = m
-        keys[i] = key
-        nodes[i] = node
-        pos[node] = i
+        _put(keys, nodes, pos, i, key, node)
     return int(top)

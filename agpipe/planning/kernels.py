@@ -1,9 +1,10 @@
-"""Search kernels: pure numba functions on flat arrays with a binary heap.
+"""Search kernels: pure numba functions on flat arrays with the 4-ary heap of
+:mod:`agpipe.planning.heap`.
 
 Two kernels serve every planner:
 
-* :func:`ground_search`: 8-connected A* (or Dijkstra with ``H_ZERO``) on the ground grid, with the
-  M-index edge checks and the paper's take-off decision counter (Algorithm 1).
+* :func:`ground_search_ws`: 8-connected A* (or Dijkstra with ``H_ZERO``) on the ground grid, with
+  the M-index edge checks and the paper's take-off decision counter (Algorithm 1).
 * :func:`layered_search_ws`: one search over the layered graph of the ground grid plus ``K`` flight
   levels (take-off and landing edges with the transform energy). With admissible heuristic it is
   the exact ``optimal`` planner and the ``air`` baseline; with the trap-escape heuristic (paper
@@ -28,7 +29,13 @@ import numpy as np
 from numba import njit
 
 from agpipe.planning.drive_search import drive_search_ws
-from agpipe.planning.heap import HEAP_START, heap_grow, heap_sift_up
+from agpipe.planning.heap import (
+    heap_grow,
+    heap_new,
+    heap_pop_min,
+    heap_relax,
+    heap_sift_up,
+)
 from agpipe.planning.neighbours import (
     DC8,
     DR8,
@@ -76,7 +83,6 @@ __all__ = [
     "LAYER_BUDGET",
     "LAYER_FOUND",
     "LAYER_NONE",
-    "ground_search",
     "ground_search_ws",
     "h2d_cells",
     "layered_search_ws",
@@ -124,7 +130,7 @@ LAYER_NONE = 1
 LAYER_BUDGET = 2
 
 _SQRT2 = np.sqrt(2.0)
-_TIE = 1e-12  # tie-break towards larger g
+_MOST_PUSHES = 27  # per expansion of the layered graph: 26 flight neighbours + landing
 _DR8 = DR8  # module globals: numba freezes them into the compiled kernels
 _DC8 = DC8
 
@@ -170,211 +176,13 @@ def ground_search_ws(
     Ties in f are broken towards larger g (deeper nodes), which changes no cost by more than a
     relative 1e-12.
     """
-    hkind = int(gp[G_HKIND]) if goal >= 0 else H_ZERO
-    hscale = gp[G_H_SCALE] * gp[G_CELL]
-    cos_turn = gp[G_COS_TURN]
-    threshold = int(gp[G_THRESHOLD])
-    if threshold <= 0 and cos_turn <= -1.0:
-        # Neither the counter nor the turn limit: the plain loop (same result, faster).
-        return drive_search_ws(
-            table,
-            landable,
-            rows,
-            cols,
-            start,
-            goal,
-            hkind,
-            hscale,
-            max_expansions,
-            False,
-            landable,
-            0,
-            g,
-            parent,
-            stamp,
-            pos,
-            gen,
-        )
-    seen = 2 * gen
-    done = seen + 1
-    keys = np.empty(HEAP_START, dtype=np.float64)
-    nodes = np.empty(HEAP_START, dtype=np.int32)
-    off = np.empty(8, dtype=np.int64)
-    for k in range(8):
-        off[k] = _DR8[k] * cols + _DC8[k]
-    grow = goal // cols if goal >= 0 else 0
-    gcol = goal % cols if goal >= 0 else 0
-    er = excl_center // cols if excl_center >= 0 else -1
-    ec = excl_center % cols if excl_center >= 0 else -1
-    ex2 = excl_radius_cells * excl_radius_cells
-    g[start] = 0.0
-    parent[start] = -1
-    stamp[start] = seen
-    h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
-    heap_sift_up(keys, nodes, pos, 0, h0, start)
-    size = 1
-    count = 0
-    expansions = 0
-    best_landable = -1
-    best_h = np.inf
-    status = GROUND_OPEN_EMPTY
-    end = -1
-    while size > 0:
-        u = nodes[0]  # heap_pop_min, inlined by hand (see heap.py)
-        size -= 1
-        if size > 0:
-            hkey = keys[size]
-            hnode = nodes[size]
-            i = 0
-            while True:
-                c = 4 * i + 1
-                if c >= size:
-                    break
-                m = c
-                km = keys[c]
-                for j in range(c + 1, min(c + 4, size)):
-                    if keys[j] < km:
-                        km = keys[j]
-                        m = j
-                if km >= hkey:
-                    break
-                keys[i] = km
-                x = nodes[m]
-                nodes[i] = x
-                pos[x] = i
-                i = m
-            keys[i] = hkey
-            nodes[i] = hnode
-            pos[hnode] = i
-        stamp[u] = done  # decrease-key: a node is in the heap once, popped once
-        expansions += 1
-        if u == goal:
-            status = GROUND_GOAL
-            end = u
-            break
-        if expansions > max_expansions:
-            status = GROUND_BUDGET
-            end = u
-            break
-        ur = u // cols
-        uc = u % cols
-        if landable[u]:
-            hu = h2d_cells(ur - grow, uc - gcol, H_OCTILE)
-            if hu < best_h:
-                best_h = hu
-                best_landable = u
-        armed = threshold > 0 and (er < 0 or (ur - er) ** 2 + (uc - ec) ** 2 > ex2)
-        pu = parent[u]
-        check_turn = cos_turn > -1.0 and pu >= 0
-        pdr = 0
-        pdc = 0
-        if check_turn:
-            pdr = ur - pu // cols
-            pdc = uc - pu % cols
-        gu = g[u]
-        row = u * 8
-        triggered = False
-        for k in range(8):
-            e = table[row + k]
-            if not e >= -1.0:  # NaN: no edge
-                continue
-            v = u + off[k]
-            sv = stamp[v]
-            if sv == done:
-                continue
-            if e >= 0.0 and check_turn:
-                dr = _DR8[k]
-                dc = _DC8[k]
-                dot = pdr * dr + pdc * dc
-                lens = np.sqrt(float(pdr * pdr + pdc * pdc) * float(dr * dr + dc * dc))
-                if dot < cos_turn * lens - 1e-9:
-                    e = -1.0
-            if e < 0.0:
-                count += 1
-                if armed and count > threshold:
-                    triggered = True
-                    break
-                continue
-            ng = gu + e
-            if sv != seen:
-                if size == keys.shape[0]:
-                    keys, nodes = heap_grow(keys, nodes)
-                i = size
-                size += 1
-            elif ng < g[v]:
-                i = pos[v]
-            else:
-                continue
-            g[v] = ng
-            parent[v] = u
-            stamp[v] = seen
-            hv = 0.0
-            if hkind != H_ZERO:
-                hv = hscale * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-            hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
-            while i > 0:
-                p = (i - 1) >> 2
-                if keys[p] <= hkey:
-                    break
-                keys[i] = keys[p]
-                x = nodes[p]
-                nodes[i] = x
-                pos[x] = i
-                i = p
-            keys[i] = hkey
-            nodes[i] = v
-            pos[v] = i
-            count = 0
-        if triggered:
-            status = GROUND_TAKEOFF
-            end = u
-            break
-    return status, end, best_landable, expansions
-
-
-@njit(cache=True)
-def ground_search(
-    table: np.ndarray,
-    landable: np.ndarray,
-    rows: int,
-    cols: int,
-    start: int,
-    goal: int,
-    gp: np.ndarray,
-    excl_center: int,
-    excl_radius_cells: float,
-    max_expansions: int,
-) -> tuple[int, int, int, np.ndarray, np.ndarray, int]:
-    """:func:`ground_search_ws` in a fresh workspace; returns
-    ``(status, end_node, best_landable, g, parent, expansions)`` with ``g`` the cost to come
-    (inf where unreached)."""
-    n = rows * cols
-    g = np.empty(n)
-    parent = np.empty(n, dtype=np.int64)
-    stamp = np.zeros(n, dtype=np.int64)
-    pos = np.empty(n, dtype=np.int64)
-    status, end, best, expansions = ground_search_ws(
-        table,
-        landable,
-        rows,
-        cols,
-        start,
-        goal,
-        gp,
-        excl_center,
-        excl_radius_cells,
-        max_expansions,
-        g,
-        parent,
-        stamp,
-        pos,
-        1,
-    )
-    for i in range(n):
-        if stamp[i] < 2:
-            g[i] = np.inf
-            parent[i] = -1
-    return status, end, best, g, parent, expansions
+    return drive_search_ws(
+        table, landable, rows, cols, start, goal,
+        int(gp[G_HKIND]) if goal >= 0 else H_ZERO, gp[G_H_SCALE] * gp[G_CELL],
+        max_expansions, False, landable, 0,
+        int(gp[G_THRESHOLD]), gp[G_COS_TURN], excl_center, excl_radius_cells,
+        g, parent, stamp, pos, gen,
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -423,19 +231,13 @@ def layered_search_ws(
     n = rows * cols
     seen = 2 * gen
     done = seen + 1
-    keys = np.empty(HEAP_START, dtype=np.float64)
-    nodes = np.empty(HEAP_START, dtype=np.int32)
-    off = np.empty(8, dtype=np.int64)
-    for k in range(8):
-        off[k] = _DR8[k] * cols + _DC8[k]
+    keys, nodes = heap_new()
+    off = DR8 * cols + DC8  # flat offsets of the 8 neighbours
     cell = gp[G_CELL]
     hkind = int(gp[G_HKIND])
     h_zero = hkind == H_ZERO
     if h_zero:
         hkind = H_OCTILE
-    hscale = fp[F_H_SCALE]
-    climb = fp[F_CLIMB]
-    land_min = fp[F_LAND_MIN]
     trap = int(fp[F_HMODE]) == HMODE_TRAP
     allow_drive = fp[F_ALLOW_DRIVE] > 0.0
     node_w = fp[F_NODE_W]
@@ -459,32 +261,11 @@ def layered_search_ws(
     status = LAYER_NONE
     end = -1
     while size > 0:
-        u = nodes[0]  # heap_pop_min, inlined by hand (see heap.py)
+        u = heap_pop_min(keys, nodes, pos, size)
         size -= 1
-        if size > 0:
-            hkey = keys[size]
-            hnode = nodes[size]
-            i = 0
-            while True:
-                c = 4 * i + 1
-                if c >= size:
-                    break
-                m = c
-                km = keys[c]
-                for j in range(c + 1, min(c + 4, size)):
-                    if keys[j] < km:
-                        km = keys[j]
-                        m = j
-                if km >= hkey:
-                    break
-                keys[i] = km
-                x = nodes[m]
-                nodes[i] = x
-                pos[x] = i
-                i = m
-            keys[i] = hkey
-            nodes[i] = hnode
-            pos[hnode] = i
+        # Room for this expansion's pushes: 8 drive + take-off, or 26 flight + landing.
+        if size + _MOST_PUSHES > keys.shape[0]:
+            keys, nodes = heap_grow(keys, nodes)
         stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal or (trap and u < n and u != start):
@@ -523,38 +304,12 @@ def layered_search_ws(
                         continue
                     ng = gu + e
                     if sv != seen or ng < g[v]:
-                        g[v] = ng
-                        parent[v] = u
-                        stamp[v] = seen
-                        hv = 0.0
-                        if not h_zero:
-                            hv = (
-                                hscale
-                                * cell
-                                * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
-                            )
-                            if climb > 0.0 and z_goal > elev[v]:
-                                hv += climb * (z_goal - elev[v])
-                        if sv != seen:
-                            if size == keys.shape[0]:
-                                keys, nodes = heap_grow(keys, nodes)
-                            i = size
-                            size += 1
-                        else:
-                            i = pos[v]
-                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
-                        while i > 0:
-                            p = (i - 1) >> 2
-                            if keys[p] <= hkey:
-                                break
-                            keys[i] = keys[p]
-                            x = nodes[p]
-                            nodes[i] = x
-                            pos[x] = i
-                            i = p
-                        keys[i] = hkey
-                        nodes[i] = v
-                        pos[v] = i
+                        h2v = cell * h2d_cells(ur + _DR8[k] - grow, uc + _DC8[k] - gcol, hkind)
+                        hv = _ground_h(h2v, elev[v], z_goal, h_zero, fp)
+                        size = heap_relax(
+                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
+                            v, u, ng, hv,
+                        )  # fmt: skip
             if takeoff_mask[ui]:
                 v = n + ui * levels
                 sv = stamp[v]
@@ -563,36 +318,12 @@ def layered_search_ws(
                     lift = zv - zu
                     ng = gu + transform + per_m * lift + up * lift
                     if sv != seen or ng < g[v]:
-                        g[v] = ng
-                        parent[v] = u
-                        stamp[v] = seen
-                        hv = 0.0
-                        if trap:
-                            hv = _trap_h(h2u, h2d0, zu, zv, elev[ui], base[ui], ng, fp)
-                        elif not h_zero:
-                            hv = hscale * h2u + land_min
-                            if climb > 0.0 and z_goal > zv:
-                                hv += climb * (z_goal - zv)
-                        if sv != seen:
-                            if size == keys.shape[0]:
-                                keys, nodes = heap_grow(keys, nodes)
-                            i = size
-                            size += 1
-                        else:
-                            i = pos[v]
-                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
-                        while i > 0:
-                            p = (i - 1) >> 2
-                            if keys[p] <= hkey:
-                                break
-                            keys[i] = keys[p]
-                            x = nodes[p]
-                            nodes[i] = x
-                            pos[x] = i
-                            i = p
-                        keys[i] = hkey
-                        nodes[i] = v
-                        pos[v] = i
+                        hv = _flight_h(
+                            h2u, zv, elev[ui], base[ui], zu, ng, h2d0, z_goal, trap, h_zero, fp
+                        )
+                        size = heap_relax(
+                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen, v, u, ng, hv
+                        )
             continue
         # Flight node: 26 neighbours, then the landing edge from level 0.
         k_lo = uk - 1 if uk > 0 else 0
@@ -630,38 +361,14 @@ def layered_search_ws(
                         )
                     ng = gu + e
                     if sv != seen or ng < g[v]:
-                        g[v] = ng
-                        parent[v] = u
-                        stamp[v] = seen
-                        if h2v < 0.0:
+                        if h2v < 0.0:  # once per column, when a node of it improves
                             h2v = cell * h2d_cells(vr - grow, vc - gcol, hkind)
-                        hv = 0.0
-                        if trap:
-                            hv = _trap_h(h2v, h2d0, zu, zv, elev[vi], base[vi], ng, fp)
-                        elif not h_zero:
-                            hv = hscale * h2v + land_min
-                            if climb > 0.0 and z_goal > zv:
-                                hv += climb * (z_goal - zv)
-                        if sv != seen:
-                            if size == keys.shape[0]:
-                                keys, nodes = heap_grow(keys, nodes)
-                            i = size
-                            size += 1
-                        else:
-                            i = pos[v]
-                        hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
-                        while i > 0:
-                            p = (i - 1) >> 2
-                            if keys[p] <= hkey:
-                                break
-                            keys[i] = keys[p]
-                            x = nodes[p]
-                            nodes[i] = x
-                            pos[x] = i
-                            i = p
-                        keys[i] = hkey
-                        nodes[i] = v
-                        pos[v] = i
+                        hv = _flight_h(
+                            h2v, zv, elev[vi], base[vi], zu, ng, h2d0, z_goal, trap, h_zero, fp
+                        )
+                        size = heap_relax(
+                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen, v, u, ng, hv
+                        )
         if uk == 0 and landing_mask[ui] and stamp[ui] != done:
             allowed = True
             if trap:
@@ -674,35 +381,43 @@ def layered_search_ws(
                 ng = gu + transform + per_m * drop
                 sl = stamp[ui]
                 if sl != seen or ng < g[ui]:
-                    g[ui] = ng
-                    parent[ui] = u
-                    stamp[ui] = seen
-                    hv = 0.0
-                    if not h_zero:
-                        hv = hscale * h2u
-                        if climb > 0.0 and z_goal > elev[ui]:
-                            hv += climb * (z_goal - elev[ui])
-                    if sl != seen:
-                        if size == keys.shape[0]:
-                            keys, nodes = heap_grow(keys, nodes)
-                        i = size
-                        size += 1
-                    else:
-                        i = pos[ui]
-                    hkey = ng + hv - _TIE * ng  # heap_sift_up, inlined by hand (see heap.py)
-                    while i > 0:
-                        p = (i - 1) >> 2
-                        if keys[p] <= hkey:
-                            break
-                        keys[i] = keys[p]
-                        x = nodes[p]
-                        nodes[i] = x
-                        pos[x] = i
-                        i = p
-                    keys[i] = hkey
-                    nodes[i] = ui
-                    pos[ui] = i
+                    hv = _ground_h(h2u, elev[ui], z_goal, h_zero, fp)
+                    size = heap_relax(
+                        g, parent, stamp, keys, nodes, pos, size, seen, sl != seen,
+                        ui, u, ng, hv,
+                    )  # fmt: skip
     return status, end, expansions
+
+
+@njit(inline="always")
+def _ground_h(h2: float, z: float, z_goal: float, h_zero: bool, fp: np.ndarray) -> float:
+    """The admissible heuristic of a ground node at altitude ``z``, ``h2`` metres from the goal:
+    the least energy per metre times ``h2`` and the least climb to the goal's altitude (0 for
+    Dijkstra)."""
+    if h_zero:
+        return 0.0
+    hv = fp[F_H_SCALE] * h2
+    if fp[F_CLIMB] > 0.0 and z_goal > z:
+        hv += fp[F_CLIMB] * (z_goal - z)
+    return hv
+
+
+@njit(inline="always")
+def _flight_h(
+    h2v: float, zv: float, ground_v: float, base_v: float, z_curr: float, energy_used: float,
+    h2d0: float, z_goal: float, trap: bool, h_zero: bool, fp: np.ndarray,
+) -> float:  # fmt: skip
+    """The heuristic of a flight node at altitude ``zv``, ``h2v`` metres from the goal: the
+    trap-escape one (:func:`_trap_h`), none (Dijkstra), or the admissible one (the least energy
+    per metre, the least landing still due, and the least climb to the goal's altitude)."""
+    if trap:
+        return _trap_h(h2v, h2d0, z_curr, zv, ground_v, base_v, energy_used, fp)
+    if h_zero:
+        return 0.0
+    hv = fp[F_H_SCALE] * h2v + fp[F_LAND_MIN]
+    if fp[F_CLIMB] > 0.0 and z_goal > zv:
+        hv += fp[F_CLIMB] * (z_goal - zv)
+    return hv
 
 
 @njit(cache=True)

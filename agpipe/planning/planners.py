@@ -14,7 +14,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -22,20 +21,13 @@ import numpy.typing as npt
 from agpipe.config import RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import PlanningError
-from agpipe.lazy import lazy_module
 from agpipe.planning.energy_aware import plan_hybrid_energy
 from agpipe.planning.graph import PlanningGrid, flight_params, ground_params
+from agpipe.planning.lazy_kernels import E, K
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.paths import assemble_plan, failed_plan
 from agpipe.planning.searches import ParentArray, ground_search, layered_search
 from agpipe.types import Plan, PlanStats
-
-if TYPE_CHECKING:
-    from agpipe.planning import edges as E
-    from agpipe.planning import kernels as K
-else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
-    E = lazy_module("agpipe.planning.edges")
-    K = lazy_module("agpipe.planning.kernels")
 
 __all__ = [
     "PLANNERS",

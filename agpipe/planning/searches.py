@@ -8,19 +8,14 @@ graph, so ``parent`` is only valid until the next search: read the path first.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from agpipe.config import RobotParams
-from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params
-
-if TYPE_CHECKING:
-    from agpipe.planning import kernels as K
-else:  # numba is imported when the first search runs, not at start-up (agpipe.lazy)
-    K = lazy_module("agpipe.planning.kernels")
+from agpipe.planning.lazy_kernels import K
 
 __all__ = ["ParentArray", "ground_search", "layered_search"]
 

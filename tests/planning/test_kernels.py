@@ -209,8 +209,8 @@ def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
     ws = Workspace(n * n)
     landable = np.zeros(n * n, dtype=np.uint8)
     drive_search_ws(
-        flat, landable, n, n, source, -1, K.H_ZERO, 0.0, 10**9, reverse, landable, 0,
-        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        flat, landable, n, n, source, -1, K.H_ZERO, 0.0, 10**9, reverse, landable, 0, 0, -1.0,
+        -1, 0.0, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
     )  # fmt: skip
     got = ws.cost_field(n * n)
     assert np.array_equal(np.isfinite(got), np.isfinite(expected))

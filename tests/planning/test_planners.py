@@ -12,7 +12,7 @@ from agpipe.config import RobotParams
 from agpipe.energy.model import drive_edge_energy
 from agpipe.errors import PlanningError
 from agpipe.planning import kernels as K
-from agpipe.planning.graph import PlanningGrid, flight_levels, ground_params, prepare
+from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params, prepare
 from agpipe.planning.planners import PLANNERS, plan_path, trap_landing_mask
 from agpipe.planning.reference import edge_list, table_to_csr
 from agpipe.types import Plan, PlanStatus
@@ -194,18 +194,13 @@ def test_optimal_is_a_lower_bound_of_every_planner(
 
 
 def _ground(grid: PlanningGrid, s: int, g: int, gp: np.ndarray, robot: RobotParams = ROBOT):  # type: ignore[no-untyped-def]
-    return K.ground_search(
-        grid.drive_table(robot),
-        grid.landable(robot),
-        grid.rows,
-        grid.cols,
-        s,
-        g,
-        gp,
-        -1,
-        0.0,
-        10**9,
-    )
+    """``(status, end, best_landable, cost field, parent, expansions)`` of a ground search."""
+    ws = Workspace(grid.n)
+    status, end, best, expansions = K.ground_search_ws(
+        grid.drive_table(robot), grid.landable(robot), grid.rows, grid.cols, s, g, gp, -1, 0.0,
+        10**9, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+    )  # fmt: skip
+    return status, end, best, ws.cost_field(grid.n), ws.parent, expansions
 
 
 def test_astar_cost_equals_dijkstra_and_scipy(hills: PlanningGrid) -> None:
