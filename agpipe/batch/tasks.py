@@ -26,6 +26,7 @@ from agpipe.batch.store import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.lazy import lazy_module
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
@@ -58,7 +59,7 @@ class ScenarioTask:
     out_dir: Path
     write_mcap: bool = True
     write_rrd: bool = False
-    rate_hz: float = 10.0  # playback rate of the viewer files (Hz)
+    rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,7 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
         result = plan_scenario(task.scenario, state.cache)
     except AgpipeError as err:
         result = error_result(task.scenario, err)
-    result = replace(result, metadata={**result.metadata, "input_hash": task.input_hash})
+    result = replace(result, input_hash=task.input_hash)
     loaded = len(state.cache.grids) > n_grids
     t1 = time.perf_counter()
     has_waypoints = write_waypoints(task.out_dir, result) is not None
@@ -204,9 +205,9 @@ def viewer_metadata(result: ScenarioResult) -> dict[str, str]:
     """The scenario facts added to the viewer files' ``agpipe`` metadata record."""
     sc = result.scenario
     return {
-        "input_hash": str(result.metadata.get("input_hash", "")),
-        "param_hash": str(result.metadata.get("param_hash", "")),
-        "robot": str(result.metadata.get("robot", "")),
+        "input_hash": result.input_hash,
+        "param_hash": result.robot.param_hash() if result.robot is not None else "",
+        "robot": result.robot.name if result.robot is not None else "",
         "optimizer": sc.optimizer,
         "seed": str(sc.seed),
         "evaluations": str(sc.evaluations),
