@@ -77,13 +77,15 @@ def _grid_distance(dr: int, dc: int, dl: int, mode: int) -> float:
     c = abs(dl)
     if mode == COST_ENTER:
         return float(max(a, b, c))
-    if a < b:
-        a, b = b, a
-    if b < c:
-        b, c = c, b
-    if a < b:
-        a, b = b, a
-    return (a - b) + 1.4142135623730951 * (b - c) + 1.7320508075688772 * c
+    hi = max(a, b)
+    lo = min(a, b)
+    if c == 0:  # every 2D distance: no sort of three
+        return (hi - lo) + 1.4142135623730951 * lo
+    if lo < c:
+        lo, c = c, lo
+    if hi < lo:
+        hi, lo = lo, hi
+    return (hi - lo) + 1.4142135623730951 * (lo - c) + 1.7320508075688772 * c
 
 
 @njit(cache=True)
