@@ -93,7 +93,7 @@ def _table_kernel(
     def run() -> Any:
         out = K.ground_search_ws(
             table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12,
-            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+            ws.buffers, ws.next_gen(),
         )  # fmt: skip
         return float(ws.g[goal]), out[3]
 
@@ -249,10 +249,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
             gp,
             fp,
             10**12,
-            ws.g,
-            ws.parent,
-            ws.stamp,
-            ws.pos,
+            ws.buffers,
             ws.next_gen(),
         )
         return float(ws.g[goal]), out[2]

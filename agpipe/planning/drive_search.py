@@ -54,10 +54,7 @@ def drive_search_ws(
     cos_turn: float,
     excl_center: int,
     excl_radius_cells: float,
-    g: np.ndarray,
-    parent: np.ndarray,
-    stamp: np.ndarray,
-    pos: np.ndarray,
+    ws: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     gen: int,
 ) -> tuple[int, int, int, int]:
     """Search from ``start`` until ``goal`` is settled (``goal = -1``: no goal), every node with
@@ -78,6 +75,7 @@ def drive_search_ws(
     passes ``threshold`` while a node is expanded, the search stops there with
     ``DRIVE_TAKEOFF``. It is not armed within ``excl_radius_cells`` of ``excl_center``.
     """
+    g, parent, stamp, pos = ws  # the workspace (graph.Workspace.buffers)
     seen = 2 * gen
     done = seen + 1
     keys, nodes = heap_new()

@@ -61,7 +61,7 @@ def ground_field(
     no_landing = np.zeros(n, dtype=np.uint8)  # the kernel reads it per node
     _, _, _, expansions = drive_search_ws(
         table, no_landing, rows, cols, source, -1, H_ZERO, 0.0, max_expansions, reverse,
-        targets, n_targets, 0, -1.0, -1, 0.0, g, parent, stamp, pos, 1,
+        targets, n_targets, 0, -1.0, -1, 0.0, (g, parent, stamp, pos), 1,
     )  # fmt: skip
     dist = np.full(n, np.inf)
     link = np.full(n, -1, dtype=np.int64)

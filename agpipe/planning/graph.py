@@ -53,6 +53,11 @@ class Workspace:
         self.gen = 0
 
     @property
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(g, parent, stamp, pos)``: the workspace argument of the search kernels."""
+        return self.g, self.parent, self.stamp, self.pos
+
+    @property
     def size(self) -> int:
         return int(self.g.shape[0])
 

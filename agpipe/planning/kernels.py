@@ -147,10 +147,7 @@ def ground_search_ws(
     excl_center: int,
     excl_radius_cells: float,
     max_expansions: int,
-    g: np.ndarray,
-    parent: np.ndarray,
-    stamp: np.ndarray,
-    pos: np.ndarray,
+    ws: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     gen: int,
 ) -> tuple[int, int, int, int]:
     """8-connected A* from ``start`` to ``goal`` on the drive-edge ``table`` (see
@@ -181,7 +178,7 @@ def ground_search_ws(
         int(gp[G_HKIND]) if goal >= 0 else H_ZERO, gp[G_H_SCALE] * gp[G_CELL],
         max_expansions, False, landable, 0,
         int(gp[G_THRESHOLD]), gp[G_COS_TURN], excl_center, excl_radius_cells,
-        g, parent, stamp, pos, gen,
+        ws, gen,
     )  # fmt: skip
 
 
@@ -201,10 +198,7 @@ def layered_search_ws(
     gp: np.ndarray,
     fp: np.ndarray,
     max_expansions: int,
-    g: np.ndarray,
-    parent: np.ndarray,
-    stamp: np.ndarray,
-    pos: np.ndarray,
+    ws: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     gen: int,
 ) -> tuple[int, int, int]:
     """Search the layered ground + flight graph from node ``start``.
@@ -228,6 +222,7 @@ def layered_search_ws(
     Works in the caller's workspace of at least ``N*(K+1)`` entries, with the stamps of
     :func:`ground_search_ws`. Returns ``(status, end_node, expansions)``.
     """
+    g, parent, stamp, pos = ws  # the workspace (graph.Workspace.buffers)
     n = rows * cols
     seen = 2 * gen
     done = seen + 1

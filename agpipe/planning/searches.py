@@ -30,7 +30,7 @@ def _workspace(grid: PlanningGrid, robot: RobotParams) -> Workspace:
 
 def _budget_and_buffers(robot: RobotParams, ws: Workspace) -> tuple[Any, ...]:
     """The kernels' trailing arguments: node budget, workspace buffers, a new generation."""
-    return robot.planner.max_expansions, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen()
+    return robot.planner.max_expansions, ws.buffers, ws.next_gen()
 
 
 def layered_search(

@@ -210,7 +210,7 @@ def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
     landable = np.zeros(n * n, dtype=np.uint8)
     drive_search_ws(
         flat, landable, n, n, source, -1, K.H_ZERO, 0.0, 10**9, reverse, landable, 0, 0, -1.0,
-        -1, 0.0, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        -1, 0.0, ws.buffers, ws.next_gen(),
     )  # fmt: skip
     got = ws.cost_field(n * n)
     assert np.array_equal(np.isfinite(got), np.isfinite(expected))
@@ -221,7 +221,7 @@ def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
         gp[K.G_THRESHOLD] = 10**9
         K.ground_search_ws(
             flat, landable, n, n, source, -1, gp, -1, 0.0, 10**9,
-            ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+            ws.buffers, ws.next_gen(),
         )  # fmt: skip
         np.testing.assert_allclose(ws.cost_field(n * n), got, rtol=1e-12)
 
@@ -243,7 +243,7 @@ def test_layered_flight_search_equals_mcp_3d() -> None:
     status, end, _ = K.layered_search_ws(
         np.full(n * 8, np.nan), np.zeros(n), np.zeros(n), zeros, zeros, cost.ravel(),
         rows, cols, levels, n, goal, _gp(K.H_OCTILE, 0.0), fp, 10**9,
-        ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        ws.buffers, ws.next_gen(),
     )  # fmt: skip
     mcp = MCP_Geometric(cost, fully_connected=True)
     expected, _ = mcp.find_costs([(0, 0, 0)])

@@ -198,7 +198,7 @@ def _ground(grid: PlanningGrid, s: int, g: int, gp: np.ndarray, robot: RobotPara
     ws = Workspace(grid.n)
     status, end, best, expansions = K.ground_search_ws(
         grid.drive_table(robot), grid.landable(robot), grid.rows, grid.cols, s, g, gp, -1, 0.0,
-        10**9, ws.g, ws.parent, ws.stamp, ws.pos, ws.next_gen(),
+        10**9, ws.buffers, ws.next_gen(),
     )  # fmt: skip
     return status, end, best, ws.cost_field(grid.n), ws.parent, expansions
 
