@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import multiprocessing
 import os
 import statistics
 import subprocess
@@ -52,6 +51,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from machine import machine_scaling  # benchmarks/machine.py (the script's folder)
 
 from agpipe.batch import BatchOptions, BatchReport, ProcessPool, TaskTiming, run_batch
 from agpipe.scenario import TerrainCache
@@ -158,31 +158,6 @@ def describe(
         "worker_processes": len(by_worker),
         "task_cpu_sum_s": sum(t.cpu_s for t in timings),
     }
-
-
-def _spin(queue: multiprocessing.Queue[float]) -> None:
-    t0 = time.perf_counter()
-    s = 0
-    for i in range(3_000_000):
-        s += i * i % 7
-    queue.put(time.perf_counter() - t0)
-
-
-def machine_scaling() -> float:
-    """Throughput of two processes running the same pure-Python loop at once over one alone:
-    what this machine's load leaves for a second worker (2.0 on two idle cores)."""
-    ctx = multiprocessing.get_context("fork")
-    rates = []
-    for n in (1, 2):
-        queue: multiprocessing.Queue[float] = ctx.Queue()
-        procs = [ctx.Process(target=_spin, args=(queue,)) for _ in range(n)]
-        t0 = time.perf_counter()
-        for p in procs:
-            p.start()
-        for p in procs:
-            p.join()
-        rates.append(n / (time.perf_counter() - t0))
-    return rates[1] / rates[0]
 
 
 def run_child(args: argparse.Namespace) -> int:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import shutil
 import statistics
@@ -35,6 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from machine import machine_scaling  # benchmarks/machine.py (the script's folder)
 from rosbags.highlevel import AnyReader
 
 from agpipe.logs import discover_logs, ingest_paths
@@ -74,29 +74,6 @@ def ingest_cpu(bag: Path, out: Path) -> float:
     result = ingest_paths([bag], out)
     assert len(result.runs) == 1, result.failures
     return time.process_time() - t0
-
-
-def _spin(queue: multiprocessing.Queue[float]) -> None:
-    s = 0
-    for i in range(3_000_000):
-        s += i * i % 7
-    queue.put(float(s))
-
-
-def machine_scaling() -> float:
-    """Throughput of two processes running the same pure-Python loop at once over one alone."""
-    ctx = multiprocessing.get_context("fork")
-    rates = []
-    for n in (1, 2):
-        queue: multiprocessing.Queue[float] = ctx.Queue()
-        procs = [ctx.Process(target=_spin, args=(queue,)) for _ in range(n)]
-        t0 = time.perf_counter()
-        for p in procs:
-            p.start()
-        for p in procs:
-            p.join()
-        rates.append(n / (time.perf_counter() - t0))
-    return rates[1] / rates[0]
 
 
 def run_child(config: str, fleet: Path, out: Path, result: Path) -> None:

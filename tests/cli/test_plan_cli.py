@@ -19,11 +19,14 @@ runner = CliRunner()
 X0, Y0, CELL = 400_000.0, 3_800_600.0, 10.0
 
 
-def write_plateau_tif(path: Path) -> Path:
+def write_plateau_tif(path: Path, *, nodata_corner: bool = True) -> Path:
+    """A 60 x 60 DEM (10 m cells): a plain with a round plateau 80 m up, and a nodata corner
+    unless ``nodata_corner=False``."""
     z = np.full((60, 60), 100.0, dtype=np.float32)
     rr, cc = np.mgrid[0:60, 0:60]
     z[np.hypot(rr - 30, cc - 30) <= 10] = 180.0
-    z[0:3, 0:3] = -9999.0  # a nodata corner
+    if nodata_corner:
+        z[0:3, 0:3] = -9999.0
     with rasterio.open(
         path,
         "w",

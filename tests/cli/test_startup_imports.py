@@ -11,11 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-import rasterio
-from rasterio.transform import from_origin
-
-X0, Y0, CELL = 400_000.0, 3_800_600.0, 10.0
+from tests.cli.test_plan_cli import X0, Y0, write_plateau_tif
 
 # Libraries `agpipe plan` never needs: other commands' readers and viewers, and pandas,
 # which pyarrow would import on its first conversion of Python lists.
@@ -33,26 +29,6 @@ NOT_FOR_PLAN = (
 )
 
 
-def write_hill_tif(path: Path) -> Path:
-    """A 60 x 60 DEM without nodata: a flat plain with a round hill."""
-    z = np.full((60, 60), 100.0, dtype=np.float32)
-    rr, cc = np.mgrid[0:60, 0:60]
-    z[np.hypot(rr - 30, cc - 30) <= 10] = 180.0
-    with rasterio.open(
-        path,
-        "w",
-        driver="GTiff",
-        height=60,
-        width=60,
-        count=1,
-        dtype="float32",
-        crs="EPSG:32611",
-        transform=from_origin(X0, Y0, CELL, CELL),
-    ) as dst:
-        dst.write(z, 1)
-    return path
-
-
 def loaded_after(code: str, names: tuple[str, ...]) -> tuple[list[str], str]:
     """Run ``code`` in a fresh interpreter; which of ``names`` it imported, and its stderr."""
     probe = f"\nimport json, sys\nprint(json.dumps([m for m in {names!r} if m in sys.modules]))\n"
@@ -63,7 +39,7 @@ def loaded_after(code: str, names: tuple[str, ...]) -> tuple[list[str], str]:
 
 
 def test_plan_imports_only_what_a_plan_uses(tmp_path: Path) -> None:
-    dem = write_hill_tif(tmp_path / "dem.tif")
+    dem = write_plateau_tif(tmp_path / "dem.tif", nodata_corner=False)  # no hole: no ndimage
     out = tmp_path / "out"
     code = (
         "from agpipe.cli.main import main\n"
