@@ -48,7 +48,7 @@ from agpipe.config import RobotParams
 from agpipe.planning import kernels as K
 from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search
 from agpipe.planning.edges import generic_edge_table
-from agpipe.planning.graph import Workspace, prepare
+from agpipe.planning.graph import Workspace, generic_ground_params, prepare
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
 from agpipe.terrain.dem import load_dem
@@ -74,15 +74,6 @@ def best_of(fn: Callable[[], Any], repeat: int, label: str = "") -> tuple[float,
         wall = min(wall, time.perf_counter() - t0)
     WALL[label] = wall
     return best, out
-
-
-def generic_gp(hkind: int, h_scale: float) -> np.ndarray:
-    gp = np.zeros(K.G_SIZE)
-    gp[K.G_COS_TURN] = -1.0
-    gp[K.G_H_SCALE] = h_scale
-    gp[K.G_HKIND] = hkind
-    gp[K.G_CELL] = 1.0
-    return gp
 
 
 def _table_kernel(
@@ -133,7 +124,7 @@ def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
         _cost_kernel(cost, corner, COST_MEAN_LENGTH, False, ws), repeat, "dijkstra"
     )
     t_tab, (cost_tab, _) = best_of(
-        _table_kernel(table, n, generic_gp(K.H_OCTILE, hmin), ws, goal), repeat, "table"
+        _table_kernel(table, n, generic_ground_params(K.H_OCTILE, hmin), ws, goal), repeat, "table"
     )
 
     def mcp() -> float:
@@ -184,7 +175,9 @@ def bench_unit(n: int, repeat: int) -> dict[str, Any]:
         _cost_kernel(weights, (n - 1, n - 1), COST_ENTER, True, ws), repeat, "ours"
     )
     t_tab, (cost_tab, _) = best_of(
-        _table_kernel(table, n, generic_gp(K.H_CHEBYSHEV, 1.0), ws, goal), repeat, "table"
+        _table_kernel(table, n, generic_ground_params(K.H_CHEBYSHEV, 1.0), ws, goal),
+        repeat,
+        "table",
     )
     t_py, path = best_of(
         lambda: pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True),
@@ -213,7 +206,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
     field = ndimage.gaussian_filter(rng.random(shape), 3)
     cost = 1.0 + (field - field.min()) / (field.max() - field.min()) * 4.0
     n = rows * cols
-    gp = generic_gp(K.H_OCTILE, 0.0)
+    gp = generic_ground_params(K.H_OCTILE, 0.0)
     fp = np.zeros(K.F_SIZE)
     fp[K.F_DZ] = 1.0
     fp[K.F_NODE_W] = 1.0

@@ -30,6 +30,7 @@ __all__ = [
     "drive_heuristic_scale",
     "flight_levels",
     "flight_params",
+    "generic_ground_params",
     "ground_params",
     "prepare",
 ]
@@ -226,6 +227,19 @@ def ground_params(
     gp[K.G_HKIND] = _heuristic_kind(robot) if heuristic else K.H_ZERO
     gp[K.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
     gp[K.G_CELL] = cell_size_m
+    return gp
+
+
+def generic_ground_params(hkind: int, h_scale: float, cell: float = 1.0) -> FloatArray:
+    """Parameter vector of :func:`kernels.ground_search_ws` for a generic cost table (no
+    robot: no take-off counter, no turn limit), with heuristic ``hkind`` of ``h_scale`` per
+    unit of grid distance: the benchmarks' and tests' comparisons with other libraries, on
+    tables from :func:`agpipe.planning.edges.generic_edge_table`."""
+    gp = np.zeros(K.G_SIZE, dtype=np.float64)
+    gp[K.G_COS_TURN] = -1.0
+    gp[K.G_H_SCALE] = h_scale
+    gp[K.G_HKIND] = hkind
+    gp[K.G_CELL] = cell
     return gp
 
 

@@ -21,7 +21,7 @@ from agpipe.planning.cost_search import (
 )
 from agpipe.planning.drive_search import drive_search_ws
 from agpipe.planning.edges import generic_edge_table
-from agpipe.planning.graph import Workspace
+from agpipe.planning.graph import Workspace, generic_ground_params
 from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
 from agpipe.planning.neighbours import DC8, DR8, REVERSE8, offsets8
 from agpipe.planning.reference import table_to_csr
@@ -31,15 +31,6 @@ def _field(n: int, contrast: float, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     f = ndimage.gaussian_filter(rng.random((n, n)), 3)
     return 1.0 + (f - f.min()) / (f.max() - f.min()) * contrast
-
-
-def _gp(hkind: int, h_scale: float) -> np.ndarray:
-    gp = np.zeros(K.G_SIZE)
-    gp[K.G_COS_TURN] = -1.0
-    gp[K.G_H_SCALE] = h_scale
-    gp[K.G_HKIND] = hkind
-    gp[K.G_CELL] = 1.0
-    return gp
 
 
 def test_neighbour_order_is_antisymmetric() -> None:
@@ -217,7 +208,7 @@ def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
     np.testing.assert_allclose(got[np.isfinite(got)], expected[np.isfinite(expected)], rtol=1e-12)
     # The full kernel (threshold armed far away, so it never fires) gives the same forward costs.
     if not reverse:
-        gp = _gp(K.H_ZERO, 0.0)
+        gp = generic_ground_params(K.H_ZERO, 0.0)
         gp[K.G_THRESHOLD] = 10**9
         K.ground_search_ws(
             flat, landable, n, n, source, -1, gp, -1, 0.0, 10**9,
@@ -242,7 +233,7 @@ def test_layered_flight_search_equals_mcp_3d() -> None:
     goal = n + (n - 1) * levels + levels - 1
     status, end, _ = K.layered_search_ws(
         np.full(n * 8, np.nan), np.zeros(n), np.zeros(n), zeros, zeros, cost.ravel(),
-        rows, cols, levels, n, goal, _gp(K.H_OCTILE, 0.0), fp, 10**9,
+        rows, cols, levels, n, goal, generic_ground_params(K.H_OCTILE, 0.0), fp, 10**9,
         ws.buffers, ws.next_gen(),
     )  # fmt: skip
     mcp = MCP_Geometric(cost, fully_connected=True)
