@@ -326,7 +326,9 @@ def cost_search(
     if cost.ndim not in (2, 3):
         raise ValueError(f"cost must be 2D or 3D, got {cost.ndim} dimensions")
     shape = cost.shape + (1,) * (3 - cost.ndim)
-    flat = np.ascontiguousarray(cost, dtype=np.float64).ravel()
+    flat = np.ascontiguousarray(cost).ravel()
+    if flat.dtype not in (np.float32, np.float64):
+        flat = flat.astype(np.float64)  # float32 stays: the kernel adds in float64 anyway
     least, most = edge_cost_bounds(flat, mode, cell)
     s = int(np.ravel_multi_index(start, cost.shape))
     t = -1 if goal is None else int(np.ravel_multi_index(goal, cost.shape))

@@ -89,6 +89,14 @@ def test_cost_search_equals_mcp_and_scipy(contrast: float) -> None:
     cost_search(ours_cost, (0, 0), None, COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp, ws.next_gen())
     field = ws.cost_field(n * n).reshape(n, n)
     assert np.array_equal(np.isfinite(field), np.isfinite(expected))
+    # float32 costs are searched as they are (no copy), with float64 sums: the same field as
+    # the same values given as float64.
+    single = ours_cost.astype(np.float32)
+    cost_search(single, (0, 0), None, COST_MEAN_LENGTH, ws.g, ws.parent, ws.stamp, ws.next_gen())
+    from32 = ws.cost_field(n * n)
+    cost_search(single.astype(np.float64), (0, 0), None, COST_MEAN_LENGTH, ws.g, ws.parent,
+                ws.stamp, ws.next_gen())  # fmt: skip
+    assert np.array_equal(from32, ws.cost_field(n * n))
     np.testing.assert_allclose(
         field[np.isfinite(field)], expected[np.isfinite(expected)], rtol=1e-12
     )
