@@ -30,6 +30,15 @@ class SimulatedCampaign:
     results: dict[str, SimulationResult]
     truth: RobotParams
 
+    def calibrate_args(self, seed: int, out: Path, *extra: str) -> list[str]:
+        """``agpipe calibrate`` of seed ``seed``'s training runs with the paper prior and the
+        DEM, writing ``out/robot.toml`` and ``out/report``, plus ``extra`` options."""
+        return [
+            "calibrate", str(self.training[seed]), "--prior", str(PAPER_ROBOT),
+            "--dem", str(self.dem), "--out", str(out / "robot.toml"),
+            "--report", str(out / "report"), *extra,
+        ]  # fmt: skip
+
 
 @pytest.fixture(scope="session")
 def true_robot() -> RobotParams:

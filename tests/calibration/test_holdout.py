@@ -22,22 +22,7 @@ from tests.calibration.conftest import PAPER_ROBOT, SimulatedCampaign
 def report(campaign: SimulatedCampaign, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("holdout")
     result = CliRunner().invoke(
-        app,
-        [
-            "calibrate",
-            str(campaign.training[1]),
-            "--holdout",
-            str(campaign.held_out),
-            "--prior",
-            str(PAPER_ROBOT),
-            "--dem",
-            str(campaign.dem),
-            "--out",
-            str(out / "robot.toml"),
-            "--report",
-            str(out / "report"),
-            "-q",
-        ],
+        app, campaign.calibrate_args(1, out, "--holdout", str(campaign.held_out), "-q")
     )
     assert result.exit_code == 0, result.output
     assert "runs for energy: 2 used, 0 excluded" in result.output

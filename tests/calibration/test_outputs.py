@@ -21,21 +21,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def calibrated(campaign: SimulatedCampaign, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("calibrated")
-    result = runner.invoke(
-        app,
-        [
-            "calibrate",
-            str(campaign.training[2]),
-            "--prior",
-            str(PAPER_ROBOT),
-            "--dem",
-            str(campaign.dem),
-            "--out",
-            str(out / "robot.toml"),
-            "--report",
-            str(out / "report"),
-        ],
-    )
+    result = runner.invoke(app, campaign.calibrate_args(2, out))
     assert result.exit_code == 0, result.output
     assert "motor_efficiency = 0.52" in result.output
     return out
