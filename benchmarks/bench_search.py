@@ -48,7 +48,12 @@ from agpipe.config import RobotParams
 from agpipe.planning import kernels as K
 from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search
 from agpipe.planning.edges import generic_edge_table
-from agpipe.planning.graph import Workspace, generic_ground_params, prepare
+from agpipe.planning.graph import (
+    Workspace,
+    generic_flight_params,
+    generic_ground_params,
+    prepare,
+)
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
 from agpipe.terrain.dem import load_dem
@@ -207,13 +212,7 @@ def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
     cost = 1.0 + (field - field.min()) / (field.max() - field.min()) * 4.0
     n = rows * cols
     gp = generic_ground_params(K.H_OCTILE, 0.0)
-    fp = np.zeros(K.F_SIZE)
-    fp[K.F_DZ] = 1.0
-    fp[K.F_NODE_W] = 1.0
-    fp[K.F_H_SCALE] = float(cost.min())
-    fp[K.F_HMODE] = K.HMODE_ADMISSIBLE
-    fp[K.F_SOC_REF_J] = np.inf
-    fp[K.F_H2D_TAKEOFF] = np.inf
+    fp = generic_flight_params(float(cost.min()))
     zeros = np.zeros(n, dtype=np.uint8)
     no_drive = np.full(n * 8, np.nan)
     flat_cost = cost.ravel()

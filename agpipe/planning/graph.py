@@ -30,6 +30,7 @@ __all__ = [
     "drive_heuristic_scale",
     "flight_levels",
     "flight_params",
+    "generic_flight_params",
     "generic_ground_params",
     "ground_params",
     "prepare",
@@ -241,6 +242,21 @@ def generic_ground_params(hkind: int, h_scale: float, cell: float = 1.0) -> Floa
     gp[K.G_HKIND] = hkind
     gp[K.G_CELL] = cell
     return gp
+
+
+def generic_flight_params(h_scale: float) -> FloatArray:
+    """Parameter vector of :func:`kernels.layered_search_ws` for generic voxel costs (levels
+    1 m apart, edge cost the mean of the two voxels' ``flight_node_cost`` times the 3D length,
+    no energy terms, no SOC rule), with an admissible heuristic of ``h_scale`` per metre: the
+    benchmarks' and tests' comparisons with scikit-image's 3D MCP."""
+    fp = np.zeros(K.F_SIZE, dtype=np.float64)
+    fp[K.F_DZ] = 1.0
+    fp[K.F_NODE_W] = 1.0
+    fp[K.F_H_SCALE] = h_scale
+    fp[K.F_HMODE] = K.HMODE_ADMISSIBLE
+    fp[K.F_SOC_REF_J] = np.inf
+    fp[K.F_H2D_TAKEOFF] = np.inf
+    return fp
 
 
 def flight_params(

@@ -21,7 +21,7 @@ from agpipe.planning.cost_search import (
 )
 from agpipe.planning.drive_search import drive_search_ws
 from agpipe.planning.edges import generic_edge_table
-from agpipe.planning.graph import Workspace, generic_ground_params
+from agpipe.planning.graph import Workspace, generic_flight_params, generic_ground_params
 from agpipe.planning.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
 from agpipe.planning.neighbours import DC8, DR8, REVERSE8, offsets8
 from agpipe.planning.reference import table_to_csr
@@ -230,12 +230,7 @@ def test_layered_flight_search_equals_mcp_3d() -> None:
     rng = np.random.default_rng(2)
     cost = 1.0 + 3.0 * ndimage.gaussian_filter(rng.random((rows, cols, levels)), 1)
     n = rows * cols
-    fp = np.zeros(K.F_SIZE)
-    fp[K.F_DZ] = 1.0
-    fp[K.F_NODE_W] = 1.0
-    fp[K.F_H_SCALE] = float(cost.min())
-    fp[K.F_SOC_REF_J] = np.inf
-    fp[K.F_H2D_TAKEOFF] = np.inf
+    fp = generic_flight_params(float(cost.min()))
     zeros = np.zeros(n, dtype=np.uint8)
     ws = Workspace(n * (levels + 1))
     goal = n + (n - 1) * levels + levels - 1
