@@ -115,7 +115,8 @@ def _uniform(t: FloatArray, values: FloatArray, rate_hz: float) -> FloatArray:
     ok = np.isfinite(values)
     if ok.sum() < 2:
         return np.full(grid.shape, np.nan)
-    return np.interp(grid, t[ok], values[ok])
+    resampled: FloatArray = np.interp(grid, t[ok], values[ok])
+    return resampled
 
 
 def _sustained(tracks: Sequence[DriveTrack], field: str, options: CalibrationOptions) -> FloatArray:

@@ -291,7 +291,9 @@ def trap_landing_mask(
     """Where the trap escape may land: landable cells with at least one drivable edge out, and
     the goal if landable. A landable cell ringed by undrivable edges (a one-cell pit looks flat
     to central-difference slopes) would only force the next take-off on the spot."""
-    mask = (landable.astype(bool) & grid.drivable_exit(robot)).astype(np.uint8)
+    mask: npt.NDArray[np.uint8] = (landable.astype(bool) & grid.drivable_exit(robot)).astype(
+        np.uint8
+    )
     mask[goal] = landable[goal]
     return mask
 
