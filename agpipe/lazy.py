@@ -14,9 +14,9 @@ only: ``import agpipe`` must stay cheap.
   batch's own process do not import it at all)::
 
       if TYPE_CHECKING:  # mypy sees the real module
-          from agpipe.planning import kernels as K
+          from agpipe.planning.search import layered
       else:
-          K = lazy_module("agpipe.planning.kernels")
+          layered = lazy_module("agpipe.planning.search.layered")
 
   Each attribute read is looked up on the real module (imported through the import system's
   per-module lock on the first read, so it is thread-safe), so a name patched on the real

@@ -1,28 +1,36 @@
-"""Search-kernel benchmarks against named peers, on the same costs, in one run.
+"""The search kernels ``agpipe plan`` runs against named peers, like against like, in one run.
 
-    .venv/bin/python benchmarks/bench_search.py [--quick] [--pairs 50] [--out FILE.md]
+    .venv/bin/python benchmarks/bench_search.py [--quick] [--pairs 50] [--out FILE.json]
 
-1. 2D: agpipe's ground A* (and its Dijkstra mode) against scikit-image's ``MCP_Geometric`` and
-   scipy's ``csgraph.dijkstra`` on a 1000x1000 grid with MCP semantics (edge cost = mean of the
-   two cell costs x step length), corner to corner.
-2. 2D unit cost: against pyastar2d's C++ A* on its own problem (cost of entering a cell = its
-   weight, 8-connected, Chebyshev heuristic), 1000x1000 with 20% random obstacles.
-3. 3D: agpipe's 26-connected grid search against scikit-image's 3D ``MCP_Geometric`` on a 5 M
-   voxel grid (the planners' layered kernel beside it).
-4. Real DEM: ``hybrid`` and ``optimal`` on bigtujunga_30m.tif over random start/goal pairs:
+1. ``field``: Dijkstra against Dijkstra. The whole cost field from one corner of a 1000x1000
+   grid with scikit-image's ``MCP_Geometric`` semantics (edge cost = mean of the two cell costs
+   x step length, cell costs 1..10 from smoothed noise): the planners' ground loop
+   (:func:`agpipe.planning.search.ground.ground_search_ws`, no heuristic, no goal) against
+   ``MCP_Geometric.find_costs`` without ends and ``scipy.sparse.csgraph.dijkstra``.
+2. ``astar``: A* against A*, on pyastar2d's own problem (cost of entering a cell = its weight,
+   all weights 1, 20 % random obstacles, 8-connected, Chebyshev heuristic), corner to corner:
+   the ground loop against pyastar2d's C++ ``astar_path``.
+3. ``layered``: the planners' layered loop
+   (:func:`agpipe.planning.search.layered.layered_search_ws` on the flight levels, edge cost
+   the mean voxel cost x 3D length) against scikit-image's 3D ``MCP_Geometric`` on 250x250x80
+   voxels: the whole cost field from one corner, Dijkstra against Dijkstra.
+4. ``dem``: ``hybrid`` and ``optimal`` on bigtujunga_30m.tif over random start/goal pairs:
    planning time and the energy ratio hybrid/optimal.
-5. CLI: wall time of a warm ``agpipe plan`` minus its in-process planning time.
+5. ``cli``: wall time of a warm ``agpipe plan`` minus its in-process planning time.
 
-Timings are the best of ``--repeat`` runs after one warm-up (numba compiled). Kernel ratios
-are of CPU time (``time.process_time``: every kernel and peer here is single-threaded code in
-this process), so time spent waiting for a core on a shared machine does not count; wall times
-are reported beside them. Read the ratios, not the absolute numbers.
+Every peer is built inside its own timing: ``t_*_s`` is the CPU time of building what the
+library searches (our drive-edge table from the cell costs, MCP's object, scipy's CSR matrix
+from the same costs) plus the search; ``t_*_search_s`` the search alone (what ``plan`` runs:
+its drive-edge table is built once per DEM and robot and cached). Every row asserts inside the
+benchmark that the peers' costs are equal (whole fields to ``rtol`` 1e-9, A* path costs
+exactly), and records ``costs_equal``. Timings are the best of ``--repeat`` runs after one
+warm-up (numba compiled); ratios ``peer_over_ours`` are of CPU time (``time.process_time``:
+every kernel and peer here is single-threaded code in this process), so time spent waiting for
+a core on a shared machine does not count; wall times and the load average are reported beside
+them.
 
-``ours`` in sections 1-3 is :func:`agpipe.planning.cost_search.cost_search` (per-cell costs,
-edges on the fly, a bucket queue; 8-connected in 2D, 26-connected in 3D), timed with its scan of
-the costs; the kernels the energy planners run are timed beside it: the drive-edge-table kernel
-(:func:`agpipe.planning.kernels.ground_search_ws`, ``*_table`` keys) in 2D and the layered
-ground + flight-levels kernel (``t_layered_s``) in 3D.
+The generic per-cell-cost bucket-queue search of earlier benchmark rows (no planner runs it)
+is timed by ``benchmarks/bench_cost_search.py``.
 """
 
 from __future__ import annotations
@@ -45,9 +53,6 @@ from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
 
 from agpipe.config import RobotParams
-from agpipe.planning import kernels as K
-from agpipe.planning.cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search
-from agpipe.planning.edges import generic_edge_table
 from agpipe.planning.graph import (
     Workspace,
     generic_flight_params,
@@ -56,6 +61,8 @@ from agpipe.planning.graph import (
 )
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
+from agpipe.planning.search import ground, layered, params
+from agpipe.planning.search.edges import generic_edge_table
 from agpipe.terrain.dem import load_dem
 
 REPO = Path(__file__).resolve().parents[1]
@@ -81,194 +88,164 @@ def best_of(fn: Callable[[], Any], repeat: int, label: str = "") -> tuple[float,
     return best, out
 
 
-def _table_kernel(
-    table: np.ndarray, n: int, gp: np.ndarray, ws: Workspace, goal: int
-) -> Callable[[], Any]:
+def _smooth(shape: tuple[int, ...], contrast: float, sigma: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    field = ndimage.gaussian_filter(rng.random(shape), sigma)
+    return 1.0 + (field - field.min()) / (field.max() - field.min()) * contrast
+
+
+def _load() -> list[float]:
+    return [round(v, 2) for v in os.getloadavg()]
+
+
+def _equal_fields(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    """Two cost fields equal: the same cells reached, the same costs to ``rtol`` 1e-9."""
+    fa, fb = np.isfinite(a), np.isfinite(b)
+    if not np.array_equal(fa, fb):
+        raise AssertionError(f"{what}: the reached cells differ ({fa.sum()} vs {fb.sum()})")
+    np.testing.assert_allclose(a[fa], b[fb], rtol=1e-9, err_msg=what)
+
+
+def bench_field(n: int, repeat: int, contrast: float = 9.0) -> dict[str, Any]:
+    """Dijkstra against Dijkstra: the whole cost field from cell (0, 0)."""
+    cost = _smooth((n, n), contrast, 8.0, 0)
+    valid = np.ones((n, n), dtype=bool)
     landable = np.zeros(n * n, dtype=np.uint8)
-
-    def run() -> Any:
-        out = K.ground_search_ws(
-            table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12,
-            ws.buffers, ws.next_gen(),
-        )  # fmt: skip
-        return float(ws.g[goal]), out[3]
-
-    return run
-
-
-def _cost_kernel(
-    cost: np.ndarray, goal: tuple[int, ...], mode: int, heuristic: bool, ws: Workspace
-) -> Callable[[], Any]:
-    """agpipe's per-cell-cost search from the first cell to ``goal`` (its bounds scan included)."""
-    start = (0,) * cost.ndim
-    flat_goal = int(np.ravel_multi_index(goal, cost.shape))
-
-    def run() -> Any:
-        found, exp = cost_search(
-            cost, start, goal, mode, ws.g, ws.parent, ws.stamp, ws.next_gen(), heuristic=heuristic
-        )
-        return float(ws.g[flat_goal]) if found else float("inf"), exp
-
-    return run
-
-
-def bench_2d(n: int, repeat: int, contrast: float) -> dict[str, Any]:
-    """Cell costs in [1, 1 + contrast] from smoothed noise; corner to corner."""
-    rng = np.random.default_rng(0)
-    field = ndimage.gaussian_filter(rng.random((n, n)), 8)
-    cost = 1.0 + (field - field.min()) / (field.max() - field.min()) * contrast
-    start, goal = 0, n * n - 1
-    t_table, table = best_of(lambda: generic_edge_table(np.ones((n, n), bool), cost), 1)
+    gp = generic_ground_params(params.H_ZERO, 0.0)
     ws = Workspace(n * n)
-    hmin = float(cost.min())
-    corner = (n - 1, n - 1)
-    t_astar, (cost_astar, exp_astar) = best_of(
-        _cost_kernel(cost, corner, COST_MEAN_LENGTH, True, ws), repeat, "astar"
-    )
-    t_dij, (cost_dij, exp_dij) = best_of(
-        _cost_kernel(cost, corner, COST_MEAN_LENGTH, False, ws), repeat, "dijkstra"
-    )
-    t_tab, (cost_tab, _) = best_of(
-        _table_kernel(table, n, generic_ground_params(K.H_OCTILE, hmin), ws, goal), repeat, "table"
-    )
 
-    def mcp() -> float:
-        m = MCP_Geometric(cost, fully_connected=True)
-        costs, _ = m.find_costs([(0, 0)], [(n - 1, n - 1)])
-        return float(costs[n - 1, n - 1])
+    def search(table: np.ndarray) -> np.ndarray:
+        ground.ground_search_ws(
+            table, landable, n, n, 0, -1, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
+        )
+        return ws.cost_field(n * n)
 
-    t_mcp, c_mcp = best_of(mcp, repeat, "mcp")
+    table = generic_edge_table(valid, cost)
+    t_search, ours = best_of(lambda: search(table), repeat, "ours")
+    t_ours, _ = best_of(lambda: search(generic_edge_table(valid, cost)), repeat, "ours_built")
+
+    def mcp() -> np.ndarray:
+        costs, _ = MCP_Geometric(cost, fully_connected=True).find_costs([(0, 0)])
+        return np.asarray(costs).ravel()
+
+    t_mcp, field_mcp = best_of(mcp, repeat, "mcp")
+
+    def scipy_built() -> np.ndarray:
+        matrix = table_to_csr(generic_edge_table(valid, cost), n * n, n)
+        return np.asarray(dijkstra(matrix, indices=0))
+
+    t_sp, field_sp = best_of(scipy_built, max(1, repeat // 2), "scipy")
     matrix = table_to_csr(table, n * n, n)
-    t_sp, c_sp = best_of(
-        lambda: float(dijkstra(matrix, indices=start)[goal]), max(1, repeat // 2), "scipy"
-    )
+    t_sp_search, _ = best_of(lambda: dijkstra(matrix, indices=0), max(1, repeat // 2))
+    _equal_fields(ours, field_mcp, "ground loop vs MCP")
+    _equal_fields(ours, field_sp, "ground loop vs scipy")
     return {
-        "grid": f"{n}x{n}, cell cost 1..{1 + contrast:g}",
-        "cost_astar": cost_astar,
-        "cost_dijkstra": cost_dij,
-        "cost_astar_table": cost_tab,
-        "cost_mcp": c_mcp,
-        "cost_scipy": c_sp,
-        "t_edge_table_s": t_table,
-        "t_astar_s": t_astar,
-        "t_dijkstra_s": t_dij,
-        "t_astar_table_s": t_tab,
+        "grid": f"{n}x{n}, cell cost 1..{1 + contrast:g}, whole field from (0, 0)",
+        "costs_equal": True,
+        "cost_far_corner": float(ours[-1]),
+        "t_ours_s": t_ours,
+        "t_ours_search_s": t_search,
         "t_mcp_s": t_mcp,
         "t_scipy_s": t_sp,
-        "wall_astar_s": WALL["astar"],
+        "t_scipy_search_s": t_sp_search,
+        "wall_ours_search_s": WALL["ours"],
         "wall_mcp_s": WALL["mcp"],
         "wall_scipy_s": WALL["scipy"],
-        "expansions_astar": int(exp_astar),
-        "expansions_dijkstra": int(exp_dij),
-        "mcp_over_astar": t_mcp / t_astar,
-        "mcp_over_dijkstra": t_mcp / t_dij,
-        "mcp_over_astar_table": t_mcp / t_tab,
-        "scipy_over_astar": t_sp / t_astar,
-        "scipy_over_astar_table": t_sp / t_tab,
+        "mcp_over_ours": t_mcp / t_ours,
+        "mcp_over_ours_search": t_mcp / t_search,
+        "scipy_over_ours": t_sp / t_ours,
+        "scipy_search_over_ours_search": t_sp_search / t_search,
+        "load_avg": _load(),
     }
 
 
-def bench_unit(n: int, repeat: int) -> dict[str, Any]:
+def bench_astar(n: int, repeat: int) -> dict[str, Any]:
+    """A* against A* on pyastar2d's unit-cost problem, corner to corner."""
     rng = np.random.default_rng(1)
     blocked = rng.random((n, n)) < 0.2
     blocked[0, 0] = blocked[n - 1, n - 1] = False
     weights = np.where(blocked, np.inf, 1.0).astype(np.float32)
-    table = generic_edge_table(~blocked, None, mean_cost_times_length=False)
+    landable = np.zeros(n * n, dtype=np.uint8)
+    gp = generic_ground_params(params.H_CHEBYSHEV, 1.0)
     goal = n * n - 1
     ws = Workspace(n * n)
-    t_ours, (cost_ours, exp_ours) = best_of(
-        _cost_kernel(weights, (n - 1, n - 1), COST_ENTER, True, ws), repeat, "ours"
-    )
-    t_tab, (cost_tab, _) = best_of(
-        _table_kernel(table, n, generic_ground_params(K.H_CHEBYSHEV, 1.0), ws, goal),
-        repeat,
-        "table",
-    )
+
+    def build() -> np.ndarray:
+        return generic_edge_table(~blocked, None, mean_cost_times_length=False)
+
+    def search(table: np.ndarray) -> tuple[float, int]:
+        out = ground.ground_search_ws(
+            table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
+        )
+        return float(ws.g[goal]), int(out[3])
+
+    table = build()
+    t_search, (cost_ours, expansions) = best_of(lambda: search(table), repeat, "ours")
+    t_ours, _ = best_of(lambda: search(build()), repeat, "ours_built")
     t_py, path = best_of(
         lambda: pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True),
         repeat,
         "pyastar2d",
     )
+    cost_py = float(weights[path[1:, 0], path[1:, 1]].sum())
+    if cost_ours != cost_py:
+        raise AssertionError(f"A* path costs differ: ours {cost_ours}, pyastar2d {cost_py}")
     return {
-        "grid": f"{n}x{n}, 20% obstacles",
-        "cost_ours": cost_ours,
-        "cost_ours_table": cost_tab,
-        "cost_pyastar2d": float(len(path) - 1),
-        "expansions_ours": int(exp_ours),
+        "grid": f"{n}x{n}, unit cost, 20% obstacles, corner to corner",
+        "costs_equal": True,
+        "cost": cost_ours,
+        "expansions_ours": expansions,
         "t_ours_s": t_ours,
-        "t_ours_table_s": t_tab,
+        "t_ours_search_s": t_search,
         "t_pyastar2d_s": t_py,
-        "wall_ours_s": WALL["ours"],
+        "wall_ours_search_s": WALL["ours"],
         "wall_pyastar2d_s": WALL["pyastar2d"],
         "ours_over_pyastar2d": t_ours / t_py,
-        "ours_table_over_pyastar2d": t_tab / t_py,
+        "ours_search_over_pyastar2d": t_search / t_py,
+        "load_avg": _load(),
     }
 
 
-def bench_3d(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
+def bench_layered(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
+    """Dijkstra against Dijkstra on voxel costs: the layered loop's flight levels against the
+    3D MCP, the whole cost field from voxel (0, 0, 0)."""
     rows, cols, levels = shape
-    rng = np.random.default_rng(2)
-    field = ndimage.gaussian_filter(rng.random(shape), 3)
-    cost = 1.0 + (field - field.min()) / (field.max() - field.min()) * 4.0
+    cost = _smooth(shape, 4.0, 3.0, 2)
     n = rows * cols
-    gp = generic_ground_params(K.H_OCTILE, 0.0)
-    fp = generic_flight_params(float(cost.min()))
+    gp = generic_ground_params(params.H_ZERO, 0.0)
+    fp = generic_flight_params(0.0)
     zeros = np.zeros(n, dtype=np.uint8)
-    no_drive = np.full(n * 8, np.nan)
+    no_drive = np.full(1, np.nan)
     flat_cost = cost.ravel()
-    start = n + 0 * levels + 0
-    goal_cell = (rows - 1, cols - 1, levels - 1)
-    goal = n + ((rows - 1) * cols + cols - 1) * levels + levels - 1
-
+    no_targets = np.zeros(1, dtype=np.uint8)
     ws = Workspace(n * (levels + 1))
-    t_ours, (cost_ours, exp_ours) = best_of(
-        _cost_kernel(cost, goal_cell, COST_MEAN_LENGTH, True, ws), repeat, "ours3d"
-    )
 
-    def layered() -> Any:
-        out = K.layered_search_ws(
-            no_drive,
-            np.zeros(n),
-            np.zeros(n),
-            zeros,
-            zeros,
-            flat_cost,
-            rows,
-            cols,
-            levels,
-            start,
-            goal,
-            gp,
-            fp,
-            10**12,
-            ws.buffers,
-            ws.next_gen(),
-        )
-        return float(ws.g[goal]), out[2]
+    def ours() -> np.ndarray:
+        layered.layered_search_ws(
+            no_drive, np.zeros(n), np.zeros(n), zeros, zeros, flat_cost, rows, cols, levels,
+            n, -1, gp, fp, False, no_targets, 0, 0.0, 10**12, ws.buffers, ws.next_gen(),
+        )  # fmt: skip
+        return ws.cost_field(n * (levels + 1))[n:]
 
-    # The planners' layered kernel (ground + flight levels, energy terms) on the same voxels,
-    # once: it is the flight search of the energy planners, not a generic 3D grid search.
-    t_layered, (cost_layered, _) = best_of(layered, 1, "layered3d")
+    t_ours, field = best_of(ours, repeat, "ours")
 
-    def mcp() -> float:
-        m = MCP_Geometric(cost, fully_connected=True)
-        costs, _ = m.find_costs([(0, 0, 0)], [goal_cell])
-        return float(costs[goal_cell])
+    def mcp() -> np.ndarray:
+        costs, _ = MCP_Geometric(cost, fully_connected=True).find_costs([(0, 0, 0)])
+        return np.asarray(costs).ravel()
 
-    t_mcp, c_mcp = best_of(mcp, repeat, "mcp3d")
+    t_mcp, field_mcp = best_of(mcp, repeat, "mcp")
+    _equal_fields(field, field_mcp, "layered loop vs 3D MCP")
     return {
-        "grid": f"{rows}x{cols}x{levels} = {rows * cols * levels / 1e6:.1f} M voxels",
-        "cost_ours": cost_ours,
-        "cost_layered": cost_layered,
-        "cost_mcp": c_mcp,
-        "expansions_ours": int(exp_ours),
+        "grid": f"{rows}x{cols}x{levels} = {rows * cols * levels / 1e6:.1f} M voxels, "
+        "whole field from (0, 0, 0)",
+        "costs_equal": True,
+        "cost_far_corner": float(field[-1]),
         "t_ours_s": t_ours,
-        "t_layered_s": t_layered,
         "t_mcp_s": t_mcp,
-        "wall_ours_s": WALL["ours3d"],
-        "wall_mcp_s": WALL["mcp3d"],
+        "wall_ours_s": WALL["ours"],
+        "wall_mcp_s": WALL["mcp"],
         "mcp_over_ours": t_mcp / t_ours,
-        "mcp_over_layered": t_mcp / t_layered,
+        "load_avg": _load(),
     }
 
 
@@ -386,24 +363,22 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small grids, few pairs (smoke run)")
     ap.add_argument("--pairs", type=int, default=50)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--only", default="2d,unit,3d,dem,cli")
+    ap.add_argument("--only", default="field,astar,layered,dem,cli")
     ap.add_argument("--out", type=Path, default=None, help="also write the JSON results here")
     args = ap.parse_args()
     only = set(args.only.split(","))
     n = 200 if args.quick else 1000
     shape = (60, 60, 20) if args.quick else (250, 250, 80)
     results: dict[str, Any] = {}
-    if "2d" in only:
-        for contrast in (9.0, 1.0, 0.25):
-            key = f"2d_contrast_{contrast:g}"
-            results[key] = bench_2d(n, args.repeat, contrast)
-            print(key, json.dumps(results[key], indent=1), flush=True)
-    if "unit" in only:
-        results["unit"] = bench_unit(n, args.repeat)
-        print("unit", json.dumps(results["unit"], indent=1), flush=True)
-    if "3d" in only:
-        results["3d"] = bench_3d(shape, max(1, args.repeat - 1))
-        print("3d", json.dumps(results["3d"], indent=1), flush=True)
+    if "field" in only:
+        results["field"] = bench_field(n, args.repeat)
+        print("field", json.dumps(results["field"], indent=1), flush=True)
+    if "astar" in only:
+        results["astar"] = bench_astar(n, args.repeat)
+        print("astar", json.dumps(results["astar"], indent=1), flush=True)
+    if "layered" in only:
+        results["layered"] = bench_layered(shape, max(1, args.repeat - 1))
+        print("layered", json.dumps(results["layered"], indent=1), flush=True)
     if "dem" in only:
         results["dem"] = bench_dem(5 if args.quick else args.pairs)
         summary = {k: v for k, v in results["dem"].items() if k != "rows"}

@@ -53,9 +53,9 @@ IMPORTS = {
 NUMBA_LOAD = (
     "import time, numpy as np\n"
     "t0 = time.process_time()\n"
-    "from agpipe.planning import kernels as K\n"
+    "from agpipe.planning.search import ground\n"
     "t1 = time.process_time()\n"
-    "K.reconstruct_path(np.full(4, -1, dtype=np.int32), 0)\n"
+    "ground.reconstruct_path(np.full(4, -1, dtype=np.int32), 0)\n"
     "t2 = time.process_time()\n"
     "print(t1 - t0, t2 - t1)\n"
 )

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import agpipe.batch.tasks  # noqa: F401
 from agpipe.outputs import foxglove  # noqa: F401  (MCAP files are on by default)
-from agpipe.planning import fields, kernels, window  # noqa: F401  (numba and the kernels)
+from agpipe.planning import window  # noqa: F401
+from agpipe.planning.search import fields, layered  # noqa: F401  (numba and the kernels)
 from agpipe.terrain import surface  # noqa: F401  (the derived layers' kernel)
 
 __all__: list[str] = []

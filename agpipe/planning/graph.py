@@ -16,12 +16,13 @@ import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, fly_coefficients
-from agpipe.planning.lazy_kernels import E, K
+from agpipe.planning.search import params
+from agpipe.planning.search.compiled import edges
 from agpipe.terrain.layers import TerrainLayers, derive_layers, landable_mask
 from agpipe.types import FloatArray, Terrain
 
 if TYPE_CHECKING:
-    from agpipe.planning.edges import EdgeParams
+    from agpipe.planning.search.edges import EdgeParams
 
 __all__ = [
     "PlanningGrid",
@@ -110,16 +111,16 @@ class PlanningGrid:
 
     def drive_table(self, robot: RobotParams) -> FloatArray:
         """The drive-edge table of ``robot`` on this terrain (built once per robot)."""
-        params = drive_edge_params(robot)
-        key = repr(sorted(vars(params).items()))
+        edge_params = drive_edge_params(robot)
+        key = repr(sorted(vars(edge_params).items()))
         table = self._tables.get(key)
         if table is None:
-            table = E.drive_edge_table(
+            table = edges.drive_edge_table(
                 self.terrain.elevation_m,
                 self.gx.reshape(self.rows, self.cols),
                 self.gy.reshape(self.rows, self.cols),
                 self.cell_size_m,
-                params,
+                edge_params,
             )
             table.flags.writeable = False
             self._tables[key] = table
@@ -181,7 +182,7 @@ def flight_levels(robot: RobotParams) -> int:
 
 
 def _heuristic_kind(robot: RobotParams) -> int:
-    return K.H_MANHATTAN if robot.planner.heuristic == "manhattan" else K.H_OCTILE
+    return params.H_MANHATTAN if robot.planner.heuristic == "manhattan" else params.H_OCTILE
 
 
 def drive_heuristic_scale(robot: RobotParams, cell_size_m: float) -> float:
@@ -202,7 +203,7 @@ def drive_edge_params(robot: RobotParams) -> EdgeParams:
     """Energy coefficients and M-index limits of the drive-edge table for ``robot``."""
     c = drive_coefficients(robot.energy)
     lim = robot.limits
-    return E.EdgeParams(
+    return edges.EdgeParams(
         step_j=c.step_j,
         per_m_j=c.per_m_j,
         up_per_m_j=c.up_per_m_j,
@@ -218,44 +219,44 @@ def drive_edge_params(robot: RobotParams) -> EdgeParams:
 def ground_params(
     robot: RobotParams, cell_size_m: float, *, takeoff_decision: bool, heuristic: bool = True
 ) -> FloatArray:
-    """Parameter vector of :func:`kernels.ground_search_ws` for ``robot``."""
+    """Parameter vector of :func:`agpipe.planning.search.ground.ground_search_ws` for ``robot``."""
     lim = robot.limits
-    gp = np.zeros(K.G_SIZE, dtype=np.float64)
-    gp[K.G_COS_TURN] = (
+    gp = np.zeros(params.G_SIZE, dtype=np.float64)
+    gp[params.G_COS_TURN] = (
         -1.0 if lim.max_turn_deg >= 180.0 else math.cos(math.radians(lim.max_turn_deg))
     )
-    gp[K.G_H_SCALE] = drive_heuristic_scale(robot, cell_size_m)
-    gp[K.G_HKIND] = _heuristic_kind(robot) if heuristic else K.H_ZERO
-    gp[K.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
-    gp[K.G_CELL] = cell_size_m
+    gp[params.G_H_SCALE] = drive_heuristic_scale(robot, cell_size_m)
+    gp[params.G_HKIND] = _heuristic_kind(robot) if heuristic else params.H_ZERO
+    gp[params.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
+    gp[params.G_CELL] = cell_size_m
     return gp
 
 
 def generic_ground_params(hkind: int, h_scale: float, cell: float = 1.0) -> FloatArray:
-    """Parameter vector of :func:`kernels.ground_search_ws` for a generic cost table (no
-    robot: no take-off counter, no turn limit), with heuristic ``hkind`` of ``h_scale`` per
-    unit of grid distance: the benchmarks' and tests' comparisons with other libraries, on
-    tables from :func:`agpipe.planning.edges.generic_edge_table`."""
-    gp = np.zeros(K.G_SIZE, dtype=np.float64)
-    gp[K.G_COS_TURN] = -1.0
-    gp[K.G_H_SCALE] = h_scale
-    gp[K.G_HKIND] = hkind
-    gp[K.G_CELL] = cell
+    """Parameter vector of :func:`agpipe.planning.search.ground.ground_search_ws` for a generic
+    cost table (no robot: no take-off counter, no turn limit), with heuristic ``hkind`` of
+    ``h_scale`` per unit of grid distance: the benchmarks' and tests' comparisons with other
+    libraries, on tables from :func:`agpipe.planning.search.edges.generic_edge_table`."""
+    gp = np.zeros(params.G_SIZE, dtype=np.float64)
+    gp[params.G_COS_TURN] = -1.0
+    gp[params.G_H_SCALE] = h_scale
+    gp[params.G_HKIND] = hkind
+    gp[params.G_CELL] = cell
     return gp
 
 
 def generic_flight_params(h_scale: float) -> FloatArray:
-    """Parameter vector of :func:`kernels.layered_search_ws` for generic voxel costs (levels
-    1 m apart, edge cost the mean of the two voxels' ``flight_node_cost`` times the 3D length,
-    no energy terms, no SOC rule), with an admissible heuristic of ``h_scale`` per metre: the
-    benchmarks' and tests' comparisons with scikit-image's 3D MCP."""
-    fp = np.zeros(K.F_SIZE, dtype=np.float64)
-    fp[K.F_DZ] = 1.0
-    fp[K.F_NODE_W] = 1.0
-    fp[K.F_H_SCALE] = h_scale
-    fp[K.F_HMODE] = K.HMODE_ADMISSIBLE
-    fp[K.F_SOC_REF_J] = np.inf
-    fp[K.F_H2D_TAKEOFF] = np.inf
+    """Parameter vector of :func:`agpipe.planning.search.layered.layered_search_ws` for generic
+    voxel costs (levels 1 m apart, edge cost the mean of the two voxels' ``flight_node_cost``
+    times the 3D length, no energy terms, no SOC rule), with an admissible heuristic of
+    ``h_scale`` per metre: the benchmarks' and tests' comparisons with scikit-image's 3D MCP."""
+    fp = np.zeros(params.F_SIZE, dtype=np.float64)
+    fp[params.F_DZ] = 1.0
+    fp[params.F_NODE_W] = 1.0
+    fp[params.F_H_SCALE] = h_scale
+    fp[params.F_HMODE] = params.HMODE_ADMISSIBLE
+    fp[params.F_SOC_REF_J] = np.inf
+    fp[params.F_H2D_TAKEOFF] = np.inf
     return fp
 
 
@@ -268,7 +269,7 @@ def flight_params(
     h2d_takeoff_m: float = math.inf,
     soc_ref_j: float = math.inf,
 ) -> FloatArray:
-    """Parameter vector of :func:`kernels.layered_search_ws` for ``robot``.
+    """Parameter vector of :func:`agpipe.planning.search.layered.layered_search_ws` for ``robot``.
 
     The admissible heuristic scale is the smaller of the drive and flight lower bounds per metre
     when driving is allowed, the flight bound otherwise; the exact searches add the least climb
@@ -276,29 +277,32 @@ def flight_params(
     """
     f = fly_coefficients(robot.energy)
     p = robot.planner
-    fp = np.zeros(K.F_SIZE, dtype=np.float64)
-    fp[K.F_PER_M] = f.per_m_j
-    fp[K.F_UP] = f.up_per_m_j
-    fp[K.F_CLEARANCE] = p.clearance_m
-    fp[K.F_DZ] = p.dz_m
-    fp[K.F_TRANSFORM] = robot.energy.transform_energy_j
+    fp = np.zeros(params.F_SIZE, dtype=np.float64)
+    fp[params.F_STEP] = f.step_j
+    fp[params.F_PER_M] = f.per_m_j
+    fp[params.F_UP] = f.up_per_m_j
+    fp[params.F_DOWN] = f.down_per_m_j
+    fp[params.F_CLEARANCE] = p.clearance_m
+    fp[params.F_DZ] = p.dz_m
+    fp[params.F_TRANSFORM] = robot.energy.transform_energy_j
     scale = f.per_m_j
     if allow_drive and not trap:
         scale = min(scale, drive_heuristic_scale(robot, cell_size_m))
-    fp[K.F_H_SCALE] = scale
+    fp[params.F_H_SCALE] = scale
     if not trap:
         # Tighter, still consistent: every edge pays at least min(up) per metre climbed, and a
         # flight node is still to land (transform + the descent of at least the clearance).
         ups = [f.up_per_m_j] + (
             [drive_coefficients(robot.energy).up_per_m_j] if allow_drive else []
         )
-        fp[K.F_CLIMB] = max(min(ups), 0.0)
-        fp[K.F_LAND_MIN] = max(robot.energy.transform_energy_j + f.per_m_j * p.clearance_m, 0.0)
-    fp[K.F_HMODE] = K.HMODE_TRAP if trap else K.HMODE_ADMISSIBLE
-    fp[K.F_C_ESCAPE] = p.c_escape_m
-    fp[K.F_C_LANDING] = p.c_landing_m
-    fp[K.F_EPSILON] = p.epsilon_m
-    fp[K.F_SOC_REF_J] = soc_ref_j
-    fp[K.F_ALLOW_DRIVE] = 1.0 if allow_drive else 0.0
-    fp[K.F_H2D_TAKEOFF] = h2d_takeoff_m
+        fp[params.F_CLIMB] = max(min(ups), 0.0)
+        land_min = robot.energy.transform_energy_j + f.per_m_j * p.clearance_m
+        fp[params.F_LAND_MIN] = max(land_min, 0.0)
+    fp[params.F_HMODE] = params.HMODE_TRAP if trap else params.HMODE_ADMISSIBLE
+    fp[params.F_C_ESCAPE] = p.c_escape_m
+    fp[params.F_C_LANDING] = p.c_landing_m
+    fp[params.F_EPSILON] = p.epsilon_m
+    fp[params.F_SOC_REF_J] = soc_ref_j
+    fp[params.F_ALLOW_DRIVE] = 1.0 if allow_drive else 0.0
+    fp[params.F_H2D_TAKEOFF] = h2d_takeoff_m
     return fp

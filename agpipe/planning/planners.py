@@ -21,12 +21,13 @@ import numpy.typing as npt
 from agpipe.config import RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.errors import PlanningError
-from agpipe.planning.energy_aware import plan_hybrid_energy
 from agpipe.planning.graph import PlanningGrid, flight_params, ground_params
-from agpipe.planning.lazy_kernels import E, K
+from agpipe.planning.hybrid_energy import plan_hybrid_energy
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.paths import assemble_plan, failed_plan
-from agpipe.planning.searches import ParentArray, ground_search, layered_search
+from agpipe.planning.search import params
+from agpipe.planning.search.calls import ParentArray, ground_search, layered_search
+from agpipe.planning.search.compiled import ground, neighbours
 from agpipe.types import Plan, PlanStats
 
 __all__ = [
@@ -54,7 +55,7 @@ def _drivable_edges(table: npt.NDArray[np.float64], node: int, cols: int, outgoi
         if np.isnan(table[node * 8 + k]):  # off the grid or nodata: no neighbour there
             continue
         # The edge into ``node`` from its neighbour in direction k runs in direction 7 - k.
-        v = node + int(E.DR8[k]) * cols + int(E.DC8[k])
+        v = node + int(neighbours.DR8[k]) * cols + int(neighbours.DC8[k])
         count += bool(table[v * 8 + (7 - k)] >= 0.0)
     return count
 
@@ -129,10 +130,9 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
     landable = grid.landable(robot)
     status, end, _, parent, exp = ground_search(grid, robot, s, g, gp, landable, -1, 0.0)
     stats = _stats(exp, [("ground", time.perf_counter() - t0)])
-    if status != K.GROUND_GOAL:
-        what = (
-            "the search budget ran out" if status == K.GROUND_BUDGET else "no drivable path exists"
-        )
+    if status != params.GROUND_GOAL:
+        budget = status == params.GROUND_BUDGET
+        what = "the search budget ran out" if budget else "no drivable path exists"
         return failed_plan(
             PlannerName.GROUND,
             f"goal unreachable on the ground: {what} within the M-index "
@@ -141,7 +141,7 @@ def plan_ground(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
             stats=stats,
         )
     return assemble_plan(
-        grid, robot, K.reconstruct_path(parent, end), planner=PlannerName.GROUND, stats=stats
+        grid, robot, ground.reconstruct_path(parent, end), planner=PlannerName.GROUND, stats=stats
     )
 
 
@@ -153,16 +153,16 @@ def plan_optimal(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
     status, end, parent, exp = layered_search(grid, robot, s, g, fp, landable, landable)
     stats = _stats(exp, [("layered", time.perf_counter() - t0)])
-    if status != K.LAYER_FOUND:
+    if status != params.LAYER_FOUND:
         why = (
             "search budget exhausted"
-            if status == K.LAYER_BUDGET
+            if status == params.LAYER_BUDGET
             else "no path in the layered graph"
         )
         reason = f"goal unreachable: {why}; {exp} nodes expanded"
         return failed_plan(PlannerName.OPTIMAL, reason, stats=stats)
     return assemble_plan(
-        grid, robot, K.reconstruct_path(parent, end), planner=PlannerName.OPTIMAL, stats=stats
+        grid, robot, ground.reconstruct_path(parent, end), planner=PlannerName.OPTIMAL, stats=stats
     )
 
 
@@ -177,13 +177,13 @@ def plan_air(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) ->
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=False)
     status, end, parent, exp = layered_search(grid, robot, s, g, fp, takeoff, landing)
     stats = _stats(exp, [("flight", time.perf_counter() - t0)])
-    if status != K.LAYER_FOUND:
+    if status != params.LAYER_FOUND:
         return failed_plan(
             PlannerName.AIR,
             f"no flight from start to goal under the ceiling; {exp} nodes expanded",
             stats=stats,
         )
-    nodes = K.reconstruct_path(parent, end)
+    nodes = ground.reconstruct_path(parent, end)
     return assemble_plan(grid, robot, nodes, planner=PlannerName.AIR, stats=stats)
 
 
@@ -227,18 +227,18 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
         expansions += exp
         phases.append(("ground", time.perf_counter() - tp))
         stats = _stats(expansions, phases, switches=switches)
-        if status == K.GROUND_GOAL:
-            part = K.reconstruct_path(parent, end)
+        if status == params.GROUND_GOAL:
+            part = ground.reconstruct_path(parent, end)
             path.append(part if not path else part[1:])
             break
-        if status == K.GROUND_BUDGET:
+        if status == params.GROUND_BUDGET:
             return failed_plan(
                 PlannerName.HYBRID,
                 f"ground search budget of {p.max_expansions} expansions exhausted",
                 stats=stats,
             )
         takeoff = -1
-        if status == K.GROUND_TAKEOFF:
+        if status == params.GROUND_TAKEOFF:
             takeoff = _walk_back_to_landable(parent, end, landable)
         if takeoff < 0:
             takeoff = best
@@ -255,7 +255,7 @@ def plan_hybrid(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams)
                 f"switch cap of {p.max_switches} mode switches reached",
                 stats=stats,
             )
-        part = K.reconstruct_path(parent, takeoff)
+        part = ground.reconstruct_path(parent, takeoff)
         path.append(part if not path else part[1:])
         tr, tc = divmod(takeoff, grid.cols)
         direct = landable[g] and math.hypot(tr - gr, tc - gc) * cell <= p.direct_flight_distance_m
@@ -319,17 +319,17 @@ def _flight_phase(
         fp = flight_params(robot, cell, trap=False, allow_drive=False)
     else:
         landing_mask = trap_landing_mask(grid, robot, landable, goal)
-        kind = K.H_MANHATTAN if robot.planner.heuristic == "manhattan" else K.H_OCTILE
-        h2d = cell * K.h2d_cells(tr - gr, tc - gc, kind)
+        kind = params.H_MANHATTAN if robot.planner.heuristic == "manhattan" else params.H_OCTILE
+        h2d = cell * neighbours.h2d_cells(tr - gr, tc - gc, kind)
         fp = flight_params(
             robot, cell, trap=True, allow_drive=False, h2d_takeoff_m=h2d, soc_ref_j=soc_ref_j
         )
     status, end, parent, exp = layered_search(
         grid, robot, takeoff, goal, fp, takeoff_mask, landing_mask
     )
-    if status != K.LAYER_FOUND:
+    if status != params.LAYER_FOUND:
         return None
-    return K.reconstruct_path(parent, end), exp
+    return ground.reconstruct_path(parent, end), exp
 
 
 PlannerFn = Callable[[PlanningGrid, Cell, Cell, RobotParams], Plan]

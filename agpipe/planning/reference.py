@@ -14,7 +14,7 @@ import numpy.typing as npt
 from scipy import sparse
 
 from agpipe.planning.graph import PlanningGrid
-from agpipe.planning.neighbours import DC8, DR8
+from agpipe.planning.search.neighbours import DC8, DR8
 from agpipe.types import FloatArray
 
 __all__ = ["EdgeList", "edge_list", "table_to_csr"]

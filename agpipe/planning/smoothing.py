@@ -43,9 +43,9 @@ import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, edge_energy, fly_coefficients, joules_per_soc
-from agpipe.planning.edges import mindex_ok
 from agpipe.planning.graph import PlanningGrid, flight_levels
 from agpipe.planning.paths import reserve_status
+from agpipe.planning.search.edges import mindex_ok
 from agpipe.terrain.grid import fractional_rowcol, rowcol
 from agpipe.types import FloatArray, Plan, PlanStats, Waypoints
 

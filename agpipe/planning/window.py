@@ -32,10 +32,10 @@ from numba import njit
 
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_coefficients, fly_coefficients
-from agpipe.planning import kernels as K
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, prepare
 from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.planners import plan_path
+from agpipe.planning.search import params
 from agpipe.terrain.layers import TerrainLayers, derive_layers
 from agpipe.types import GridSpec, Plan, Terrain
 
@@ -90,7 +90,7 @@ def _box(
 
 
 def _scales(robot: RobotParams, cell: float) -> tuple[float, float]:
-    s = float(flight_params(robot, cell, trap=False, allow_drive=True)[K.F_H_SCALE])
+    s = float(flight_params(robot, cell, trap=False, allow_drive=True)[params.F_H_SCALE])
     u = min(drive_coefficients(robot.energy).up_per_m_j, fly_coefficients(robot.energy).up_per_m_j)
     return s, max(float(u), 0.0)
 

@@ -60,9 +60,9 @@ def test_cli_and_batch_process_do_not_import_numba() -> None:
     code = "import agpipe.cli.main, agpipe.cli.plan, agpipe.batch.runner, agpipe.scenario\n"
     kernels = (
         "numba",
-        "agpipe.planning.kernels",
-        "agpipe.planning.edges",
-        "agpipe.planning.fields",
+        "agpipe.planning.search.layered",
+        "agpipe.planning.search.edges",
+        "agpipe.planning.search.fields",
         "agpipe.planning.window",
     )
     loaded, _ = loaded_after(code, (*NOT_FOR_PLAN, *kernels))

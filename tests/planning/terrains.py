@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from agpipe.types import FloatArray, GridSpec, Terrain
 
@@ -16,6 +17,7 @@ __all__ = [
     "plane",
     "plateau",
     "rough_hills",
+    "smooth_costs",
 ]
 
 
@@ -89,3 +91,11 @@ def plane(slope_deg: float, cell: float, size_m: float = 1000.0) -> Terrain:
     _, cc = np.mgrid[0:n, 0:n]
     z = 100.0 + np.tan(np.radians(slope_deg)) * cc * cell
     return make_terrain(z, cell=cell, name=f"plane_{slope_deg}deg_{cell}m")
+
+
+def smooth_costs(n: int, contrast: float, seed: int) -> FloatArray:
+    """An ``n x n`` per-cell cost surface in ``[1, 1 + contrast]`` from smoothed noise (the
+    kernel comparisons with other libraries)."""
+    rng = np.random.default_rng(seed)
+    f = ndimage.gaussian_filter(rng.random((n, n)), 3)
+    return 1.0 + (f - f.min()) / (f.max() - f.min()) * contrast

@@ -11,7 +11,7 @@ import pytest
 
 from agpipe.config import RobotKind, RobotParams
 from agpipe.outputs.parquet import summary_row
-from agpipe.planning import planners as P
+from agpipe.planning import planners
 from agpipe.planning.graph import PlanningGrid, prepare
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.planners import plan_path
@@ -52,7 +52,7 @@ def both(
 
 def test_the_default_planner_is_hybrid_energy() -> None:
     assert DEFAULT_PLANNER is PlannerName.HYBRID_ENERGY
-    assert PlannerName.HYBRID in P.PLANNERS  # the paper's method stays available by name
+    assert PlannerName.HYBRID in planners.PLANNERS  # the paper's method stays available by name
 
 
 def test_valley_where_driving_round_is_cheaper_than_flying_over() -> None:
@@ -121,7 +121,7 @@ def test_fallback_to_optimal_is_said(monkeypatch: pytest.MonkeyPatch) -> None:
     def failing(*_: object) -> Plan:
         return Plan(status=PlanStatus.INFEASIBLE, planner=PlannerName.HYBRID_ENERGY, reason="x")
 
-    monkeypatch.setitem(P.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
+    monkeypatch.setitem(planners.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
     plan = plan_path(grid, (30, 5), (30, 30), ROBOT)
     assert plan.ok and plan.planner == PlannerName.OPTIMAL
     assert plan.metadata["fallback"] == "hybrid-energy was infeasible: x; planned by optimal"
@@ -164,7 +164,7 @@ def test_the_summary_says_which_planner_ran_and_why_it_fell_back(
     def failing(*_: object) -> Plan:
         return Plan(status=PlanStatus.INFEASIBLE, planner=PlannerName.HYBRID_ENERGY, reason="x")
 
-    monkeypatch.setitem(P.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
+    monkeypatch.setitem(planners.PLANNERS, PlannerName.HYBRID_ENERGY, failing)
     row = summary_row(plan_scenario(sc))
     assert (row["status"], row["planner"], row["optimizer"]) == ("ok", "optimal", "none")
     assert row["fallback"] == "hybrid-energy was infeasible: x; planned by optimal"

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from agpipe.config import RobotKind, RobotParams
-from agpipe.planning.edges import DC8, DR8
 from agpipe.planning.graph import prepare
 from agpipe.planning.names import PlannerName
 from agpipe.planning.planners import plan_path
+from agpipe.planning.search.edges import DC8, DR8
 from tests.planning.terrains import make_terrain, plane
 
 ROBOT = RobotParams()

@@ -11,10 +11,11 @@ from scipy.sparse.csgraph import dijkstra
 from agpipe.config import RobotParams
 from agpipe.energy.model import drive_edge_energy
 from agpipe.errors import PlanningError
-from agpipe.planning import kernels as K
 from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params, prepare
 from agpipe.planning.planners import PLANNERS, plan_path, trap_landing_mask
 from agpipe.planning.reference import edge_list, table_to_csr
+from agpipe.planning.search import params
+from agpipe.planning.search.ground import ground_search_ws
 from agpipe.types import Plan, PlanStatus
 from tests.planning.terrains import flat, lake, make_terrain, plateau, rough_hills
 
@@ -196,7 +197,7 @@ def test_optimal_is_a_lower_bound_of_every_planner(
 def _ground(grid: PlanningGrid, s: int, g: int, gp: np.ndarray, robot: RobotParams = ROBOT):  # type: ignore[no-untyped-def]
     """``(status, end, best_landable, cost field, parent, expansions)`` of a ground search."""
     ws = Workspace(grid.n)
-    status, end, best, expansions = K.ground_search_ws(
+    status, end, best, expansions = ground_search_ws(
         grid.drive_table(robot), grid.landable(robot), grid.rows, grid.cols, s, g, gp, -1, 0.0,
         10**9, ws.buffers, ws.next_gen(),
     )  # fmt: skip
@@ -206,7 +207,7 @@ def _ground(grid: PlanningGrid, s: int, g: int, gp: np.ndarray, robot: RobotPara
 def test_astar_cost_equals_dijkstra_and_scipy(hills: PlanningGrid) -> None:
     gp = ground_params(ROBOT, hills.cell_size_m, takeoff_decision=False)
     gp_dij = gp.copy()
-    gp_dij[K.G_HKIND] = K.H_ZERO
+    gp_dij[params.G_HKIND] = params.H_ZERO
     matrix = table_to_csr(hills.drive_table(ROBOT), hills.n, hills.cols)
     rng = np.random.default_rng(7)
     checked = 0
@@ -216,9 +217,9 @@ def test_astar_cost_equals_dijkstra_and_scipy(hills: PlanningGrid) -> None:
         d = _ground(hills, s, g, gp_dij)
         ref = dijkstra(matrix, indices=s)[g]
         if not np.isfinite(ref):
-            assert a[0] == K.GROUND_OPEN_EMPTY and d[0] == K.GROUND_OPEN_EMPTY
+            assert a[0] == params.GROUND_OPEN_EMPTY and d[0] == params.GROUND_OPEN_EMPTY
             continue
-        assert a[0] == K.GROUND_GOAL
+        assert a[0] == params.GROUND_GOAL
         assert a[3][g] == pytest.approx(ref, rel=1e-9)
         assert d[3][g] == pytest.approx(ref, rel=1e-9)
         assert a[5] <= d[5], "A* expands no more nodes than Dijkstra"
@@ -247,14 +248,14 @@ def test_takeoff_decision_fires_at_the_cliff(plateau_grid: PlanningGrid) -> None
     gp = ground_params(ROBOT, plateau_grid.cell_size_m, takeoff_decision=True)
     s, g = plateau_grid.node(30, 2), plateau_grid.node(30, 30)
     status, end, *_ = _ground(plateau_grid, s, g, gp)
-    assert status == K.GROUND_TAKEOFF
+    assert status == params.GROUND_TAKEOFF
     r, c = divmod(end, plateau_grid.cols)
     dist_to_ring = abs(math.hypot(r - 30, c - 30) - 10)
     assert dist_to_ring <= 2.5
     # With the decision disabled the same search exhausts the open list instead.
-    gp[K.G_THRESHOLD] = 0
+    gp[params.G_THRESHOLD] = 0
     status, *_ = _ground(plateau_grid, s, g, gp)
-    assert status == K.GROUND_OPEN_EMPTY
+    assert status == params.GROUND_OPEN_EMPTY
 
 
 def test_soc_ref_forces_an_earlier_landing(plateau_grid: PlanningGrid) -> None:

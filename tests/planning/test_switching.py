@@ -13,11 +13,11 @@ from rasterio.transform import from_origin
 
 from agpipe.config import RobotParams
 from agpipe.errors import PlanningError
-from agpipe.planning.fields import flight_field, ground_field
-from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
+from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params, prepare
 from agpipe.planning.optimise import OPTIMIZERS
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
+from agpipe.planning.search.fields import flight_field, ground_field
 from agpipe.planning.smoothing import smooth_plan
 from agpipe.planning.switching import optimise_switch_points, r_layer
 from agpipe.scenario import Scenario, plan_scenario
@@ -182,7 +182,8 @@ def test_the_cost_fields_agree_with_scipy_dijkstra(
     np.testing.assert_allclose(rev, dijkstra(matrix.T.tocsr(), indices=src), rtol=1e-9)
     # Flight: forward from a node to another equals reverse from the other back to it.
     levels = flight_levels(ROBOT)
-    args = (grid.base, grid.rows, grid.cols, levels, grid.cell_size_m, 10.0, 10.0, 2300.0, 390.0)
+    fp = flight_params(ROBOT, grid.cell_size_m, trap=False, allow_drive=False)
+    args = (grid.base, grid.rows, grid.cols, levels, grid.cell_size_m, fp)
     nf = np.zeros(grid.n * levels, dtype=np.uint8)
     a, b = grid.node(10, 10) * levels + 2, grid.node(60, 80) * levels
     f_ab, _, _ = flight_field(*args, a, 0.0, False, nf, 0, 10**9)
@@ -251,15 +252,16 @@ def test_the_batch_fitness_agrees_with_the_scalar_one(
     searched: dict[str, tuple[PlanningGrid, Plan]],
 ) -> None:
     """DE and PSO evaluate whole populations at once; that must not change a single value."""
-    from agpipe.planning import switching as S
+    from agpipe.planning import switching
+    from agpipe.planning.switch_fitness import fitness_context, switch_problem
 
     grid, plan = searched["hills"]
-    ctx = S._context(grid, ROBOT, (1.0, 1.0, 1.0))
-    nodes = S._nodes_of(grid, ROBOT, plan)
-    switches = S._switches(nodes, grid.n, ctx.levels)
+    ctx = fitness_context(grid, ROBOT, (1.0, 1.0, 1.0))
+    nodes = switching._nodes_of(grid, ROBOT, plan)
+    switches = switching._switches(nodes, grid.n, ctx.levels)
     rng = np.random.default_rng(0)
     for j in range(len(switches)):
-        fit = S._problem(ctx, nodes, switches, j, 1e4).fitness
+        fit = switch_problem(ctx, nodes, switches, j, 1e4).fitness
         xs = rng.uniform(fit.lower, fit.upper, (200, 3))
         np.testing.assert_array_equal(fit.many(xs), [fit(x) for x in xs])
         assert fit(fit.x0) == fit.f_initial

@@ -1,6 +1,6 @@
 """The priority queue of the energy planners' kernels: a 4-ary min-heap with decrease-key.
 
-(The per-cell-cost grid search, :mod:`agpipe.planning.cost_search`, uses a bucket queue
+(The per-cell-cost grid search, ``benchmarks/cost_search.py``, uses a bucket queue
 instead: its edges all cost at least a known positive amount, which drive-energy tables with
 regeneration need not.)
 

@@ -1,15 +1,16 @@
 """The drive-graph search: 8-connected A* or Dijkstra on a drive-edge table, forward or
 reverse, with the paper's take-off decision counter and the turn limit when they are armed.
 
-It is the one ground search loop: :func:`agpipe.planning.kernels.ground_search_ws` (every
-planner's ground searches, the benchmarks) and the cost fields of :mod:`agpipe.planning.fields`
-run it (issue 14). The counter's bookkeeping costs 0-5 % of the loop's time on the 1000x1000
-benchmark of ``benchmarks/bench_search.py`` (armed with a threshold never reached, against not
-armed, same run).
+It is the one ground search loop: :func:`ground_search_ws` (every planner's ground searches, the
+benchmarks) and :func:`agpipe.planning.search.fields.ground_field` (the cost fields) run it. The
+counter's bookkeeping costs 0-5 % of the loop's time on the 1000x1000 benchmark of
+``benchmarks/bench_search.py`` (armed with a threshold never reached, against not armed, same
+run).
 
-Workspace protocol as in :func:`agpipe.planning.kernels.ground_search_ws`: ``stamp >= 2*gen``
-marks a node reached in this search, ``== 2*gen + 1`` settled; ``g``, ``parent`` and ``pos``
-are meaningful only there.
+Workspace protocol (:class:`agpipe.planning.graph.Workspace`): ``stamp >= 2*gen`` marks a node
+reached in this search, ``== 2*gen + 1`` settled; ``g``, ``parent`` and ``pos`` are meaningful
+only there, so no array is cleared between searches. ``gen`` must grow from search to search on
+the same workspace.
 """
 
 from __future__ import annotations
@@ -17,23 +18,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from agpipe.planning.heap import heap_grow, heap_new, heap_pop_min, heap_relax, heap_sift_up
-from agpipe.planning.neighbours import DC8, DR8, H_OCTILE, H_ZERO, h2d_cells
+from agpipe.planning.search.heap import heap_grow, heap_new, heap_pop_min, heap_relax, heap_sift_up
+from agpipe.planning.search.neighbours import DC8, DR8, h2d_cells
+from agpipe.planning.search.params import (
+    G_CELL,
+    G_COS_TURN,
+    G_H_SCALE,
+    G_HKIND,
+    G_THRESHOLD,
+    GROUND_BUDGET,
+    GROUND_GOAL,
+    GROUND_OPEN_EMPTY,
+    GROUND_TAKEOFF,
+    GROUND_TARGETS,
+    H_OCTILE,
+    H_ZERO,
+)
 
-__all__ = [
-    "DRIVE_BUDGET",
-    "DRIVE_EMPTY",
-    "DRIVE_GOAL",
-    "DRIVE_TAKEOFF",
-    "DRIVE_TARGETS",
-    "drive_search_ws",
-]
-
-DRIVE_GOAL = 0  # the goal was settled
-DRIVE_TAKEOFF = 1  # the take-off decision counter passed its threshold (kernels.GROUND_TAKEOFF)
-DRIVE_EMPTY = 2  # the open list ran empty (same codes as kernels.GROUND_*)
-DRIVE_BUDGET = 3  # more than max_expansions nodes settled
-DRIVE_TARGETS = 4  # every target was settled
+__all__ = ["drive_search_ws", "ground_search_ws", "reconstruct_path"]
 
 
 @njit(cache=True)
@@ -60,7 +62,7 @@ def drive_search_ws(
     """Search from ``start`` until ``goal`` is settled (``goal = -1``: no goal), every node with
     ``targets[node]`` is settled (``n_targets > 0``), the open list is empty or more than
     ``max_expansions`` nodes were settled. Returns ``(status, end, best_landable, expansions)``
-    like the full kernel.
+    like :func:`ground_search_ws`.
 
     Forward: ``g[v]`` is the least cost from ``start`` to ``v`` along table edges, ``parent`` the
     predecessor. ``reverse=True``: ``g[u]`` is the least cost from ``u`` to ``start`` (the edge
@@ -73,7 +75,7 @@ def drive_search_ws(
     ``cos_turn > -1``; nodata, off-grid and closed neighbours are not evaluations) is kept
     across expansions and reset whenever a neighbour is recorded with a better cost; when it
     passes ``threshold`` while a node is expanded, the search stops there with
-    ``DRIVE_TAKEOFF``. It is not armed within ``excl_radius_cells`` of ``excl_center``.
+    ``GROUND_TAKEOFF``. It is not armed within ``excl_radius_cells`` of ``excl_center``.
     """
     g, parent, stamp, pos = ws  # the workspace (graph.Workspace.buffers)
     seen = 2 * gen
@@ -98,7 +100,7 @@ def drive_search_ws(
     expansions = 0
     best_landable = -1
     best_h = np.inf
-    status = DRIVE_EMPTY
+    status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
         u = heap_pop_min(keys, nodes, pos, size)
@@ -108,7 +110,7 @@ def drive_search_ws(
         stamp[u] = done
         expansions += 1
         if u == goal:
-            status = DRIVE_GOAL
+            status = GROUND_GOAL
             end = u
             break
         ur = u // cols
@@ -121,11 +123,11 @@ def drive_search_ws(
         if n_targets > 0 and targets[u]:
             left -= 1
             if left <= 0:
-                status = DRIVE_TARGETS
+                status = GROUND_TARGETS
                 end = u
                 break
         if expansions > max_expansions:
-            status = DRIVE_BUDGET
+            status = GROUND_BUDGET
             end = u
             break
         armed = threshold > 0 and (er < 0 or (ur - er) ** 2 + (uc - ec) ** 2 > ex2)
@@ -171,7 +173,70 @@ def drive_search_ws(
             )  # fmt: skip
             count = 0
         if triggered:
-            status = DRIVE_TAKEOFF
+            status = GROUND_TAKEOFF
             end = u
             break
     return status, end, best_landable, expansions
+
+
+@njit(cache=True)
+def ground_search_ws(
+    table: np.ndarray,
+    landable: np.ndarray,
+    rows: int,
+    cols: int,
+    start: int,
+    goal: int,
+    gp: np.ndarray,
+    excl_center: int,
+    excl_radius_cells: float,
+    max_expansions: int,
+    ws: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    gen: int,
+) -> tuple[int, int, int, int]:
+    """8-connected A* from ``start`` to ``goal`` on the drive-edge ``table`` (see
+    :mod:`agpipe.planning.search.edges`) with the take-off decision function.
+
+    Works in the caller's workspace ``g``/``parent``/``stamp`` (at least ``rows*cols`` long):
+    a node was reached in this search when ``stamp >= 2*gen`` (closed when ``== 2*gen + 1``),
+    ``pos`` is the heap index of each open node;
+    ``g`` and ``parent`` are meaningful only there, so no array is cleared between searches.
+    ``gen`` must grow from search to search on the same workspace.
+
+    Returns ``(status, end_node, best_landable, expansions)``. ``status`` is
+    ``GROUND_GOAL`` (end_node is the goal), ``GROUND_TAKEOFF`` (the counter of consecutive
+    M-index rejections exceeded the threshold while expanding end_node), ``GROUND_OPEN_EMPTY``
+    or ``GROUND_BUDGET``. ``best_landable`` is the closed landable node nearest the goal by
+    octile distance (-1 if none). ``parent`` is the predecessor of each reached node (-1 for
+    the start). ``goal = -1`` searches everything (a cost-to-come field).
+
+    The counter is kept across expansions: +1 for each neighbour evaluation the M-index rejects
+    (table entry -1, or the turn limit; nodata and off-grid neighbours are not evaluations, nor
+    are closed ones), reset to 0 whenever a neighbour is recorded (pushed with a better cost).
+    It is not armed while expanding nodes within ``excl_radius_cells`` of ``excl_center``.
+    Ties in f are broken towards larger g (deeper nodes), which changes no cost by more than a
+    relative 1e-12.
+    """
+    return drive_search_ws(
+        table, landable, rows, cols, start, goal,
+        int(gp[G_HKIND]) if goal >= 0 else H_ZERO, gp[G_H_SCALE] * gp[G_CELL],
+        max_expansions, False, landable, 0,
+        int(gp[G_THRESHOLD]), gp[G_COS_TURN], excl_center, excl_radius_cells,
+        ws, gen,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def reconstruct_path(parent: np.ndarray, end: int) -> np.ndarray:
+    """Nodes from the search start to ``end`` following ``parent`` (start has parent -1)."""
+    count = 0
+    node = end
+    while node >= 0:
+        count += 1
+        node = parent[node]
+    out = np.empty(count, dtype=np.int64)
+    node = end
+    for i in range(count - 1, -1, -1):
+        out[i] = node
+        node = parent[node]
+    return out

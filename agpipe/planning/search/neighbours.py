@@ -1,4 +1,4 @@
-"""The one 8-neighbour order of the ground grid (issue 14: one home for the fact).
+"""The one neighbour table of every edge of the search graphs.
 
 Direction ``k`` of a ground cell ``(r, c)`` is the neighbour ``(r + DR8[k], c + DC8[k])``. The
 order fixes the layout of every drive-edge table (``table[u*8 + k]`` is the edge from cell ``u``
@@ -6,6 +6,10 @@ in direction ``k``) and is used by the kernels, the edge tables, the cost fields
 and the tests. It is antisymmetric: direction ``7 - k`` is the opposite of ``k``
 (:data:`REVERSE8`), so the edge into ``u`` from its neighbour in direction ``k`` is that
 neighbour's edge ``7 - k``.
+
+Flight edges use the same table plus the column itself (``DR9``/``DC9``: the 8 directions, then
+``(0, 0)``): a flight node joins the levels ``k - 1 .. k + 1`` of those 9 columns (26
+neighbours); take-off and landing edges stay in the column.
 """
 
 from __future__ import annotations
@@ -14,14 +18,14 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from agpipe.planning.search.params import H_CHEBYSHEV, H_MANHATTAN, H_OCTILE
+
 __all__ = [
     "DC8",
+    "DC9",
     "DIAGONAL8",
     "DR8",
-    "H_CHEBYSHEV",
-    "H_MANHATTAN",
-    "H_OCTILE",
-    "H_ZERO",
+    "DR9",
     "REVERSE8",
     "h2d_cells",
     "offsets8",
@@ -31,12 +35,8 @@ DR8: npt.NDArray[np.int64] = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int6
 DC8: npt.NDArray[np.int64] = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 REVERSE8: npt.NDArray[np.int64] = 7 - np.arange(8, dtype=np.int64)
 DIAGONAL8: npt.NDArray[np.bool_] = (DR8 != 0) & (DC8 != 0)
-
-# Grid distance kinds of the heuristics (horizontal, in cells).
-H_OCTILE = 0
-H_MANHATTAN = 1
-H_CHEBYSHEV = 2
-H_ZERO = 3
+DR9: npt.NDArray[np.int64] = np.append(DR8, 0)
+DC9: npt.NDArray[np.int64] = np.append(DC8, 0)
 
 _SQRT2 = float(np.sqrt(2.0))
 

@@ -15,13 +15,14 @@ import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params
-from agpipe.planning.lazy_kernels import K
+from agpipe.planning.search.compiled import ground, layered
 
 __all__ = ["ParentArray", "ground_search", "layered_search"]
 
 ParentArray = npt.NDArray[np.signedinteger[Any]]  # a workspace's parent links (int32)
 Mask = npt.NDArray[np.uint8]
 Params = npt.NDArray[np.float64]
+_NO_TARGETS = np.zeros(1, dtype=np.uint8)  # the planners' searches stop at their goal
 
 
 def _workspace(grid: PlanningGrid, robot: RobotParams) -> Workspace:
@@ -47,7 +48,7 @@ def layered_search(
     ``None``), taking off and landing only where the masks are 1: ``(status, end, parent,
     expansions)``."""
     ws = _workspace(grid, robot)
-    status, end, exp = K.layered_search_ws(
+    status, end, exp = layered.layered_search_ws(
         grid.drive_table(robot),
         grid.elev,
         grid.base,
@@ -61,6 +62,10 @@ def layered_search(
         goal,
         ground_params(robot, grid.cell_size_m, takeoff_decision=False),
         fp,
+        False,  # forward
+        _NO_TARGETS,
+        0,
+        0.0,  # the start costs nothing
         *_budget_and_buffers(robot, ws),
     )
     return status, end, ws.parent, exp
@@ -79,7 +84,7 @@ def ground_search(
     """Ground A* (with the take-off decision ``gp`` asks for): ``(status, end, best_landable,
     parent, expansions)``."""
     ws = _workspace(grid, robot)
-    status, end, best, exp = K.ground_search_ws(
+    status, end, best, exp = ground.ground_search_ws(
         grid.drive_table(robot),
         landable,
         grid.rows,

@@ -9,13 +9,15 @@ affine energy), after which one evaluation is a few array look-ups.
 * :func:`ground_field`: the drive graph, read from a drive-edge table (``table[u*8 + k]`` is the
   energy in joules of the edge from cell ``u`` in direction ``k`` of :data:`DR8`/:data:`DC8`,
   ``-1`` when the M-index rejects it, NaN when there is no edge; see
-  :func:`agpipe.planning.edges.drive_edge_table`). Forward: energy from ``source`` to every cell;
+  :func:`agpipe.planning.search.edges.drive_edge_table`). Forward: energy from ``source`` to
+  every cell;
   reverse: energy from every cell to ``source``. The turn limit is not applied (it depends on
   the incoming edge, so it is not a property of a cell); callers that need it check the
   reconstructed path.
 * :func:`flight_field`: the flight levels only (no ground nodes, no take-off or landing edges),
-  forward or reverse, 26-connected as in :func:`agpipe.planning.kernels.layered_search`. Flight
-  node ``j`` is ``cell*levels + level``, at altitude ``base[cell] + clearance + level*dz``.
+  forward or reverse: a reverse (or forward) Dijkstra of the layered loop,
+  :func:`agpipe.planning.search.layered.layered_search_ws`. Flight node ``j`` is
+  ``cell*levels + level``, at altitude ``base[cell] + clearance + level*dz``.
 
 Both stop early once every node marked in ``targets`` is settled (``n_targets`` of them; 0 runs
 to exhaustion), so a field is only as large as the candidates need. ``link`` holds the
@@ -28,11 +30,21 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from agpipe.planning.drive_search import drive_search_ws
-from agpipe.planning.heap import heap_grow, heap_new, heap_pop_min, heap_push, heap_sift_up
-from agpipe.planning.neighbours import DC8, DR8, H_ZERO
+from agpipe.planning.search.ground import drive_search_ws
+from agpipe.planning.search.layered import layered_search_ws
+from agpipe.planning.search.params import (
+    F_ALLOW_DRIVE,
+    F_HMODE,
+    F_NODE_W,
+    G_CELL,
+    G_COS_TURN,
+    G_HKIND,
+    G_SIZE,
+    H_ZERO,
+    HMODE_ADMISSIBLE,
+)
 
-__all__ = ["DC8", "DR8", "flight_field", "follow_links", "ground_field"]
+__all__ = ["flight_field", "follow_links", "ground_field"]
 
 
 @njit(cache=True)
@@ -51,7 +63,7 @@ def ground_field(
     ``reverse=False``: ``dist[v]`` is the least energy from ``source`` to ``v``. ``reverse=True``:
     ``dist[u]`` is the least energy from ``u`` to ``source``. ``inf`` where unreached (cut off by
     the M-index or nodata, or not reached before every target was settled). The search loop is
-    :func:`agpipe.planning.drive_search.drive_search_ws` (Dijkstra, forward or reverse).
+    :func:`agpipe.planning.search.ground.drive_search_ws` (Dijkstra, forward or reverse).
     """
     n = rows * cols
     g = np.empty(n, dtype=np.float64)
@@ -79,10 +91,7 @@ def flight_field(
     cols: int,
     levels: int,
     cell_m: float,
-    clearance_m: float,
-    dz_m: float,
-    per_m_j: float,
-    up_per_m_j: float,
+    fp: np.ndarray,
     source: int,
     source_cost_j: float,
     reverse: bool,
@@ -90,73 +99,45 @@ def flight_field(
     n_targets: int,
     max_expansions: int,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Flight energy (J) between flight node ``source`` and every flight node.
+    """Flight energy (J) between flight node ``source`` and every flight node: the layered loop
+    (:func:`agpipe.planning.search.layered.layered_search_ws`) as a Dijkstra on the flight levels
+    alone (no drive, take-off or landing edges), forward or reverse.
 
-    ``dist`` starts at ``source_cost_j`` at the source (the take-off and climb before it, or the
-    descent and landing after it), so a look-up is already the energy of the whole flight. Edge
-    energy is ``per_m_j * length + up_per_m_j * max(rise, 0)`` with the rise in the direction
-    flown, whichever way the field runs.
+    ``fp`` is the robot's flight parameter vector (:func:`agpipe.planning.graph.flight_params`;
+    its clearance, level spacing and flight coefficients are read). ``dist`` starts at
+    ``source_cost_j`` at the source (the take-off and climb before it, or the descent and
+    landing after it), so a look-up is already the energy of the whole flight. Flight node
+    ``j`` here is ``cell*levels + level`` (the layered graph's node ``N + j``).
     """
-    total = rows * cols * levels
-    dist = np.full(total, np.inf)
-    link = np.full(total, -1, dtype=np.int64)
-    closed = np.zeros(total, dtype=np.uint8)
+    n = rows * cols
+    total = n * (levels + 1)
+    g = np.empty(total, dtype=np.float64)
+    parent = np.empty(total, dtype=np.int32)
+    stamp = np.zeros(total, dtype=np.int32)
     pos = np.empty(total, dtype=np.int32)
-    keys, nodes = heap_new()
-    dist[source] = source_cost_j
-    heap_sift_up(keys, nodes, pos, 0, source_cost_j, source)
-    size = 1
-    left = n_targets
-    expansions = 0
-    while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
-        size -= 1
-        if size + 26 > keys.shape[0]:  # room for this expansion's pushes (26 at most)
-            keys, nodes = heap_grow(keys, nodes)
-        closed[u] = 1
-        expansions += 1
-        if targets[u]:
-            left -= 1
-            if n_targets > 0 and left <= 0:
-                break
-        if expansions > max_expansions:
-            break
-        ui = u // levels
-        uk = u % levels
-        ur = ui // cols
-        uc = ui % cols
-        zu = base[ui] + clearance_m + uk * dz_m
-        du = dist[u]
-        for dr in range(-1, 2):
-            vr = ur + dr
-            if vr < 0 or vr >= rows:
-                continue
-            for dc in range(-1, 2):
-                vc = uc + dc
-                if vc < 0 or vc >= cols:
-                    continue
-                vi = vr * cols + vc
-                lxy2 = (dr * dr + dc * dc) * cell_m * cell_m
-                for dk in range(-1, 2):
-                    if dr == 0 and dc == 0 and dk == 0:
-                        continue
-                    vk = uk + dk
-                    if vk < 0 or vk >= levels:
-                        continue
-                    v = vi * levels + vk
-                    if closed[v]:
-                        continue
-                    zv = base[vi] + clearance_m + vk * dz_m
-                    rise = (zu - zv) if reverse else (zv - zu)
-                    e = per_m_j * np.sqrt(lxy2 + rise * rise)
-                    if rise > 0.0:
-                        e += up_per_m_j * rise
-                    nd = du + e
-                    if nd < dist[v]:
-                        fresh = dist[v] == np.inf
-                        dist[v] = nd
-                        link[v] = u
-                        size = heap_push(keys, nodes, pos, size, fresh, nd, v)
+    marks = np.zeros(total, dtype=np.uint8)
+    marks[n:] = targets
+    no_edges = np.zeros(n, dtype=np.uint8)
+    gp = np.zeros(G_SIZE, dtype=np.float64)
+    gp[G_CELL] = cell_m
+    gp[G_HKIND] = H_ZERO
+    gp[G_COS_TURN] = -1.0
+    flight = fp.copy()
+    flight[F_HMODE] = HMODE_ADMISSIBLE
+    flight[F_ALLOW_DRIVE] = 0.0
+    flight[F_NODE_W] = 0.0
+    _, _, expansions = layered_search_ws(
+        np.empty(0), base, base, no_edges, no_edges, np.zeros(1), rows, cols, levels,
+        n + source, -1, gp, flight, reverse, marks, n_targets, source_cost_j, max_expansions,
+        (g, parent, stamp, pos), 1,
+    )  # fmt: skip
+    dist = np.full(n * levels, np.inf)
+    link = np.full(n * levels, -1, dtype=np.int64)
+    for j in range(n * levels):
+        if stamp[n + j] >= 2:
+            dist[j] = g[n + j]
+            if parent[n + j] >= 0:
+                link[j] = parent[n + j] - n
     return dist, link, expansions
 
 

@@ -23,8 +23,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from agpipe.energy.model import affine_edge_energy
-from agpipe.planning.neighbours import DC8, DR8
+from agpipe.planning.search.energy import edge_energy_nb
+from agpipe.planning.search.neighbours import DC8, DR8
 from agpipe.types import FloatArray
 
 __all__ = [
@@ -105,7 +105,6 @@ _NORM8 = np.hypot(DR8, DC8).astype(np.float64)
 _ROLL_X = (-DR8 / _NORM8).astype(np.float64)
 _ROLL_Y = (DC8 / _NORM8).astype(np.float64)
 _mindex_nb = njit(cache=True, inline="always")(mindex_pass)
-_energy_nb = njit(cache=True, inline="always")(affine_edge_energy)
 
 
 @njit(cache=True)
@@ -139,8 +138,8 @@ def _table_kernel(
                 if _mindex_nb(lxy, abs(dh), cross, q[4], q[5], q[6], q[7]):
                     length = np.sqrt(lxy * lxy + dh * dh)
                     extra = q[8] * lxy
-                    table[u8 + k] = _energy_nb(q[0], q[1], q[2], q[3], length, dh, 1.0) + extra
-                    table[v8] = _energy_nb(q[0], q[1], q[2], q[3], length, -dh, 1.0) + extra
+                    table[u8 + k] = edge_energy_nb(q[0], q[1], q[2], q[3], length, dh, 1.0) + extra
+                    table[v8] = edge_energy_nb(q[0], q[1], q[2], q[3], length, -dh, 1.0) + extra
                 else:
                     table[u8 + k] = -1.0
                     table[v8] = -1.0

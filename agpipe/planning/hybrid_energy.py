@@ -36,10 +36,11 @@ import numpy.typing as npt
 from agpipe.config import RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params
-from agpipe.planning.lazy_kernels import K
 from agpipe.planning.names import PlannerName
 from agpipe.planning.paths import assemble_plan, edge_costs, failed_plan, node_positions
-from agpipe.planning.searches import layered_search
+from agpipe.planning.search import params
+from agpipe.planning.search.calls import layered_search
+from agpipe.planning.search.compiled import ground, neighbours
 from agpipe.types import Plan, PlanStats
 
 __all__ = ["flight_runs", "path_energy", "plan_hybrid_energy"]
@@ -84,9 +85,9 @@ def _relaxed_search(
     landable = grid.landable(robot)
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
     status, end, parent, exp = layered_search(grid, robot, start, goal, fp, landable, landable, 1)
-    if status != K.LAYER_FOUND:
+    if status != params.LAYER_FOUND:
         return status, np.zeros(0, dtype=np.int64), exp
-    nodes = K.reconstruct_path(parent, end).astype(np.int64)
+    nodes = ground.reconstruct_path(parent, end).astype(np.int64)
     n = grid.n
     # One layer: flight node of cell i is n + i; in the full numbering level 0 is n + i*levels.
     nodes = np.where(nodes >= n, n + (nodes - n) * levels, nodes)
@@ -102,8 +103,8 @@ def _staged_flight(
     cell = grid.cell_size_m
     tr, tc = divmod(takeoff, grid.cols)
     lr, lc = divmod(landing, grid.cols)
-    hkind = K.H_MANHATTAN if p.heuristic == "manhattan" else K.H_OCTILE
-    hop_m = cell * K.h2d_cells(tr - lr, tc - lc, hkind)
+    hkind = params.H_MANHATTAN if p.heuristic == "manhattan" else params.H_OCTILE
+    hop_m = cell * neighbours.h2d_cells(tr - lr, tc - lc, hkind)
     fp = flight_params(
         robot,
         cell,
@@ -113,8 +114,8 @@ def _staged_flight(
         soc_ref_j=p.soc_ref * joules_per_soc(robot.energy),
     )
     c_landing = min(p.c_landing_m, hop_m)
-    fp[K.F_C_LANDING] = c_landing
-    fp[K.F_C_ESCAPE] = min(p.c_escape_m, c_landing * p.c_escape_m / p.c_landing_m)
+    fp[params.F_C_LANDING] = c_landing
+    fp[params.F_C_ESCAPE] = min(p.c_escape_m, c_landing * p.c_escape_m / p.c_landing_m)
     takeoff_mask = np.zeros(grid.n, dtype=np.uint8)
     landing_mask = np.zeros(grid.n, dtype=np.uint8)
     takeoff_mask[takeoff] = 1
@@ -122,9 +123,9 @@ def _staged_flight(
     status, end, parent, exp = layered_search(
         grid, robot, takeoff, landing, fp, takeoff_mask, landing_mask
     )
-    if status != K.LAYER_FOUND or end != landing:
+    if status != params.LAYER_FOUND or end != landing:
         return None, exp
-    return K.reconstruct_path(parent, end).astype(np.int64), exp
+    return ground.reconstruct_path(parent, end).astype(np.int64), exp
 
 
 def plan_hybrid_energy(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
@@ -135,8 +136,8 @@ def plan_hybrid_energy(grid: PlanningGrid, start: Cell, goal: Cell, robot: Robot
     status, nodes, expansions = _relaxed_search(grid, robot, s, g)
     t1 = time.perf_counter()
     phases = [("ground+takeoff", t1 - t0)]
-    if status != K.LAYER_FOUND:
-        why = "search budget exhausted" if status == K.LAYER_BUDGET else "no path exists"
+    if status != params.LAYER_FOUND:
+        why = "search budget exhausted" if status == params.LAYER_BUDGET else "no path exists"
         return failed_plan(
             NAME,
             f"goal unreachable by driving or flying: {why}; {expansions} nodes expanded",

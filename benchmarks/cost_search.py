@@ -5,7 +5,7 @@ them: ``COST_MEAN_LENGTH`` is scikit-image's ``MCP_Geometric`` (edge ``u -> v`` 
 ``0.5*(c[u] + c[v])`` times the step length in cells times the cell size) and ``COST_ENTER``
 is pyastar2d's (entering ``v`` costs ``c[v]``, straight and diagonal alike). A cell with a NaN
 or infinite cost is blocked; every other cost must be positive. 2D grids are 8-connected (the
-order of :mod:`agpipe.planning.neighbours`), 3D grids ``(rows, cols, levels)`` 26-connected.
+order of :mod:`agpipe.planning.search.neighbours`), 3D grids ``(rows, cols, levels)`` 26-connected.
 
 Why a bucket queue and why it is exact. Every edge costs at least ``L`` per cell of length
 (``L = cell * min(cost)``, or ``min(cost)`` per step for ``COST_ENTER``). A* orders nodes by
@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from agpipe.planning.neighbours import DC8, DR8
+from agpipe.planning.search.neighbours import DC8, DR8
 
 __all__ = [
     "COST_ENTER",
@@ -51,7 +51,7 @@ _W_SAFETY = 1.0 - 1e-9  # bucket width just below the bound, against rounding of
 @njit(cache=True)
 def neighbour_steps(levels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(dr, dc, dl)`` of the neighbours of a grid with ``levels`` levels (1: the 8 of the 2D
-    order in :mod:`agpipe.planning.neighbours`; more: all 26 of a 3D grid)."""
+    order in :mod:`agpipe.planning.search.neighbours`; more: all 26 of a 3D grid)."""
     if levels == 1:
         return DR8.copy(), DC8.copy(), np.zeros(8, dtype=np.int64)
     dr = np.empty(26, dtype=np.int64)
