@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from agpipe.api import plan, write_plan
     from agpipe.config import RobotKind, RobotParams, load_robot, save_robot
     from agpipe.errors import AgpipeError
-    from agpipe.logs.ingest import ingest_paths
+    from agpipe.logs.parallel import ingest_paths
     from agpipe.outputs.parquet import read_plan
     from agpipe.planning.names import OptimizerName, PlannerName
     from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, plan_scenario

@@ -85,7 +85,7 @@ class Scenario:
         """Hash of the scenario fields and the contents of the DEM and robot files.
 
         ``digest`` gives a file's SHA-256 hex digest (default :func:`file_digest`, which reads
-        the file; a batch passes :class:`~agpipe.batch.store.InputHasher`'s, which reads each
+        the file; a batch passes :class:`~agpipe.batch.results.InputHasher`'s, which reads each
         file once)."""
         file_hash = file_digest if digest is None else digest
         h = hashlib.sha256()

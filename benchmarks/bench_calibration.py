@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from agpipe.calibration import calibrate_paths  # noqa: E402
-from agpipe.calibration.workflow import CalibrationOutput  # noqa: E402
+from agpipe.calibration.paths import CalibrationOutput  # noqa: E402
 from agpipe.config import load_robot  # noqa: E402
 from agpipe.logs import ingest_paths  # noqa: E402
 from tests.calibration.simulated import PATH_A, PATH_B, PATH_C, simulate, write_dem  # noqa: E402

@@ -38,7 +38,7 @@ from machine import machine_scaling  # benchmarks/machine.py (the script's folde
 from rosbags.highlevel import AnyReader
 
 from agpipe.logs import discover_logs, ingest_paths
-from agpipe.logs.fleet import ingest_pool
+from agpipe.logs.parallel import ingest_pool
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "logs"
 HUSKY_TOPICS = ("/husky_velocity_controller/odom", "/imu/data", "/fix")

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from agpipe.batch.errors import SchedulerError, WorkerCrashError
 from agpipe.batch.executor import DaskPool, ProcessPool, TaskFunction, WorkerPool, local_cores
-from agpipe.batch.runner import BatchObserver, BatchOptions, BatchReport, RowOutcome, run_batch
+from agpipe.batch.loop import BatchObserver, BatchOptions, BatchReport, RowOutcome, run_batch
+from agpipe.batch.results import InputHasher, ResultStore, StoredResult, mcap_path, rrd_path
 from agpipe.batch.scenarios import (
     OPTIONAL_COLUMNS,
     REQUIRED_COLUMNS,
     ScenarioRow,
     read_scenarios,
 )
-from agpipe.batch.store import InputHasher, ResultStore, StoredResult, mcap_path, rrd_path
 from agpipe.batch.tasks import ScenarioTask, TaskOutcome, TaskTiming, run_scenario_task
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Where batch tasks run: a local process pool or a dask.distributed cluster, behind one protocol.
 
 Both back-ends hand out :class:`concurrent.futures.Future` objects for the same task function
-(:func:`~agpipe.batch.tasks.run_scenario_task`), so the batch loop in :mod:`agpipe.batch.runner`
+(:func:`~agpipe.batch.tasks.run_scenario_task`), so the batch loop in :mod:`agpipe.batch.loop`
 is one code path: submit, ``concurrent.futures.wait``, record. What differs is only how a dead
 worker shows up (``BrokenProcessPool`` for every task of a broken pool, which this pool replaces
 with a fresh one on the next submit; ``KilledWorker`` from Dask after its own retries) and how

@@ -15,11 +15,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-import pyarrow.parquet as pq
-
-from agpipe.batch.store import rrd_path
-from agpipe.errors import AgpipeError, ScenarioError
-from agpipe.outputs.parquet import read_plan
+from agpipe.batch.results import rrd_path
+from agpipe.errors import AgpipeError
+from agpipe.outputs.parquet import read_plan, read_summary
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
@@ -64,14 +62,11 @@ def export_rerun(
     """Write ``DIR/rerun/<id>.rrd`` for every summary row of ``out_dir`` that has a terrain
     (status ok or infeasible), the plan's timeline at ``rate_hz``. Raises ScenarioError when
     ``DIR/summary.parquet`` is missing."""
-    try:
-        summary = pq.read_table(out_dir / "summary.parquet", columns=["scenario_id", "status"])
-    except (OSError, ValueError) as err:
-        raise ScenarioError(f"{out_dir} holds no readable summary.parquet: {err}") from err
+    summary = read_summary(out_dir)
     cache = TerrainCache()
     outcomes = []
     seen: set[str] = set()
-    for row in summary.to_pylist():
+    for row in summary:
         sid = str(row["scenario_id"])
         if row["status"] == "error" or sid in seen:
             reason = "error row" if row["status"] == "error" else "duplicate id"

@@ -10,14 +10,14 @@ coordinate, a missing DEM, a duplicate or unsafe id, an unknown planner, ...) be
 from __future__ import annotations
 
 import contextlib
-import csv
 import math
 import os
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agpipe.csvfile import read_csv_table
 from agpipe.errors import ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
 from agpipe.scenario import NAME_CHOICES, Scenario, name_problems
@@ -63,75 +63,21 @@ class ScenarioRow:
 def read_scenarios(csv_path: Path, out_dir: Path) -> list[ScenarioRow]:
     """Parse ``csv_path`` into rows in file order; ids are checked as file names under
     ``out_dir``. Raises ScenarioError for a problem that concerns the whole file."""
-    try:
-        text = csv_path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise ScenarioError(f"Could not read scenarios {csv_path}: {err.strerror or err}.") from err
-    except UnicodeDecodeError as err:
-        raise ScenarioError(
-            f"{csv_path}: not a readable CSV file: not UTF-8 text (byte offset {err.start})"
-        ) from err
-    lines = text.splitlines(keepends=True)
-    try:
-        head_reader = csv.reader(lines)
-        header = next(head_reader, None)
-        if header is None:
-            raise ScenarioError(f"{csv_path}: empty file (expected a header row)")
-        columns = [c.strip() for c in header]
-        _check_header(csv_path, columns)
-        records = _records(lines, head_reader.line_num, len(columns))
-        base = csv_path.parent.absolute()
-        rows: list[ScenarioRow] = []
-        first_line: dict[str, int] = {}
-        for line, record, problem in records:
-            if problem:
-                values = dict(zip(columns, (c.strip() for c in record), strict=False))
-                rows.append(ScenarioRow(line, values.get("scenario_id", ""), None, problem, values))
-            elif any(cell.strip() for cell in record):
-                rows.append(_row(line, columns, record, base, out_dir, first_line))
-    except csv.Error as err:
-        raise ScenarioError(f"{csv_path}: not a readable CSV file: {err}") from err
+    table = read_csv_table(csv_path, "scenarios", ScenarioError)
+    columns = table.columns
+    _check_header(csv_path, columns)
+    base = csv_path.parent.absolute()
+    rows: list[ScenarioRow] = []
+    first_line: dict[str, int] = {}
+    for line, record, problem in table.records:
+        if problem:
+            values = dict(zip(columns, (c.strip() for c in record), strict=False))
+            rows.append(ScenarioRow(line, values.get("scenario_id", ""), None, problem, values))
+        elif any(cell.strip() for cell in record):
+            rows.append(_row(line, columns, record, base, out_dir, first_line))
     if not rows:
         raise ScenarioError(f"{csv_path}: no scenario rows below the header")
     return rows
-
-
-def _records(lines: list[str], start: int, width: int) -> Iterator[tuple[int, list[str], str]]:
-    """``(first line, cells, problem)`` of each CSV record from line ``start + 1`` on.
-
-    A record is numbered by the line it starts on, also when a quoted cell spans lines (no
-    scenario cell may hold a line break, so that is reported there). A record that spans lines
-    and does not have the header's ``width`` comes from a quote left open, which swallowed the
-    rows after it: it is reported at its first line and the lines it swallowed are read again
-    as rows of their own, so no good row is lost without a word.
-    """
-    while start < len(lines):
-        reader = csv.reader(lines[start:])
-        consumed = 0
-        for record in reader:
-            first = start + consumed + 1
-            last = start + reader.line_num
-            consumed = reader.line_num
-            if last == first or not any("\n" in c or "\r" in c for c in record):
-                yield first, record, ""
-                continue
-            if len(record) == width:
-                yield (
-                    first,
-                    record,
-                    f"line {first}: a quoted cell holds a line break (to line {last})",
-                )
-                continue
-            yield (
-                first,
-                [],
-                f"line {first}: a quote opened on this line is not closed before line {last}; "
-                "the lines after it are read as rows of their own",
-            )
-            start = first  # again from the line after this record's first line
-            break
-        else:
-            return
 
 
 def _check_header(csv_path: Path, columns: list[str]) -> None:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from agpipe.batch.store import StoredResult, viewer_path
+from agpipe.batch.results import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.lazy import lazy_module
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints

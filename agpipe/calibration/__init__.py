@@ -12,21 +12,7 @@ from agpipe.calibration.dataset import (
     load_ingested,
     run_from_tables,
 )
-from agpipe.calibration.estimates import (
-    FIT_PARAMETERS,
-    EnergyFit,
-    ParamEstimate,
-    RegimeStats,
-)
-from agpipe.calibration.fit_energy import fit_energy
-from agpipe.calibration.fit_limits import (
-    DriveTrack,
-    LimitEstimate,
-    LimitsFit,
-    SwitchPlace,
-    fit_limits,
-)
-from agpipe.calibration.observations import (
+from agpipe.calibration.features.observations import (
     MeasuredPower,
     PowerObservations,
     SwitchObservation,
@@ -34,7 +20,22 @@ from agpipe.calibration.observations import (
     power_observations,
     switch_observations,
 )
-from agpipe.calibration.power_model import fly_power_w, predicted_power_w
+from agpipe.calibration.fit.energy import fit_energy
+from agpipe.calibration.fit.estimates import (
+    FIT_PARAMETERS,
+    EnergyFit,
+    ParamEstimate,
+    RegimeStats,
+)
+from agpipe.calibration.fit.limits import (
+    DriveTrack,
+    LimitEstimate,
+    LimitsFit,
+    SwitchPlace,
+    fit_limits,
+)
+from agpipe.calibration.fit.power_model import fly_power_w, predicted_power_w
+from agpipe.calibration.paths import CalibrationOutput, calibrate_paths
 from agpipe.calibration.records import (
     REGIMES,
     BatterySeries,
@@ -45,10 +46,9 @@ from agpipe.calibration.records import (
     PoseSeries,
     RunStreams,
 )
-from agpipe.calibration.report import render_markdown, write_report
-from agpipe.calibration.table import calibration_table
-from agpipe.calibration.validate import RunEnergyCheck, leave_one_run_out
-from agpipe.calibration.workflow import CalibrationOutput, calibrate_paths
+from agpipe.calibration.report.markdown import render_markdown, write_report
+from agpipe.calibration.report.robot_table import calibration_table
+from agpipe.calibration.validate.heldout import RunEnergyCheck, leave_one_run_out
 
 __all__ = [
     "FIT_PARAMETERS",

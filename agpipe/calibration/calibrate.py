@@ -16,15 +16,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agpipe.calibration.estimates import EnergyFit
-from agpipe.calibration.fit_energy import fit_energy
-from agpipe.calibration.fit_limits import (
-    DriveTrack,
+from agpipe.calibration.features.motion import motion_features
+from agpipe.calibration.features.observations import (
+    PowerObservations,
+    SwitchObservation,
+    measured_power,
+    power_observations,
+    switch_observations,
+)
+from agpipe.calibration.features.timeseries import describe_gaps
+from agpipe.calibration.features.tracks import drive_track, spin_up_on_ground, switch_places
+from agpipe.calibration.fit.energy import fit_energy
+from agpipe.calibration.fit.estimates import EnergyFit
+from agpipe.calibration.fit.limits import (
     LimitsFit,
-    SwitchPlace,
     fit_limits,
 )
-from agpipe.calibration.fleet import (
+from agpipe.calibration.fit.structure import StructureChoice, choose_structure
+from agpipe.calibration.fleet.configurations import (
     Configuration,
     HoverProxy,
     configurations,
@@ -32,24 +41,14 @@ from agpipe.calibration.fleet import (
     run_hover,
     with_hover_power,
 )
-from agpipe.calibration.motion import motion_features
-from agpipe.calibration.observations import (
-    PowerObservations,
-    SwitchObservation,
-    measured_power,
-    power_observations,
-    switch_observations,
-)
+from agpipe.calibration.prepared import RunCalibration
 from agpipe.calibration.records import (
     CalibrationOptions,
     RunStreams,
 )
+from agpipe.calibration.report.robot_table import calibration_table
 from agpipe.calibration.screening import RunScreen, fleet_screen, prior_contradictions, screen_run
-from agpipe.calibration.structure import StructureChoice, choose_structure
-from agpipe.calibration.table import calibration_table
-from agpipe.calibration.timeseries import describe_gaps
-from agpipe.calibration.tracks import drive_track, spin_up_on_ground, switch_places
-from agpipe.calibration.validate import (
+from agpipe.calibration.validate.heldout import (
     RunEnergyCheck,
     leave_one_run_out,
     predictable,
@@ -63,33 +62,6 @@ from agpipe.types import Terrain
 
 __all__ = ["CalibrationResult", "RunCalibration", "calibrate_runs", "prepare_run"]
 
-
-@dataclass(frozen=True, eq=False)
-class RunCalibration:
-    """What one run contributed: its power observations and transitions (energy), its drive
-    track and switch places (limits), what it was used for and why not for the rest."""
-
-    run: RunStreams
-    observations: PowerObservations | None
-    switches: tuple[SwitchObservation, ...]
-    track: DriveTrack | None
-    places: tuple[SwitchPlace, ...]
-    notes: tuple[str, ...]
-    power_note: str = ""
-    screen: RunScreen | None = None
-    kind: RobotKind = RobotKind.HYBRID
-
-    @property
-    def used_for(self) -> tuple[str, ...]:
-        uses = []
-        energy = self.screen is None or self.screen.used_for_energy
-        if energy and (
-            (self.observations is not None and self.observations.used.any()) or self.switches
-        ):
-            uses.append("energy")
-        if self.track is not None and self.track.moving.any():
-            uses.append("limits")
-        return tuple(uses)
 
 
 @dataclass(frozen=True, eq=False)

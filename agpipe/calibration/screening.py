@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agpipe.calibration.observations import MeasuredPower
+from agpipe.calibration.features.observations import MeasuredPower
 from agpipe.calibration.records import RunStreams
 from agpipe.config import RobotKind, RobotParams
 from agpipe.energy.model import induced_power_w

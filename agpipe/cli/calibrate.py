@@ -14,7 +14,7 @@ from agpipe.calibration import CalibrationOptions, CalibrationOutput, calibrate_
 from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
 from agpipe.files import ensure_output_dir
 from agpipe.logs import IngestFailure, LogPath, RunRecord
-from agpipe.logs.fleet import ingest_pool
+from agpipe.logs.parallel import ingest_pool
 
 __all__ = ["calibrate", "register"]
 

@@ -14,8 +14,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn
 
 from agpipe.cli.options import PLAN_DIR_OPTION, SCENARIO_OPTION, OutDirOpt, fail, handle_errors
 from agpipe.compare.align import AlignParams, TimeRequest
+from agpipe.compare.comparison import CompareOptions, RunPair, compare_batch, compare_run
 from agpipe.compare.metrics import CompareMetrics, MetricParams
-from agpipe.compare.runner import CompareOptions, RunPair, compare_batch, compare_run
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["compare", "metrics_line", "register"]

@@ -13,10 +13,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
-from agpipe.logs.fleet import ingest_pool
 from agpipe.logs.formats import LogPath, discover_logs
-from agpipe.logs.ingest import IngestFailure, RunRecord, ingest_paths, resolve_profile
+from agpipe.logs.ingest import IngestFailure, RunRecord, resolve_profile
 from agpipe.logs.modes import ModeInference
+from agpipe.logs.parallel import ingest_paths, ingest_pool
 
 __all__ = ["ingest", "register"]
 

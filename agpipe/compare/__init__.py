@@ -9,17 +9,7 @@ from agpipe.compare.align import (
     TimeRequest,
     align_run,
 )
-from agpipe.compare.inputs import PlannedPath, RunStreams, load_run_streams, read_planned_path
-from agpipe.compare.metrics import (
-    CompareMetrics,
-    CompareSeries,
-    Comparison,
-    MetricParams,
-    SwitchEvent,
-    SwitchMatch,
-    compute_metrics,
-)
-from agpipe.compare.runner import (
+from agpipe.compare.comparison import (
     BatchCompareResult,
     CompareOptions,
     CompareResult,
@@ -29,6 +19,16 @@ from agpipe.compare.runner import (
     compare_pair,
     compare_run,
     read_runs_csv,
+)
+from agpipe.compare.inputs import PlannedPath, RunStreams, load_run_streams, read_planned_path
+from agpipe.compare.metrics import (
+    CompareMetrics,
+    CompareSeries,
+    Comparison,
+    MetricParams,
+    SwitchEvent,
+    SwitchMatch,
+    compute_metrics,
 )
 
 __all__ = [

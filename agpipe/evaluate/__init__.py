@@ -1,5 +1,6 @@
 """The paper's switching-point experiment: regions, pairs, every optimiser, report and figures."""
 
+from agpipe.evaluate.artifacts import EvaluationOutputs, evaluate, write_outputs
 from agpipe.evaluate.experiment import (
     REGION_KINDS,
     ExperimentResult,
@@ -11,8 +12,7 @@ from agpipe.evaluate.experiment import (
     select_regions,
     total_runs,
 )
-from agpipe.evaluate.report import comparison_rows, markdown_report, wilcoxon_vs
-from agpipe.evaluate.runner import EvaluationOutputs, evaluate, write_outputs
+from agpipe.evaluate.markdown import comparison_rows, markdown_report, wilcoxon_vs
 
 __all__ = [
     "REGION_KINDS",

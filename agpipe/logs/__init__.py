@@ -1,15 +1,10 @@
 """Robot log ingest: ROS1, ROS2 (sqlite3, mcap), MCAP and PX4 ULog into canonical Parquet."""
 
 from agpipe.logs.formats import Discovered, LogFormat, LogPath, detect_format, discover_logs
-from agpipe.logs.ingest import (
-    IngestFailure,
-    IngestResult,
-    RunRecord,
-    ingest_log,
-    ingest_paths,
-    resolve_profile,
-)
+from agpipe.logs.ingest import IngestFailure, RunRecord, ingest_log, resolve_profile
+from agpipe.logs.ingested import read_run, read_runs
 from agpipe.logs.modes import ModeInference
+from agpipe.logs.parallel import IngestResult, ingest_paths
 from agpipe.logs.profile_file import ProfileDocument, load_profile, profile_from_dict
 from agpipe.logs.profiles import (
     BUILTIN_PROFILES,
@@ -19,9 +14,8 @@ from agpipe.logs.profiles import (
     SlotSpec,
     builtin_profile,
 )
-from agpipe.logs.records import FieldSource, RawTopic, ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.sources import LogSource, open_log
-from agpipe.logs.store import read_run, read_runs
+from agpipe.logs.topics import FieldSource, RawTopic, ReadResult, TopicInfo, TopicRequest
 
 __all__ = [
     "BUILTIN_PROFILES",

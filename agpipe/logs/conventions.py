@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from agpipe.logs.records import FloatArray, Int64Array
+from agpipe.logs.topics import FloatArray, Int64Array
 
 __all__ = [
     "TimeOrder",

@@ -19,7 +19,7 @@ import numpy as np
 from rosbags.interfaces import Nodetype
 from rosbags.serde.utils import check_sequence, check_string, ndtype
 
-from agpipe.logs.records import FieldSource, FloatArray, Int64Array, TopicRequest
+from agpipe.logs.topics import FieldSource, FloatArray, Int64Array, TopicRequest
 
 __all__ = [
     "ColumnBuffer",

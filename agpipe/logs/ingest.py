@@ -1,10 +1,6 @@
-"""Ingest robot logs into canonical Parquet tables: the entry points of :mod:`agpipe.logs`.
-
-``ingest_paths([Path("logs/")], Path("ingested"))`` finds every log under the paths, reads each
-with the profile that fits it (or the one given), writes ``ingested/<run_id>/<stream>.parquet``
-and updates ``ingested/runs.parquet`` after each run, so an interrupted ingest keeps the runs it
-finished. Read the results back with :func:`~agpipe.logs.store.read_runs` and
-:func:`~agpipe.logs.store.read_run`.
+"""Ingest one robot log into canonical Parquet tables: read it with the profile that fits,
+stage its tables, publish it under a run id (:func:`ingest_log`, :func:`stage_log`,
+:func:`publish_run`). Many logs: :func:`agpipe.logs.parallel.ingest_paths`.
 """
 
 from __future__ import annotations
@@ -12,15 +8,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import agpipe
 from agpipe.errors import AgpipeError, LogError, OutputError
-from agpipe.files import clean_stale_staging, publish_dir
-from agpipe.logs.formats import LogFormat, LogPath, content_hash, discover_logs
+from agpipe.files import publish_dir
+from agpipe.logs.formats import LogFormat, LogPath, content_hash
+from agpipe.logs.ingested import read_runs, safe_run_id, stage_run, write_index, write_table
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.profile_file import load_profile
 from agpipe.logs.profiles import (
@@ -32,16 +29,13 @@ from agpipe.logs.profiles import (
     select_topics,
 )
 from agpipe.logs.sources import open_log
-from agpipe.logs.store import read_runs, safe_run_id, stage_run, write_index, write_table
 from agpipe.logs.streams import StreamTable, build_streams
 
 __all__ = [
     "IngestFailure",
-    "IngestResult",
     "RunRecord",
     "StagedRun",
     "ingest_log",
-    "ingest_paths",
     "publish_run",
     "resolve_profile",
     "stage_log",
@@ -117,24 +111,6 @@ class IngestFailure:
     path: Path
     reason: str
     internal: bool = False
-
-
-@dataclass(frozen=True)
-class IngestResult:
-    """The runs ingested, the logs that failed (the other logs were still ingested) and, with
-    resume, the logs skipped because they were already ingested."""
-
-    out_dir: Path
-    runs: tuple[RunRecord, ...] = ()
-    failures: tuple[IngestFailure, ...] = field(default_factory=tuple)
-    unchanged: tuple[Path, ...] = ()  # skipped by resume: already ingested with this content
-
-    def raise_for_failures(self) -> None:
-        """Raise one :class:`LogError` listing every failed log, if any failed."""
-        if self.failures:
-            total = len(self.failures) + len(self.runs)
-            lines = "; ".join(f.reason for f in self.failures)
-            raise LogError(f"{len(self.failures)} of {total} logs failed: {lines}")
 
 
 def resolve_profile(spec: str | Path) -> Profile | None:
@@ -327,82 +303,3 @@ def _record(
         notes=tuple(notes),
         warnings=tuple(warnings),
     )
-
-
-def ingest_paths(
-    paths: Sequence[Path],
-    out_dir: Path,
-    profile: str | Path | Profile = "auto",
-    *,
-    inference: ModeInference | None = None,
-    on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
-    logs: Sequence[LogPath] | None = None,
-    pool: Callable[[], Any] | None = None,
-    resume: bool = False,
-) -> IngestResult:
-    """Ingest every log under ``paths`` into ``out_dir``; one bad log does not stop the others.
-
-    ``profile``: ``"auto"``, a built-in name (``ros``, ``px4-ros2``, ``ulog``), a profile TOML
-    path, or a :class:`Profile`. ``on_log`` is called after each log (for progress bars).
-    ``logs`` skips discovery (the caller already ran :func:`discover_logs`). ``pool``: a
-    factory of an :mod:`agpipe.batch` worker pool (``functools.partial(ProcessPool, 4,
-    task=run_ingest_task, ...)``, see :func:`agpipe.logs.fleet.ingest_pool`) to read one log per
-    task on it; ``None`` reads them here, one after the other. Same results either way.
-    ``resume`` skips logs already in ``runs.parquet`` with the same content (listed in
-    ``unchanged``). Raises :class:`LogError` when the paths hold no log at all or the profile
-    file is bad (:class:`~agpipe.errors.ConfigError`).
-    """
-    chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
-    rejected: list[IngestFailure] = []
-    if logs is None:
-        found = discover_logs(list(paths))
-        logs = found.logs
-        rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
-    clean_stale_staging(out_dir)
-    runs: list[RunRecord] = []
-    failures = list(rejected)
-    unchanged: list[Path] = []
-
-    def record(log: LogPath, outcome: RunRecord | IngestFailure) -> None:
-        if isinstance(outcome, RunRecord):
-            runs.append(outcome)
-        else:
-            failures.append(outcome)
-        if on_log is not None:
-            on_log(log, outcome)
-
-    from agpipe.logs.fleet import (
-        IngestOutcome,
-        IngestTask,
-        ingest_on_pool,
-        known_digests,
-        publish_outcome,
-        run_ingest_task,
-    )
-
-    def published(outcome: IngestOutcome, run: RunRecord | None) -> None:
-        if outcome.unchanged:
-            unchanged.append(outcome.log.path)
-            return
-        if run is not None:
-            record(outcome.log, run)
-        else:
-            record(outcome.log, IngestFailure(outcome.log.path, outcome.error, outcome.internal))
-
-    if pool is not None:
-        ingest_on_pool(
-            logs, out_dir, chosen, pool(), inference=inference, resume=resume, on_outcome=published
-        )
-        return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))
-    known = known_digests(out_dir) if resume else {}
-    taken: set[str] = set()
-    for log in logs:
-        task = IngestTask(
-            log,
-            out_dir.absolute(),
-            chosen,
-            inference or ModeInference(),
-            known.get(str(log.path.resolve())),
-        )
-        published(*publish_outcome(run_ingest_task(task), out_dir, taken))
-    return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))

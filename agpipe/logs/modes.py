@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agpipe.logs.records import FloatArray, Int64Array
+from agpipe.logs.topics import FloatArray, Int64Array
 from agpipe.types import Mode
 
 __all__ = [

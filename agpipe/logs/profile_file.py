@@ -40,7 +40,7 @@ from agpipe.logs.profiles import (
     builtin_profile,
     with_slots,
 )
-from agpipe.logs.records import FieldSource
+from agpipe.logs.topics import FieldSource
 
 __all__ = ["ProfileDocument", "SlotTable", "load_profile", "profile_from_dict"]
 

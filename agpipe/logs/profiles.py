@@ -21,7 +21,7 @@ from enum import StrEnum
 from typing import NamedTuple
 
 from agpipe.errors import ConfigError
-from agpipe.logs.records import (
+from agpipe.logs.topics import (
     ACCELERATION,
     ANGULAR_RATE,
     POSITION,

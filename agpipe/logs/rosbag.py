@@ -27,8 +27,8 @@ from ruamel.yaml.error import YAMLError
 from agpipe.errors import LogError
 from agpipe.logs.extract import ColumnBuffer, compile_request, message_reader
 from agpipe.logs.formats import LogFormat, LogPath
-from agpipe.logs.records import RawTopic, ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.salvage import SalvagedLog
+from agpipe.logs.topics import RawTopic, ReadResult, TopicInfo, TopicRequest
 
 __all__ = ["META_TOPIC", "BagSource"]
 

@@ -38,8 +38,8 @@ from rosbags.typesys.store import Typestore
 
 from agpipe.errors import LogError
 from agpipe.logs.formats import LogFormat
-from agpipe.logs.records import TopicInfo
 from agpipe.logs.sqlite_pages import LeafCell, SqlitePages, Value
+from agpipe.logs.topics import TopicInfo
 
 __all__ = ["SalvageConnection", "SalvagedLog"]
 

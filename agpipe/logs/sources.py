@@ -6,8 +6,8 @@ from collections.abc import Collection, Sequence
 from typing import Protocol
 
 from agpipe.logs.formats import LogPath
-from agpipe.logs.records import ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.rosbag import BagSource
+from agpipe.logs.topics import ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.ulog import ULogSource
 
 __all__ = ["LogSource", "open_log"]

@@ -34,7 +34,7 @@ from agpipe.logs.modes import (
     mode_from_landed,
 )
 from agpipe.logs.profiles import STREAMS, Profile
-from agpipe.logs.records import (
+from agpipe.logs.topics import (
     ACCELERATION,
     ANGULAR_RATE,
     ATTITUDE,

@@ -21,7 +21,7 @@ from pyulog.core import ULogException
 
 from agpipe.errors import LogError
 from agpipe.logs.formats import LogPath
-from agpipe.logs.records import (
+from agpipe.logs.topics import (
     FloatArray,
     Int64Array,
     RawTopic,

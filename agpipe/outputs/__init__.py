@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from agpipe.outputs.parquet import read_plan
 
-__all__ = ["read_plan"]
+__all__ = ["read_plan", "read_summary"]
 
 
 def __getattr__(name: str) -> Any:
-    if name == "read_plan":
-        from agpipe.outputs.parquet import read_plan
+    if name in ("read_plan", "read_summary"):
+        from agpipe.outputs import parquet
 
-        return read_plan
+        return getattr(parquet, name)
     raise AttributeError(f"module 'agpipe.outputs' has no attribute {name!r}")

@@ -237,7 +237,11 @@ def _read_parquet(path: Path) -> pa.Table:
         raise ScenarioError(f"could not read {path}: {err}") from err
 
 
-def _summary_row(plan_dir: Path, scenario_id: str) -> dict[str, Any]:
+def read_summary(plan_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The rows of ``plan_dir/summary.parquet`` (every column; at least ``scenario_id`` and
+    ``status``), in file order. Every problem (no folder, no file, unreadable, a column missing)
+    is one ScenarioError naming the path. The one reader of a plan folder's summary."""
+    plan_dir = Path(plan_dir)
     if not plan_dir.is_dir():
         raise ScenarioError(f"plan folder {plan_dir} does not exist")
     path = plan_dir / "summary.parquet"
@@ -248,8 +252,14 @@ def _summary_row(plan_dir: Path, scenario_id: str) -> dict[str, Any]:
     if missing:
         raise ScenarioError(f"{path} lacks the column(s) {', '.join(missing)}")
     rows: list[dict[str, Any]] = table.to_pylist()
+    return rows
+
+
+def _summary_row(plan_dir: Path, scenario_id: str) -> dict[str, Any]:
+    rows = read_summary(plan_dir)
     found = [r for r in rows if str(r.get("scenario_id")) == scenario_id]
     if not found:
+        path = plan_dir / "summary.parquet"
         known = ", ".join(str(r.get("scenario_id")) for r in rows[:10]) or "none"
         raise ScenarioError(f"scenario {scenario_id!r} is not in {path} (has: {known})")
     return found[0]

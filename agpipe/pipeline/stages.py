@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agpipe.errors import PipelineError
+from agpipe.csvfile import read_csv_table
+from agpipe.errors import PipelineError, ScenarioError
 from agpipe.files import atomic_path
 
 __all__ = [
@@ -83,7 +84,7 @@ class IngestParams:
 def ingest_step(
     params: IngestParams, context: StepContext, *, logs: tuple[Path, ...], runs: Path
 ) -> str:
-    from agpipe.logs.ingest import ingest_paths
+    from agpipe.logs.parallel import ingest_paths
 
     result = ingest_paths(list(logs), runs, params.profile)
     result.raise_for_failures()
@@ -182,12 +183,12 @@ class InlinePool:
 def _scenarios_with_robot(scenarios: Path, robot: Path, work: Path) -> Path:
     """A copy of the scenario CSV whose ``robot`` column is ``robot`` on every row and whose
     ``dem`` paths are absolute (so the copy can live elsewhere)."""
-    try:
-        with scenarios.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.DictReader(fh))
-            header = list(rows[0].keys()) if rows else []
-    except (OSError, UnicodeDecodeError) as err:
-        raise PipelineError(f"could not read the scenario CSV {scenarios}: {err}") from err
+    table = read_csv_table(scenarios, "scenario CSV", PipelineError, multiline_cells=True)
+    header = list(table.columns)
+    bad = [rec.problem for rec in table.records if rec.problem]
+    if bad:
+        raise PipelineError(f"{scenarios}: {bad[0]}")
+    rows = [dict(zip(header, rec.cells, strict=False)) for rec in table.records]
     if not rows:
         raise PipelineError(f"{scenarios}: no scenario rows")
     if "robot" not in header:
@@ -268,8 +269,8 @@ def compare_step(
     compare: Path,
 ) -> str:
     from agpipe.compare.align import AlignParams, TimeRequest
+    from agpipe.compare.comparison import CompareOptions, compare_batch
     from agpipe.compare.metrics import MetricParams
-    from agpipe.compare.runner import CompareOptions, compare_batch
 
     options = CompareOptions(
         align=TimeRequest.parse(params.align),
@@ -296,24 +297,22 @@ class ExportParams:
 
 
 def export_step(params: ExportParams, context: StepContext, *, plans: Path, viewers: Path) -> str:
-    import pyarrow.parquet as pq
-
     from agpipe.batch.export import write_stored_viewers
-    from agpipe.outputs.parquet import safe_scenario_dir
+    from agpipe.outputs.parquet import read_summary, safe_scenario_dir
     from agpipe.outputs.viewers import ViewerKind
     from agpipe.scenario import TerrainCache
 
     try:
-        summary = pq.read_table(plans / "summary.parquet", columns=["scenario_id", "status"])
-    except (OSError, ValueError) as err:
-        raise PipelineError(f"{plans} holds no readable summary.parquet: {err}") from err
+        summary = read_summary(plans)
+    except ScenarioError as err:
+        raise PipelineError(str(err)) from err
     cache = TerrainCache()
     written = 0
     viewers.mkdir(parents=True, exist_ok=True)
     kinds = [
         k for k, wanted in ((ViewerKind.RRD, params.rrd), (ViewerKind.MCAP, params.mcap)) if wanted
     ]
-    for row in summary.to_pylist():
+    for row in summary:
         sid = str(row["scenario_id"])
         if row["status"] == "error":
             continue

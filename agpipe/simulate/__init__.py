@@ -1,10 +1,10 @@
-"""Run simulator: re-time a planned path with a "true" robot (:mod:`agpipe.simulate.motion`)
+"""Run simulator: re-time a planned path with a "true" robot (:mod:`agpipe.simulate.kinematics`)
 and write it as a real ROS bag with noise (:mod:`agpipe.simulate.simulator`).
 
 See ``docs/simulate.md``.
 """
 
-from agpipe.simulate.motion import (
+from agpipe.simulate.kinematics import (
     Kinematics,
     MotionParams,
     TerrainSampler,

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from agpipe.calibration.fleet import RunHover, hover_proxy, read_runs_csv
+from agpipe.calibration.fleet.configurations import RunHover, hover_proxy, read_runs_csv
 from agpipe.cli.main import app
 from agpipe.config import RobotParams, load_robot
 from agpipe.errors import CalibrationError

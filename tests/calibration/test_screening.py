@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 
 from agpipe.calibration.dataset import run_from_tables
-from agpipe.calibration.fleet import RunHover, configurations
-from agpipe.calibration.observations import MeasuredPower
+from agpipe.calibration.features.observations import MeasuredPower
+from agpipe.calibration.fleet.configurations import RunHover, configurations
 from agpipe.calibration.records import RunStreams
-from agpipe.calibration.report import _atomic
+from agpipe.calibration.report.markdown import _atomic
 from agpipe.calibration.screening import screen_run
 from agpipe.config import RobotKind
 from agpipe.energy.measured import battery_power_w, table_power_w

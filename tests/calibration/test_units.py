@@ -22,10 +22,10 @@ from agpipe.calibration import (
     fly_power_w,
     predicted_power_w,
 )
-from agpipe.calibration.attitude import body_attitude
-from agpipe.calibration.motion import motion_features
+from agpipe.calibration.features.attitude import body_attitude
+from agpipe.calibration.features.motion import motion_features
+from agpipe.calibration.features.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.calibration.records import REGIMES
-from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.config import EnergyParams, LimitParams
 from agpipe.energy.model import drive_edge_energy, fly_edge_energy
 

@@ -222,7 +222,7 @@ def test_folder_ingest_goes_past_broken_logs_and_says_every_loss(
 
 def test_parallel_ingest_equals_one_worker_and_resumes(tmp_path: Path) -> None:
     from agpipe.logs import ingest_paths
-    from agpipe.logs.fleet import ingest_pool
+    from agpipe.logs.parallel import ingest_pool
 
     logs = tmp_path / "logs"
     truth = ground_truth(seconds=1.0)

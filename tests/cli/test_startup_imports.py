@@ -57,7 +57,7 @@ def test_cli_and_batch_process_do_not_import_numba() -> None:
     # The kernels are imported by their first search (agpipe.lazy): the CLI's start-up, a
     # command's module and a batch's own process (which only hands scenarios to workers) do
     # not pay for numba or the planning kernels.
-    code = "import agpipe.cli.main, agpipe.cli.plan, agpipe.batch.runner, agpipe.scenario\n"
+    code = "import agpipe.cli.main, agpipe.cli.plan, agpipe.batch.loop, agpipe.scenario\n"
     kernels = (
         "numba",
         "agpipe.planning.kernels",

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from agpipe.compare.runner import CompareResult, compare_run
+from agpipe.compare.comparison import CompareResult, compare_run
 from agpipe.config import RobotParams
 from agpipe.scenario import ScenarioResult
 from agpipe.simulate import SimulationResult

@@ -15,8 +15,8 @@ from rosbags.typesys.store import Typestore
 
 from agpipe.logs import extract
 from agpipe.logs.extract import CompiledRequest, compile_ros1_reader, same_row
-from agpipe.logs.ingest import ingest_paths
-from agpipe.logs.records import TopicRequest
+from agpipe.logs.parallel import ingest_paths
+from agpipe.logs.topics import TopicRequest
 
 # Every kind of field a ROS1 definition has, around and between the fields a getter reads.
 KITCHEN = """

@@ -8,8 +8,8 @@ import io
 from pathlib import Path
 
 from agpipe.evaluate.experiment import ExperimentResult, ExperimentSpec, Progress, run_experiment
+from agpipe.evaluate.markdown import markdown_report
 from agpipe.evaluate.plots import plot_paths, plot_soc
-from agpipe.evaluate.report import markdown_report
 from agpipe.outputs.parquet import atomic_write_bytes
 
 __all__ = ["EvaluationOutputs", "evaluate", "write_outputs"]

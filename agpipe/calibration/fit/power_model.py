@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agpipe.calibration.observations import PowerObservations
+from agpipe.calibration.features.observations import PowerObservations
 from agpipe.config import EnergyParams
 from agpipe.energy.model import induced_power_w
 from agpipe.types import FloatArray, Mode

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agpipe.calibration.calibrate import CalibrationResult, RunCalibration
-from agpipe.calibration.estimates import ParamEstimate
-from agpipe.calibration.fit_limits import LimitEstimate
-from agpipe.calibration.power_model import predicted_power_w
+from agpipe.calibration.calibrate import CalibrationResult
+from agpipe.calibration.fit.estimates import ParamEstimate
+from agpipe.calibration.fit.limits import LimitEstimate
+from agpipe.calibration.fit.power_model import predicted_power_w
+from agpipe.calibration.prepared import RunCalibration
 from agpipe.files import atomic_path
-from agpipe.logs.store import safe_run_id
+from agpipe.logs.ingested import safe_run_id
 from agpipe.types import Mode
 
 __all__ = ["render_markdown", "write_report"]

@@ -32,8 +32,8 @@ from typing import Any, Protocol
 
 from agpipe.batch.errors import WorkerCrashError
 from agpipe.batch.executor import WorkerPool
+from agpipe.batch.results import InputHasher, ResultStore, StoredResult
 from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scenarios
-from agpipe.batch.store import InputHasher, ResultStore, StoredResult
 from agpipe.batch.tasks import ScenarioTask, TaskOutcome, TaskTiming
 from agpipe.outputs.parquet import summary_row
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ

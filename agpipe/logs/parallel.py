@@ -1,4 +1,11 @@
-"""Ingest a fleet of logs on many cores: one log per task, on the executors of ``plan-batch``.
+"""Ingest many logs (:func:`ingest_paths`): one after the other, or one log per task on the
+executors of ``plan-batch``.
+
+``ingest_paths([Path("logs/")], Path("ingested"))`` finds every log under the paths, reads each
+with the profile that fits it (or the one given), writes ``ingested/<run_id>/<stream>.parquet``
+and updates ``ingested/runs.parquet`` after each run, so an interrupted ingest keeps the runs it
+finished. Read the results back with :func:`~agpipe.logs.ingested.read_runs` and
+:func:`~agpipe.logs.ingested.read_run`.
 
 Workers read a log and write its tables into a hidden staging folder of the output folder
 (:func:`~agpipe.logs.ingest.stage_log`); this process alone gives each staged run its run id,
@@ -18,17 +25,24 @@ import functools
 import signal
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from agpipe.errors import AgpipeError
-from agpipe.files import save_traceback
-from agpipe.logs.formats import LogPath, content_hash
-from agpipe.logs.ingest import StagedRun, publish_run, stage_log
+from agpipe.errors import AgpipeError, LogError
+from agpipe.files import clean_stale_staging, save_traceback
+from agpipe.logs.formats import LogPath, content_hash, discover_logs
+from agpipe.logs.ingest import (
+    IngestFailure,
+    RunRecord,
+    StagedRun,
+    publish_run,
+    resolve_profile,
+    stage_log,
+)
+from agpipe.logs.ingested import read_runs
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.profiles import Profile
-from agpipe.logs.store import read_runs
 
 __all__ = [
     "IngestOutcome",
@@ -195,7 +209,7 @@ def ingest_on_pool(
 def ingest_pool(workers: int | None = None, scheduler: str | None = None) -> Callable[[], Any]:
     """A factory of the pool ``plan-batch`` would use, running :func:`run_ingest_task`: a Dask
     cluster at ``scheduler`` (``tcp://HOST:PORT``), else ``workers`` local processes (default:
-    every core this process may use). Pass it to :func:`~agpipe.logs.ingest.ingest_paths`."""
+    every core this process may use). Pass it to :func:`ingest_paths`."""
     from agpipe.batch.executor import DaskPool, ProcessPool, local_cores
 
     if scheduler is not None:
@@ -207,3 +221,91 @@ def ingest_pool(workers: int | None = None, scheduler: str | None = None) -> Cal
         initializer=init_ingest_worker,
         preload=_READER_MODULES,
     )
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """The runs ingested, the logs that failed (the other logs were still ingested) and, with
+    resume, the logs skipped because they were already ingested."""
+
+    out_dir: Path
+    runs: tuple[RunRecord, ...] = ()
+    failures: tuple[IngestFailure, ...] = field(default_factory=tuple)
+    unchanged: tuple[Path, ...] = ()  # skipped by resume: already ingested with this content
+
+    def raise_for_failures(self) -> None:
+        """Raise one :class:`LogError` listing every failed log, if any failed."""
+        if self.failures:
+            total = len(self.failures) + len(self.runs)
+            lines = "; ".join(f.reason for f in self.failures)
+            raise LogError(f"{len(self.failures)} of {total} logs failed: {lines}")
+
+
+def ingest_paths(
+    paths: Sequence[Path],
+    out_dir: Path,
+    profile: str | Path | Profile = "auto",
+    *,
+    inference: ModeInference | None = None,
+    on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None = None,
+    logs: Sequence[LogPath] | None = None,
+    pool: Callable[[], Any] | None = None,
+    resume: bool = False,
+) -> IngestResult:
+    """Ingest every log under ``paths`` into ``out_dir``; one bad log does not stop the others.
+
+    ``profile``: ``"auto"``, a built-in name (``ros``, ``px4-ros2``, ``ulog``), a profile TOML
+    path, or a :class:`Profile`. ``on_log`` is called after each log (for progress bars).
+    ``logs`` skips discovery (the caller already ran :func:`discover_logs`). ``pool``: a
+    factory of an :mod:`agpipe.batch` worker pool (``functools.partial(ProcessPool, 4,
+    task=run_ingest_task, ...)``, see :func:`agpipe.logs.parallel.ingest_pool`) to read one log per
+    task on it; ``None`` reads them here, one after the other. Same results either way.
+    ``resume`` skips logs already in ``runs.parquet`` with the same content (listed in
+    ``unchanged``). Raises :class:`LogError` when the paths hold no log at all or the profile
+    file is bad (:class:`~agpipe.errors.ConfigError`).
+    """
+    chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
+    rejected: list[IngestFailure] = []
+    if logs is None:
+        found = discover_logs(list(paths))
+        logs = found.logs
+        rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
+    clean_stale_staging(out_dir)
+    runs: list[RunRecord] = []
+    failures = list(rejected)
+    unchanged: list[Path] = []
+
+    def record(log: LogPath, outcome: RunRecord | IngestFailure) -> None:
+        if isinstance(outcome, RunRecord):
+            runs.append(outcome)
+        else:
+            failures.append(outcome)
+        if on_log is not None:
+            on_log(log, outcome)
+
+    def published(outcome: IngestOutcome, run: RunRecord | None) -> None:
+        if outcome.unchanged:
+            unchanged.append(outcome.log.path)
+            return
+        if run is not None:
+            record(outcome.log, run)
+        else:
+            record(outcome.log, IngestFailure(outcome.log.path, outcome.error, outcome.internal))
+
+    if pool is not None:
+        ingest_on_pool(
+            logs, out_dir, chosen, pool(), inference=inference, resume=resume, on_outcome=published
+        )
+        return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))
+    known = known_digests(out_dir) if resume else {}
+    taken: set[str] = set()
+    for log in logs:
+        task = IngestTask(
+            log,
+            out_dir.absolute(),
+            chosen,
+            inference or ModeInference(),
+            known.get(str(log.path.resolve())),
+        )
+        published(*publish_outcome(run_ingest_task(task), out_dir, taken))
+    return IngestResult(out_dir, tuple(runs), tuple(failures), tuple(unchanged))

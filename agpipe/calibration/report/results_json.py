@@ -16,7 +16,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from agpipe.calibration.calibrate import CalibrationResult, RunCalibration
+from agpipe.calibration.calibrate import CalibrationResult
+from agpipe.calibration.prepared import RunCalibration
 from agpipe.files import atomic_path
 
 __all__ = ["SCHEMA_VERSION", "calibration_json", "write_calibration_json"]

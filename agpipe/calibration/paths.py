@@ -17,10 +17,10 @@ from typing import Any
 
 from agpipe.calibration.calibrate import CalibrationResult, calibrate_runs
 from agpipe.calibration.dataset import collect_runs
-from agpipe.calibration.fleet import read_runs_csv
+from agpipe.calibration.fleet.configurations import read_runs_csv
 from agpipe.calibration.records import CalibrationOptions, RunStreams
-from agpipe.calibration.report import write_report
-from agpipe.calibration.results_json import write_calibration_json
+from agpipe.calibration.report.markdown import write_report
+from agpipe.calibration.report.results_json import write_calibration_json
 from agpipe.config import load_robot, save_robot
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 from agpipe.terrain import load_dem

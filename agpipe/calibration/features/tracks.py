@@ -12,14 +12,14 @@ import dataclasses
 
 import numpy as np
 
-from agpipe.calibration.attitude import body_attitude
-from agpipe.calibration.fit_limits import DriveTrack, SwitchPlace
-from agpipe.calibration.motion import MotionFeatures, regime_code
-from agpipe.calibration.observations import PowerObservations
+from agpipe.calibration.features.attitude import body_attitude
+from agpipe.calibration.features.motion import MotionFeatures, regime_code
+from agpipe.calibration.features.observations import PowerObservations
+from agpipe.calibration.features.terrain_track import dem_slopes, slope_at, track_on_dem
+from agpipe.calibration.features.timeseries import interp_in_pieces
+from agpipe.calibration.fit.limits import DriveTrack, SwitchPlace
 from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.screening import RunScreen
-from agpipe.calibration.terrain_track import dem_slopes, slope_at, track_on_dem
-from agpipe.calibration.timeseries import interp_in_pieces
 from agpipe.config import RobotKind
 from agpipe.terrain import TerrainLayers
 from agpipe.types import FloatArray, Mode, Terrain

@@ -1,8 +1,8 @@
 """The outcomes of the energy calibration: each parameter's estimate, the fit quality per
 regime, and the calibrated parameters (frozen records; pure).
 
-:mod:`agpipe.calibration.fit_energy` (the least-squares fit of the power model) and
-:mod:`agpipe.calibration.fit_switches` (the fold/unfold transitions) both produce
+:mod:`agpipe.calibration.fit.energy` (the least-squares fit of the power model) and
+:mod:`agpipe.calibration.fit.switches` (the fold/unfold transitions) both produce
 :class:`ParamEstimate` rows in the units of :data:`UNITS`.
 """
 

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from agpipe.calibration.motion import MotionFeatures
+from agpipe.calibration.features.motion import MotionFeatures
+from agpipe.calibration.features.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.calibration.records import CalibrationOptions, ImuSeries, PoseSeries
-from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.types import FloatArray
 
 __all__ = ["BodyAttitude", "body_attitude", "up_from_euler"]

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import map_coordinates
 
+from agpipe.calibration.features.timeseries import interp_in_pieces
 from agpipe.calibration.records import GnssSeries, PoseSeries
-from agpipe.calibration.timeseries import interp_in_pieces
 from agpipe.errors import DemError
 from agpipe.terrain import TerrainLayers, contains, fractional_rowcol, rowcol, transform_points
 from agpipe.types import FloatArray, GridSpec

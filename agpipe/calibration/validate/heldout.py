@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agpipe.calibration.estimates import EnergyFit
-from agpipe.calibration.fit_energy import fit_energy
-from agpipe.calibration.observations import PowerObservations, SwitchObservation
-from agpipe.calibration.power_model import predicted_power_w
+from agpipe.calibration.features.observations import PowerObservations, SwitchObservation
+from agpipe.calibration.fit.energy import fit_energy
+from agpipe.calibration.fit.estimates import EnergyFit
+from agpipe.calibration.fit.power_model import predicted_power_w
 from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams
 from agpipe.types import Mode

@@ -1,6 +1,6 @@
 """Choose the model structure the data can tell apart, by Akaike's information criterion (pure).
 
-Candidates, each fitted with :func:`agpipe.calibration.fit_energy.fit_energy`:
+Candidates, each fitted with :func:`agpipe.calibration.fit.energy.fit_energy`:
 
 - flight: drag on or off (``drag_coefficient`` fitted, or held at 0; compared only when the
   drag-on fit identifies the drag or runs it to 0, since at one speed the two cannot be told
@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from agpipe.calibration.estimates import EnergyFit
-from agpipe.calibration.fit_energy import concat_observations, fit_energy
-from agpipe.calibration.observations import PowerObservations, SwitchObservation
-from agpipe.calibration.power_model import predicted_power_w
+from agpipe.calibration.features.observations import PowerObservations, SwitchObservation
+from agpipe.calibration.fit.energy import concat_observations, fit_energy
+from agpipe.calibration.fit.estimates import EnergyFit
+from agpipe.calibration.fit.power_model import predicted_power_w
 from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams, RobotKind
 from agpipe.types import Mode

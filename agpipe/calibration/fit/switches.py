@@ -2,7 +2,7 @@
 
 ``transform_energy_j`` is the robust mean of the measured energy of the transition segments,
 ``transform_time_s`` their mean duration: a location estimate per parameter, apart from the
-least-squares fit of the power model (:mod:`agpipe.calibration.fit_energy`).
+least-squares fit of the power model (:mod:`agpipe.calibration.fit.energy`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import optimize, stats
 
-from agpipe.calibration.estimates import UNITS, ParamEstimate
-from agpipe.calibration.observations import SwitchObservation
+from agpipe.calibration.features.observations import SwitchObservation
+from agpipe.calibration.fit.estimates import UNITS, ParamEstimate
 from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams
 from agpipe.types import FloatArray

@@ -5,15 +5,13 @@ from __future__ import annotations
 import datetime as dt
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import agpipe
-from agpipe.calibration.estimates import EnergyFit, ParamEstimate
-from agpipe.calibration.fit_limits import LimitEstimate, LimitsFit
-from agpipe.calibration.validate import RunEnergyCheck
-
-if TYPE_CHECKING:
-    from agpipe.calibration.calibrate import RunCalibration
+from agpipe.calibration.fit.estimates import EnergyFit, ParamEstimate
+from agpipe.calibration.fit.limits import LimitEstimate, LimitsFit
+from agpipe.calibration.prepared import RunCalibration
+from agpipe.calibration.validate.heldout import RunEnergyCheck
 
 __all__ = ["calibration_table"]
 

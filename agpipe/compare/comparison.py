@@ -15,7 +15,6 @@ error that lists the valid ones.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import os
@@ -28,6 +27,7 @@ from agpipe.compare.align import AlignedRun, AlignParams, TimeRequest, align_run
 from agpipe.compare.inputs import PlannedPath, load_run_streams, read_planned_path
 from agpipe.compare.metrics import CompareMetrics, Comparison, MetricParams, compute_metrics
 from agpipe.compare.overlap import Overlap, check_overlap
+from agpipe.compare.replay import write_compare_viewer
 from agpipe.compare.report import (
     error_row,
     metrics_row,
@@ -37,7 +37,7 @@ from agpipe.compare.report import (
     write_mismatch_report,
     write_report,
 )
-from agpipe.compare.viewers import write_compare_viewer
+from agpipe.csvfile import read_csv_table
 from agpipe.errors import AgpipeError, DemError, ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
@@ -266,14 +266,10 @@ class RunPair:
 def read_runs_csv(path: Path) -> list[RunPair]:
     """The pairs of a runs CSV. A file-level problem (unreadable, no header, unknown or missing
     column, no rows) raises one :class:`ScenarioError` naming the file."""
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"could not read the runs CSV {path}: {err}") from err
-    if not rows or not any(c.strip() for c in rows[0]):
+    table = read_csv_table(path, "runs CSV", ScenarioError)
+    header = table.columns
+    if not any(header):
         raise ScenarioError(f"{path}: empty file (expected a header with scenario_id, run)")
-    header = [c.strip() for c in rows[0]]
     valid = RUNS_REQUIRED_COLUMNS + RUNS_OPTIONAL_COLUMNS
     unknown = [c for c in header if c not in valid]
     if unknown:
@@ -285,8 +281,11 @@ def read_runs_csv(path: Path) -> list[RunPair]:
         raise ScenarioError(f"{path}: missing column(s) {', '.join(missing)}")
     base = path.parent
     pairs: list[RunPair] = []
-    for line, cells in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in cells):
+    for line, cells, problem in table.records:
+        if not problem and not any(c.strip() for c in cells):
+            continue
+        if problem:
+            pairs.append(RunPair(line, "", Path(), "", error=problem))
             continue
         if len(cells) != len(header):
             pairs.append(

@@ -15,14 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agpipe.calibration.motion import MotionFeatures, regime_code
+from agpipe.calibration.features.motion import MotionFeatures, regime_code
+from agpipe.calibration.features.timeseries import interp_in_pieces, piece_ids, sample_intervals
 from agpipe.calibration.records import (
     BatterySeries,
     CalibrationOptions,
     IntArray,
     ModeSeries,
 )
-from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, sample_intervals
 from agpipe.energy.measured import battery_power_w
 from agpipe.types import FloatArray, Mode
 

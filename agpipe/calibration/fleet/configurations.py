@@ -14,7 +14,6 @@ power of a run from its thrust alone.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
@@ -23,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agpipe.calibration.fit_energy import fit_energy
-from agpipe.calibration.observations import PowerObservations
+from agpipe.calibration.features.observations import PowerObservations
+from agpipe.calibration.fit.energy import fit_energy
 from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams, RobotKind, RobotParams
+from agpipe.csvfile import read_csv_table
 from agpipe.energy.model import induced_power_w
 from agpipe.errors import CalibrationError
 
@@ -83,15 +83,14 @@ class HoverProxy:
 def read_runs_csv(path: Path, prior: RobotParams) -> dict[str, float]:
     """Per-run masses (kg) from a CSV with ``run_id`` and ``mass_kg`` or ``payload_kg`` (added
     to the prior's mass). A run id may also be the log's file name. Bad rows are errors."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise CalibrationError(f"{path}: cannot read the runs CSV ({err.strerror})") from err
-    rows = list(csv.DictReader(text.splitlines()))
-    if not rows or "run_id" not in rows[0]:
+    table = read_csv_table(path, "runs CSV", CalibrationError)
+    if "run_id" not in table.columns:
         raise CalibrationError(f"{path}: a runs CSV needs a run_id column")
+    problems = [r.problem for r in table.records if r.problem]
+    if problems:
+        raise CalibrationError(f"{path}: {problems[0]}")
     out: dict[str, float] = {}
-    for i, row in enumerate(rows, start=2):
+    for i, row in table.rows():
         run_id = (row.get("run_id") or "").strip()
         mass, payload = (row.get("mass_kg") or "").strip(), (row.get("payload_kg") or "").strip()
         try:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agpipe.calibration.features.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.calibration.records import (
     REGIMES,
     CalibrationOptions,
@@ -19,7 +20,6 @@ from agpipe.calibration.records import (
     ModeSeries,
     PoseSeries,
 )
-from agpipe.calibration.timeseries import interp_in_pieces, piece_ids, window_mean
 from agpipe.types import FloatArray, Mode
 
 __all__ = ["MotionFeatures", "motion_features", "regime_code"]

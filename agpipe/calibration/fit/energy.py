@@ -12,8 +12,8 @@ wider than ``max_relative_ci`` of its value, goes back to its prior (the worst f
 rest are fitted again. Every parameter ends as ``fitted`` or ``prior`` with the reason.
 
 Transitions: ``transform_energy_j`` and ``transform_time_s`` come from the fold/unfold segments
-(:mod:`agpipe.calibration.fit_switches`); the outcome records are in
-:mod:`agpipe.calibration.estimates`.
+(:mod:`agpipe.calibration.fit.switches`); the outcome records are in
+:mod:`agpipe.calibration.fit.estimates`.
 """
 
 from __future__ import annotations
@@ -27,16 +27,16 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from agpipe.calibration.estimates import (
+from agpipe.calibration.features.observations import PowerObservations, SwitchObservation
+from agpipe.calibration.fit.estimates import (
     FIT_PARAMETERS,
     UNITS,
     EnergyFit,
     ParamEstimate,
     regime_stats,
 )
-from agpipe.calibration.fit_switches import switch_estimates
-from agpipe.calibration.observations import PowerObservations, SwitchObservation
-from agpipe.calibration.power_model import predicted_power_w
+from agpipe.calibration.fit.power_model import predicted_power_w
+from agpipe.calibration.fit.switches import switch_estimates
 from agpipe.calibration.records import (
     REGIMES,
     CalibrationOptions,

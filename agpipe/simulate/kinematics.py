@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 from agpipe.config import EnergyParams
 from agpipe.energy.model import drive_coefficients, edge_energy, fly_coefficients
 from agpipe.errors import ConfigError
+from agpipe.terrain.sampling import TerrainSampler
 from agpipe.types import FloatArray, Mode, Waypoints
 
 __all__ = [
@@ -37,7 +38,6 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
-TerrainSampler = Callable[[FloatArray, FloatArray], FloatArray]
 """Ground elevation in metres at x, y (metres in the plan's CRS); NaN where unknown."""
 
 

@@ -1,0 +1,2 @@
+"""Fitting (pure): the energy model's parameters, the M-index limits and the switch energies from
+prepared observations, the model structure the data can tell apart, and the fit's outcomes."""

@@ -1,0 +1,1 @@
+"""Fleets (pure): per-run hover power, payload configurations, per-run facts and proxies."""

@@ -1,0 +1,1 @@
+"""Held-out validation of the calibrated energy model: leave-one-run-out and ``--holdout``."""
