@@ -1,29 +1,25 @@
-"""``hybrid-energy``: the paper's alternation of searches with energy-aware decisions (default).
+"""``hybrid-energy`` (the default planner): the exact minimum energy over the ground grid and one
+terrain-following flight level, then each flight refined by the paper's staged 3D search.
 
-The paper's planner (``hybrid``) drives until eight M-index rejections in a row fire its take-off
-decision, escapes by a staged 3D search and lands at the first landable cell of its landing
-stage. On real terrain that takes off wherever the ground search is merely hemmed in, and lands
-wherever the stage opens. ``hybrid-energy`` keeps the same four parts and makes each decision by
-energy:
+1. *Ground grid plus the lowest flight level*: one exact A* (the layered loop with one level:
+   ``2N`` nodes instead of ``N*(K+1)``) in which every landable cell offers a take-off to, and
+   a landing from, a flight that follows the terrain at the clearance. It is ``optimal``
+   restricted to that level, so every take-off and landing it makes is an energy comparison
+   (nothing fires on a count of rejected neighbours), and it finds a path whenever the full
+   layered graph has one (the lowest level joins every pair of cells).
+2. *Each flight refined in 3D*: the flight between step 1's take-off and landing cells is
+   searched again in all the flight levels by the paper's trap-escape search (Algorithm 2:
+   dummy altitude, take-off / escape / landing stages, SOC rule), aimed at step 1's landing
+   cell, with the stage distances clipped to the hop (the paper's 100 m / 300 m would otherwise
+   never open the landing stage of a short hop over a cliff). The staged flight replaces the
+   terrain-following one when it costs less (over a range of ridges it holds its altitude where
+   the lowest level climbs every ridge), so the plan never costs more than step 1's.
+3. The take-off and landing cells stay step 1's; BAS (the pipeline's, as for ``hybrid``) may
+   move them afterwards.
 
-1. *Ground search with the take-off decision*: an A* on the ground grid in which every landable
-   cell also offers a take-off, priced as a terrain-following flight at the lowest flight level
-   (one extra layer: ``2N`` nodes instead of ``N*(K+1)``). The search takes off where that flight
-   and the drive after it cost less than driving on, or where it is the only way (the ground is
-   cut off), and it lands where landing and driving on is cheapest: every take-off and landing is
-   an energy comparison, none is a count of rejected neighbours.
-2. *Flight search with the trap-escape stages*: each flight of step 1 is searched again in the
-   full flight layers by the paper's trap-escape search (dummy altitude, take-off / escape /
-   landing stages, SOC rule), aimed at the landing cell step 1 chose, with the stage distances
-   clipped to the flight's length (the paper's 100 m / 300 m would otherwise never open the
-   landing stage of a short hop over a cliff). The 3D flight replaces the lowest-level one when
-   it costs less, so the plan never costs more than step 1's.
-3. *Landing*: at the cell of step 1; the ground search's path continues from there.
-4. *Switching-point optimisation*: the pipeline's BAS (as for ``hybrid``) moves the switches.
-
-Because the lowest flight level joins every pair of cells, step 1 finds a path whenever the full
-layered graph has one (the take-off and landing places are the same landable cells); its plan is
-a path of that graph, so ``optimal <= hybrid-energy <= the step-1 relaxation``.
+So ``optimal <= hybrid-energy <= step 1``: the staged search is not exact (``optimal`` is the
+exact search over all levels), and the take-off and landing cells are chosen for the lowest
+level. ``plan_path`` runs ``optimal`` when this plan is not ok (the SOC reserve, the budget).
 """
 
 from __future__ import annotations
@@ -76,11 +72,11 @@ def flight_runs(nodes: IntArray, n: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _relaxed_search(
+def _lowest_level_search(
     grid: PlanningGrid, robot: RobotParams, start: int, goal: int
 ) -> tuple[int, IntArray, int]:
-    """Step 1: A* over the ground grid plus the lowest flight level; ``(status, nodes in the
-    full layered numbering, expansions)``."""
+    """Step 1: exact A* over the ground grid plus the lowest flight level (``optimal``
+    restricted to that level); ``(status, nodes in the full layered numbering, expansions)``."""
     levels = flight_levels(robot)
     landable = grid.landable(robot)
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
@@ -129,11 +125,12 @@ def _staged_flight(
 
 
 def plan_hybrid_energy(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
-    """Energy-aware ground search with take-off decisions, staged flights, landings (see the
-    module docstring); infeasible only when the layered graph has no path at all."""
+    """The exact plan over the ground and the lowest flight level, each flight refined by the
+    staged 3D search when that costs less (see the module docstring); infeasible when the
+    layered graph has no path, the budget runs out or the SOC falls below the reserve."""
     t0 = time.perf_counter()
     s, g = grid.node(*start), grid.node(*goal)
-    status, nodes, expansions = _relaxed_search(grid, robot, s, g)
+    status, nodes, expansions = _lowest_level_search(grid, robot, s, g)
     t1 = time.perf_counter()
     phases = [("ground+takeoff", t1 - t0)]
     if status != params.LAYER_FOUND:

@@ -7,6 +7,8 @@ from scipy import ndimage
 
 from agpipe.types import FloatArray, GridSpec, Terrain
 
+Cell = tuple[int, int]
+
 __all__ = [
     "canyon",
     "closed_lake",
@@ -16,6 +18,7 @@ __all__ = [
     "make_terrain",
     "plane",
     "plateau",
+    "ridges",
     "rough_hills",
     "smooth_costs",
 ]
@@ -99,3 +102,18 @@ def smooth_costs(n: int, contrast: float, seed: int) -> FloatArray:
     rng = np.random.default_rng(seed)
     f = ndimage.gaussian_filter(rng.random((n, n)), 3)
     return 1.0 + (f - f.min()) / (f.max() - f.min()) * contrast
+
+
+def ridges(
+    rows: int = 30, cols: int = 80, height: float = 40.0, period: int = 8, span: Cell = (20, 60)
+) -> Terrain:
+    """Two plains at 100 m joined by a range of parallel sawtooth ridges ``height`` m high, one
+    every ``period`` cells across columns ``span`` and the whole map's rows: too steep to drive
+    (faces of ``atan(2 height / (period cell))``, 45 deg by default), so the way across is a
+    flight, and a flight that follows the terrain climbs every ridge (no energy comes back
+    downhill) where one that holds its altitude above them climbs once."""
+    c = np.arange(cols, dtype=np.float64)
+    phase = ((c - span[0]) % period) / period
+    saw = np.where(phase < 0.5, 2.0 * phase, 2.0 - 2.0 * phase)
+    z = np.where((c >= span[0]) & (c <= span[1]), 100.0 + height * saw, 100.0)
+    return make_terrain(np.tile(z, (rows, 1)), name="ridges")

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from agpipe.config import RobotKind, RobotParams
+from agpipe.energy.model import joules_per_soc
 from agpipe.outputs.parquet import summary_row
 from agpipe.planning import planners
 from agpipe.planning.graph import PlanningGrid, prepare
+from agpipe.planning.hybrid_energy import flight_runs, plan_hybrid_energy
 from agpipe.planning.names import DEFAULT_PLANNER, PlannerName
 from agpipe.planning.planners import plan_path
 from agpipe.scenario import Scenario, plan_scenario
@@ -25,6 +27,7 @@ from tests.planning.terrains import (
     lake,
     make_terrain,
     plateau,
+    ridges,
     rough_hills,
 )
 from tests.planning.test_planners import check_plan_invariants
@@ -113,6 +116,85 @@ def test_feasible_wherever_optimal_is_on_rough_hills_with_cliffs() -> None:
     for _ in range(8):
         a, b = (int(v) for v in rng.choice(landable, 2, replace=False))
         both(grid, divmod(a, grid.cols), divmod(b, grid.cols))
+
+
+def test_flight_runs_are_the_take_off_and_landing_indices_of_each_flight() -> None:
+    n = 10  # ground nodes 0..9, flight nodes >= 10
+    nodes = np.array([0, 1, 12, 13, 4, 5, 16, 7, 8], dtype=np.int64)
+    assert flight_runs(nodes, n) == [(1, 4), (5, 7)]
+    assert flight_runs(np.array([0, 1, 2], dtype=np.int64), n) == []
+
+
+def _ridge_plans() -> tuple[PlanningGrid, Plan, Plan, Plan]:
+    """hybrid-energy, optimal and the exact plan over the ground and one terrain-following
+    flight level (what hybrid-energy's first step finds) across the ridge range."""
+    grid = prepare(ridges())
+    start, goal = RIDGE_TRIP
+    e = plan_path(grid, start, goal, ROBOT, PlannerName.HYBRID_ENERGY)
+    o = plan_path(grid, start, goal, ROBOT, PlannerName.OPTIMAL)
+    one_level = ROBOT.with_overrides("planner", ceiling_agl_m=ROBOT.planner.clearance_m)
+    lowest = plan_path(grid, start, goal, one_level, PlannerName.OPTIMAL)
+    return grid, e, o, lowest
+
+
+RIDGE_TRIP = ((15, 5), (15, 74))
+
+
+def test_over_a_ridge_range_the_staged_3d_flight_holds_its_altitude() -> None:
+    """What hybrid-energy is: the exact minimum over the ground and one terrain-following flight
+    level, then each flight searched again by the paper's staged 3D search. Across sawtooth
+    ridges the terrain-following flight climbs every ridge; the staged flight climbs once and
+    holds its altitude, so it is kept; it is not the exact 3D flight, so optimal is cheaper
+    still. (Replaced by optimal, or without the 3D step, this test fails.)"""
+    grid, e, o, lowest = _ridge_plans()
+    assert e.ok and o.ok and lowest.ok
+    assert e.planner == PlannerName.HYBRID_ENERGY and "fallback" not in e.metadata
+    check_plan_invariants(grid, e, ROBOT)
+    assert e.n_switches == 2 and lowest.n_switches == 2
+    assert e.energy_j < 0.9 * lowest.energy_j  # holding altitude beats following the ridges
+    assert e.energy_j > 1.01 * o.energy_j  # the staged search is not the exact 3D search
+    extra = dict(e.stats.extra)
+    assert extra["flights"] == 1.0 and extra["flights_3d"] == 1.0, "the staged flight is kept"
+    # The kept flight holds its altitude: it climbs once, to above the highest ridge, while the
+    # terrain-following one climbs and sinks with every ridge.
+    assert e.waypoints is not None and lowest.waypoints is not None
+
+    def climbs(plan: Plan) -> float:
+        assert plan.waypoints is not None
+        air = plan.waypoints.z[plan.waypoints.level >= 0]  # the flight nodes, in order
+        return float(np.clip(np.diff(air), 0.0, None).sum())
+
+    assert climbs(e) < 0.5 * climbs(lowest)
+
+
+def test_soc_reserve_decides_between_hybrid_energy_and_the_optimal_fallback() -> None:
+    """A real fallback: from a low start SOC the staged flight's extra energy over the exact one
+    takes the battery below its reserve, so plan_path plans with optimal and says why; from a
+    little more SOC hybrid-energy's own plan keeps the reserve, which its terrain-following first
+    step alone would not. (Replaced by optimal, or without the 3D step, this test fails.)"""
+    grid, e, o, lowest = _ridge_plans()
+    q = joules_per_soc(ROBOT.energy)
+    reserve = ROBOT.battery.soc_reserve
+    start, goal = RIDGE_TRIP
+    assert o.energy_j < e.energy_j < lowest.energy_j
+    # Enough for hybrid-energy's plan, not for the terrain-following one.
+    soc0 = reserve + 0.5 * (e.energy_j + lowest.energy_j) / q
+    ample = plan_path(grid, start, goal, ROBOT.with_overrides("battery", soc0=soc0))
+    assert ample.ok and ample.planner == PlannerName.HYBRID_ENERGY, ample.metadata
+    assert "fallback" not in ample.metadata
+    assert ample.energy_j == pytest.approx(e.energy_j, rel=1e-12)
+    assert ample.soc_min >= reserve
+    # Enough for optimal's plan, not for hybrid-energy's: the fallback plans, and says why.
+    soc0 = reserve + 0.5 * (o.energy_j + e.energy_j) / q
+    low = ROBOT.with_overrides("battery", soc0=soc0)
+    own = plan_hybrid_energy(grid, start, goal, low)
+    assert own.status is PlanStatus.INFEASIBLE and "SOC falls below the reserve" in own.reason
+    plan = plan_path(grid, start, goal, low)
+    assert plan.ok and plan.planner == PlannerName.OPTIMAL
+    assert plan.energy_j == pytest.approx(o.energy_j, rel=1e-12)
+    assert plan.soc_min >= reserve
+    assert plan.metadata["fallback"].startswith("hybrid-energy was infeasible: SOC falls below")
+    assert plan.metadata["fallback"].endswith("; planned by optimal")
 
 
 def test_fallback_to_optimal_is_said(monkeypatch: pytest.MonkeyPatch) -> None:
