@@ -1,8 +1,11 @@
 """Robot parameter file (TOML): energy model, M-index limits, planner and battery settings.
 
 The file has the tables ``[robot]``, ``[energy]``, ``[limits]``, ``[planner]``, ``[battery]``,
-``[optimiser]`` (switching-point optimisation, ``docs/optimisation.md``) and an optional
-``[calibration]`` (written by ``agpipe calibrate``, carried along, not used to plan).
+``[optimiser]`` (switching-point optimisation, ``docs/optimisation.md``), an optional
+``[uncertainty]`` (the predictive distribution of the energy,
+:class:`~agpipe.energy.uncertainty.EnergyUncertainty`; without it plans carry no band and
+``--risk`` is refused) and an optional ``[calibration]`` (written by ``agpipe calibrate``,
+carried along, not used to plan).
 Every key is optional; a missing key takes the default below (the paper's robot). An unknown key,
 a value of the wrong type, or a value out of range is a :class:`~agpipe.errors.ConfigError` that
 names the file and the key. See ``docs/robot.md`` for the meaning of each key.
@@ -19,12 +22,15 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tomli_w
 
 from agpipe.errors import ConfigError
 from agpipe.files import atomic_path
+
+if TYPE_CHECKING:  # imported where used: agpipe.energy imports this module
+    from agpipe.energy.uncertainty import EnergyUncertainty
 
 __all__ = [
     "FORMAT_VERSION",
@@ -79,6 +85,10 @@ class EnergyParams:
     drive_slope_term: bool = True  # add m*g*dh when driving uphill
     drive_regen_fraction: float = 0.0  # fraction of m*g*|dh| recovered driving downhill
     transform_time_s: float = 10.0  # duration of one fold/unfold (for the time line)
+    # Multipliers of every flight / drive edge energy (1: the model as it is); --risk plans
+    # with each mode's energy quantile factor here (agpipe.energy.band.priced_robot).
+    fly_energy_scale: float = 1.0
+    drive_energy_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -176,6 +186,8 @@ class RobotParams:
     planner: PlannerParams = field(default_factory=PlannerParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     optimiser: OptimiserParams = field(default_factory=OptimiserParams)
+    # None: the file has no [uncertainty]: plans carry no band (agpipe.energy.band).
+    uncertainty: EnergyUncertainty | None = None
     calibration: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -185,6 +197,12 @@ class RobotParams:
         """A copy with some keys of one section replaced (validated)."""
         current = getattr(self, section)
         return dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
+
+    def with_uncertainty(self, uncertainty: EnergyUncertainty | None) -> RobotParams:
+        """These parameters with ``uncertainty`` as their ``[uncertainty]`` (None removes it);
+        :func:`save_robot` writes it. Calibration's validation calls this with the
+        distribution it measured on held-out runs."""
+        return dataclasses.replace(self, uncertainty=uncertainty)
 
     def param_hash(self) -> str:
         """Content hash of every parameter that changes a plan (calibration provenance excluded)."""
@@ -226,6 +244,8 @@ _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
         "battery_capacity_wh": _POSITIVE,
         "drive_regen_fraction": _FRACTION,
         "transform_time_s": _NONNEG,
+        "fly_energy_scale": _POSITIVE,
+        "drive_energy_scale": _POSITIVE,
     },
     "limits": {
         "max_pitch_deg": _ANGLE,
@@ -280,6 +300,12 @@ _CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
 def _validate(robot: RobotParams, source: str) -> None:
     if not isinstance(robot.kind, RobotKind):
         raise ConfigError(f"{source}: [robot] kind must be a RobotKind")
+    if robot.uncertainty is not None:
+        from agpipe.energy.uncertainty import EnergyUncertainty, check_uncertainty
+
+        if not isinstance(robot.uncertainty, EnergyUncertainty):
+            raise ConfigError(f"{source}: [uncertainty] must be an EnergyUncertainty")
+        check_uncertainty(robot.uncertainty, source)
     for section, cls in _SECTIONS.items():
         obj = getattr(robot, section)
         if not isinstance(obj, cls):
@@ -345,9 +371,40 @@ def _coerce(section: str, cls: type[Any], table: Any, source: str) -> Any:
     return obj
 
 
+def _uncertainty(table: Any, source: str) -> EnergyUncertainty:
+    """The ``[uncertainty]`` table as an :class:`EnergyUncertainty` (every key but
+    ``fly_log_sigma`` and ``drive_log_sigma`` optional; ``dof`` may be ``inf``)."""
+    from agpipe.energy.uncertainty import EnergyUncertainty, check_uncertainty
+
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [uncertainty] must be a table")
+    known = {f.name: f for f in fields(EnergyUncertainty)}
+    for key in table:
+        if key not in known:
+            raise ConfigError(
+                f"{source}: unknown key [uncertainty] {key} "
+                f"(valid keys: {', '.join(sorted(known))})"
+            )
+    for key in ("fly_log_sigma", "drive_log_sigma"):
+        if key not in table:
+            raise ConfigError(f"{source}: [uncertainty] lacks the key {key}")
+    values: dict[str, Any] = {}
+    for f in fields(EnergyUncertainty):
+        value = table.get(f.name, f.default)
+        if f.type == "float" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        _check_type(f"{source}: [uncertainty] {f.name}", value, f.type)
+        values[f.name] = value
+    unc = EnergyUncertainty.__new__(EnergyUncertainty)
+    for key, value in values.items():
+        object.__setattr__(unc, key, value)
+    check_uncertainty(unc, source)  # the constructor's checks, naming this file
+    return unc
+
+
 def robot_from_dict(data: dict[str, Any], source: str = "<dict>") -> RobotParams:
     """Build and validate robot parameters from a parsed TOML document."""
-    allowed = {"format_version", "robot", "calibration", *_SECTIONS}
+    allowed = {"format_version", "robot", "calibration", "uncertainty", *_SECTIONS}
     for key in data:
         if key not in allowed:
             raise ConfigError(
@@ -373,8 +430,15 @@ def robot_from_dict(data: dict[str, Any], source: str = "<dict>") -> RobotParams
     calibration = data.get("calibration", {})
     if not isinstance(calibration, dict):
         raise ConfigError(f"{source}: [calibration] must be a table")
+    uncertainty = _uncertainty(data["uncertainty"], source) if "uncertainty" in data else None
     robot = RobotParams.__new__(RobotParams)
-    fields_in = {"name": name, "kind": kind, **sections, "calibration": calibration}
+    fields_in = {
+        "name": name,
+        "kind": kind,
+        **sections,
+        "uncertainty": uncertainty,
+        "calibration": calibration,
+    }
     for key, value in fields_in.items():
         object.__setattr__(robot, key, value)
     _validate(robot, source)
@@ -418,6 +482,8 @@ def robot_to_dict(robot: RobotParams) -> dict[str, Any]:
     }
     for section in _SECTIONS:
         out[section] = dataclasses.asdict(getattr(robot, section))
+    if robot.uncertainty is not None:  # a robot without one keeps its hash and its file
+        out["uncertainty"] = robot.uncertainty.as_dict()
     if robot.calibration:
         out["calibration"] = robot.calibration
     return out

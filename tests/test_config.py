@@ -118,3 +118,61 @@ def test_robot_kind_round_trips_and_unknown_kind_names_the_key(tmp_path: Path) -
     assert robot_from_dict({}).kind is RobotKind.HYBRID
     with pytest.raises(ConfigError, match=r"\[robot\] kind = 'boat'"):
         robot_from_dict({"robot": {"kind": "boat"}})
+
+
+def test_uncertainty_table_round_trips_and_a_file_without_it_has_none(tmp_path: Path) -> None:
+    import math
+
+    from agpipe.energy.uncertainty import EnergyUncertainty
+
+    plain = RobotParams()
+    assert plain.uncertainty is None and load_robot(save_robot(plain, tmp_path / "p.toml")) == plain
+    assert "uncertainty" not in tomllib.loads(robot_to_toml(plain))  # nor in its param hash
+    for dof in (math.inf, 4.5):
+        unc = EnergyUncertainty(0.12, 0.2, fly_log_bias=-0.03, dof=dof, source="loo", runs=48)
+        robot = plain.with_uncertainty(unc)
+        path = save_robot(robot, tmp_path / "r.toml")
+        table = tomllib.loads(path.read_text())["uncertainty"]
+        assert table == unc.as_dict()
+        back = load_robot(path)
+        assert back == robot and back.uncertainty == unc
+        assert load_robot(save_robot(back.with_uncertainty(None), path)) == plain
+        assert back.param_hash() == robot.param_hash() != plain.param_hash()
+    # Only the two sigmas are required; an integer dof reads as a number.
+    short = tmp_path / "short.toml"
+    short.write_text("[uncertainty]\nfly_log_sigma = 0.1\ndrive_log_sigma = 0\ndof = 7\n")
+    unc = load_robot(short).uncertainty
+    assert unc is not None
+    assert (unc.dof, unc.drive_log_sigma, unc.fly_log_bias, unc.source, unc.runs) == (
+        7.0,
+        0.0,
+        0.0,
+        "stated",
+        0,
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (
+            "fly_log_sigma = 0.1\ndrive_log_sigma = 0.1\nsigma = 1\n",
+            r"unknown key \[uncertainty\] sigma",
+        ),
+        ("fly_log_sigma = -0.1\ndrive_log_sigma = 0.1\n", r"fly_log_sigma = -0.1 is out of range"),
+        ("fly_log_sigma = nan\ndrive_log_sigma = 0.1\n", r"fly_log_sigma = nan is not finite"),
+        ("fly_log_sigma = 0.1\ndrive_log_sigma = 0.1\ndof = 2\n", r"dof = 2.0 is out of range"),
+        ("fly_log_sigma = 0.1\ndrive_log_sigma = 0.1\ndof = -inf\n", r"dof = -inf is out of"),
+        ('fly_log_sigma = "wide"\ndrive_log_sigma = 0.1\n', r"fly_log_sigma = 'wide': expected"),
+        ("fly_log_sigma = 0.1\n", r"\[uncertainty\] lacks the key drive_log_sigma"),
+        ("fly_log_sigma = 0.1\ndrive_log_sigma = 0.1\nruns = 2.5\n", r"runs = 2.5: expected an"),
+    ],
+)
+def test_bad_uncertainty_tables_name_the_file_and_key(
+    tmp_path: Path, text: str, match: str
+) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text("[uncertainty]\n" + text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_robot(path)
+    assert str(path) in str(info.value)

@@ -8,6 +8,8 @@ E = E_hover(mode) + E_move(mode) + E_transform.
 * Driving an edge: E = standby + mu*m*g*L + rho*A_drive*Cd*v_drive^2/2 * L (+ m*g*dh uphill when
   ``drive_slope_term``; minus ``drive_regen_fraction``*m*g*|dh| downhill; never below zero).
 * Each take-off and each landing costs ``transform_energy_j`` (E_expand/fold + ground effect).
+* ``fly_energy_scale`` / ``drive_energy_scale`` multiply every flight / drive edge energy (1 in
+  the paper's model; ``--risk`` plans with each mode's energy quantile factor there).
 
 Every edge energy is the affine form ``step + per_m*L + up_per_m*max(dh,0) + down_per_m*max(-dh,0)``
 (clamped at zero), so one tuple of four coefficients per mode describes the whole model to the
@@ -78,7 +80,8 @@ def fly_coefficients(p: EnergyParams) -> EdgeCoefficients:
     climb = p.mass_kg * p.gravity_mps2 if p.fly_climb_term else 0.0
     if p.climb_through_motor_efficiency:
         climb /= p.motor_efficiency
-    return EdgeCoefficients(0.0, hover_power_w(p) / p.v_fly_mps + drag, climb, 0.0)
+    k = p.fly_energy_scale
+    return EdgeCoefficients(0.0, k * (hover_power_w(p) / p.v_fly_mps + drag), k * climb, 0.0)
 
 
 def drive_coefficients(p: EnergyParams) -> EdgeCoefficients:
@@ -91,7 +94,8 @@ def drive_coefficients(p: EnergyParams) -> EdgeCoefficients:
         step = 0.0
     mg = p.mass_kg * p.gravity_mps2
     up = mg if p.drive_slope_term else 0.0
-    return EdgeCoefficients(step, per_m, up, -p.drive_regen_fraction * mg)
+    k = p.drive_energy_scale
+    return EdgeCoefficients(k * step, k * per_m, k * up, -k * p.drive_regen_fraction * mg)
 
 
 def affine_edge_energy(
