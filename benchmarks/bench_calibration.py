@@ -1,4 +1,6 @@
-"""Calibration benchmark: held-out (leave-one-run-out) energy error per run, median and p90.
+"""Calibration benchmark: held-out (leave-one-run-out) energy error per run, median and p90,
+and whether each run's measured energy lies in the 90 % interval of its blind prediction, with
+the coverage and the median interval width per fleet.
 
     .venv/bin/python benchmarks/bench_calibration.py [--real] [--fleet] [--runs-csv]
 
@@ -31,6 +33,7 @@ sys.path.insert(0, str(REPO))
 
 from agpipe.calibration import calibrate_paths  # noqa: E402
 from agpipe.calibration.paths import CalibrationOutput  # noqa: E402
+from agpipe.calibration.validate.heldout import RunEnergyCheck  # noqa: E402
 from agpipe.config import load_robot  # noqa: E402
 from agpipe.logs import ingest_paths  # noqa: E402
 from tests.calibration.simulated import PATH_A, PATH_B, PATH_C, simulate, write_dem  # noqa: E402
@@ -43,28 +46,72 @@ FLIGHTS = {
     "px4_quad_6s_esc_39s.ulg": "px4_quad_6s_prior.toml",
 }
 PAYLOADS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.15, 0.35)
+
+
+def payloads(n: int) -> tuple[float, ...]:
+    """``n`` payloads (fractions of the mass) over 0-40 %: :data:`PAYLOADS` first, then evenly
+    spaced ones in a fixed shuffled order (so paths A, B and C each get a spread)."""
+    if n <= len(PAYLOADS):
+        return PAYLOADS[:n]
+    extra = np.random.default_rng(0).permutation(np.linspace(0.0, 0.4, n - len(PAYLOADS)))
+    return (*PAYLOADS, *(round(float(x), 4) for x in extra))
+
+
 PATHS = (PATH_A, PATH_B, PATH_C)
 
 
-def _print(title: str, output: CalibrationOutput, held_out: bool = True) -> list[float]:
+def _interval(c: RunEnergyCheck) -> str:
+    inside = c.inside_interval
+    if inside is None:
+        return "90% interval: none"
+    return (
+        f"90% [{c.held_out_p05_j / 1e3:8.2f}, {c.held_out_p95_j / 1e3:8.2f}] kJ "
+        f"{'inside' if inside else 'OUTSIDE'}"
+    )
+
+
+def _print(
+    title: str, output: CalibrationOutput, held_out: bool = True, role: str = "fit"
+) -> list[float]:
+    """Per run: measured energy, held-out (or fit) error, the 90 % interval and whether the
+    measured energy lies inside; then median/p90 |error|, coverage and median relative width
+    over the used runs (the ``--holdout`` runs with ``role="holdout"``)."""
     result = output.result
     print(f"\n## {title}\n{result.screen_summary}")
     for line in result.contradictions:
         print(f"prior mismatch: {line}")
-    errors = []
+    errors: list[float] = []
+    inside: list[bool] = []
+    widths: list[float] = []
     for c in result.validation:
         err = c.held_out_error if held_out else c.calibrated_error
-        used = "used" if c.used_for_energy else f"excluded ({c.excluded_reason[:60]})"
+        counted = c.role == role and (c.used_for_energy or role == "holdout")
+        used = "used" if c.used_for_energy else f"excluded ({c.excluded_reason[:40]})"
         print(
-            f"{c.run_id:28s} {used:70s} measured {c.measured_j / 1e3:8.2f} kJ  "
-            f"{'held out' if held_out else 'fit'} {err:+8.2%}  {c.held_out_basis[:60]}"
+            f"{c.run_id:24s} {c.role:7s} {used:50s} measured {c.measured_j / 1e3:8.2f} kJ  "
+            f"{'held out' if held_out else 'fit'} {err:+8.2%}  {_interval(c)}  "
+            f"{c.held_out_basis[:50]}"
         )
-        if c.used_for_energy and math.isfinite(err):
+        if counted and math.isfinite(err):
             errors.append(abs(err))
+            if held_out and c.inside_interval is not None:
+                inside.append(c.inside_interval)
+                widths.append((c.held_out_p95_j - c.held_out_p05_j) / c.held_out_j)
     if errors:
         print(
-            f"|error| over {len(errors)} used runs: median {np.median(errors):.2%}, "
+            f"|error| over {len(errors)} {role} runs: median {np.median(errors):.2%}, "
             f"p90 {np.percentile(errors, 90):.2%}"
+        )
+    if inside:
+        print(
+            f"90% interval: coverage {np.mean(inside):.1%} ({sum(inside)} of {len(inside)}), "
+            f"median width {np.median(widths):.1%} of the prediction"
+        )
+    unc = result.uncertainty
+    if unc is not None:
+        print(
+            f"[uncertainty] written: fly_log_sigma {unc.fly_log_sigma:.4f}, drive_log_sigma "
+            f"{unc.drive_log_sigma:.4f}, dof {unc.dof:g} ({unc.source})"
         )
     return errors
 
@@ -110,13 +157,13 @@ def _one_hz_modes(folder: Path) -> None:
     )
 
 
-def fleet(work: Path) -> None:
+def fleet(work: Path, n_runs: int = len(PAYLOADS)) -> None:
     truth = load_robot(ROBOTS / "true_robot.toml")
     dem = write_dem(work / "plane.tif")
     folders: list[Path] = []
     masses: dict[str, float] = {}
-    for i, payload in enumerate(PAYLOADS):
-        name = f"p{int(payload * 100):02d}_{i}"
+    for i, payload in enumerate(payloads(n_runs)):
+        name = f"p{round(payload * 100):02d}_{i}"
         robot = dataclasses.replace(
             truth,
             energy=dataclasses.replace(truth.energy, mass_kg=truth.energy.mass_kg * (1 + payload)),
@@ -155,6 +202,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--real", action="store_true")
     parser.add_argument("--fleet", action="store_true")
+    parser.add_argument(
+        "--fleet-runs",
+        type=int,
+        default=len(PAYLOADS),
+        help="simulated runs with payloads over 0-40 %% (besides the two junk runs)",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -164,7 +217,7 @@ def main() -> None:
             else:
                 print(f"{SHARED} is absent: no real logs")
         if args.fleet or not args.real:
-            fleet(work)
+            fleet(work, args.fleet_runs)
 
 
 if __name__ == "__main__":

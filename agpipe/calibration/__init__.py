@@ -48,7 +48,8 @@ from agpipe.calibration.records import (
 )
 from agpipe.calibration.report.markdown import render_markdown, write_report
 from agpipe.calibration.report.robot_table import calibration_table
-from agpipe.calibration.validate.heldout import RunEnergyCheck, leave_one_run_out
+from agpipe.calibration.validate.crossval import leave_one_run_out
+from agpipe.calibration.validate.heldout import RunEnergyCheck
 
 __all__ = [
     "FIT_PARAMETERS",

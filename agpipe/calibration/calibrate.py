@@ -13,12 +13,12 @@ import datetime as dt
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from agpipe.calibration.features.motion import motion_features
 from agpipe.calibration.features.observations import (
-    PowerObservations,
     SwitchObservation,
     measured_power,
     power_observations,
@@ -26,42 +26,42 @@ from agpipe.calibration.features.observations import (
 )
 from agpipe.calibration.features.timeseries import describe_gaps
 from agpipe.calibration.features.tracks import drive_track, spin_up_on_ground, switch_places
-from agpipe.calibration.fit.energy import fit_energy
 from agpipe.calibration.fit.estimates import EnergyFit
-from agpipe.calibration.fit.limits import (
-    LimitsFit,
-    fit_limits,
-)
-from agpipe.calibration.fit.structure import StructureChoice, choose_structure
+from agpipe.calibration.fit.limits import LimitsFit, fit_limits
+from agpipe.calibration.fit.structure import StructureChoice
 from agpipe.calibration.fleet.configurations import (
     Configuration,
     HoverProxy,
     configurations,
-    hover_proxy,
     run_hover,
     with_hover_power,
 )
 from agpipe.calibration.prepared import RunCalibration
-from agpipe.calibration.records import (
-    CalibrationOptions,
-    RunStreams,
-)
+from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.report.robot_table import calibration_table
 from agpipe.calibration.screening import RunScreen, fleet_screen, prior_contradictions, screen_run
-from agpipe.calibration.validate.heldout import (
-    RunEnergyCheck,
-    leave_one_run_out,
-    predictable,
-    run_energy_j,
+from agpipe.calibration.validate.crossval import FoldProblem, leave_one_run_out
+from agpipe.calibration.validate.folds import (
+    FoldModel,
+    ModeEnergy,
+    Prediction,
+    TrainingRun,
+    blind_run,
+    fit_fold,
+    measured_energy,
+    model_energy,
+    predict,
 )
+from agpipe.calibration.validate.heldout import RunEnergyCheck
+from agpipe.calibration.validate.spread import heldout_spread, log_error
 from agpipe.config import EnergyParams, RobotKind, RobotParams
 from agpipe.energy.model import joules_per_soc
+from agpipe.energy.uncertainty import EnergyUncertainty
 from agpipe.errors import CalibrationError, ConfigError
 from agpipe.terrain import TerrainLayers, derive_layers
 from agpipe.types import Terrain
 
 __all__ = ["CalibrationResult", "RunCalibration", "calibrate_runs", "prepare_run"]
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +83,7 @@ class CalibrationResult:
     configurations: tuple[Configuration, ...] = ()
     holdout: tuple[RunCalibration, ...] = ()
     proxy: HoverProxy | None = None
+    uncertainty: EnergyUncertainty | None = None  # the robot file's [uncertainty]
 
     @property
     def screen_summary(self) -> str:
@@ -147,6 +148,7 @@ def prepare_run(
         return RunCalibration(run, None, (), None, (), tuple(notes), "no pose", screen, kind)
     observations = None
     switches: list[SwitchObservation] = []
+    blind, measured = None, None
     if power is not None:
         observations = power_observations(run.run_id, power, motion, options)
         observations = dataclasses.replace(
@@ -154,6 +156,12 @@ def prepare_run(
             used=observations.used & screen.segment_mask(observations.t_s),
             mass_kg=np.full(observations.t_s.shape, run.mass_kg),
         )
+        switches, switch_notes = switch_observations(run.run_id, run.modes, power, options)
+        notes += switch_notes
+        # The blind view is taken before anything is relabelled by power.
+        thrust = float(run.vehicle.get("hover_thrust", math.nan))
+        blind = blind_run(observations, switches, run.mass_kg, thrust)
+        measured = measured_energy(blind, observations.power_w, switches)
         observations, trimmed = spin_up_on_ground(observations, screen)
         if trimmed:
             notes.append(
@@ -169,8 +177,6 @@ def prepare_run(
             )
         elif not observations.used.any():
             notes.append("no power observation is clear of mode and regime changes")
-        switches, switch_notes = switch_observations(run.run_id, run.modes, power, options)
-        notes += switch_notes
     track = drive_track(run, motion, options, terrain, layers, notes, kind)
     if not kind.drives:
         notes.append(f"a {kind.value} does not drive: no drive limits from this run")
@@ -181,7 +187,17 @@ def prepare_run(
         )
     places = switch_places(run, terrain, layers, options)
     return RunCalibration(
-        run, observations, tuple(switches), track, places, tuple(notes), power_note, screen, kind
+        run,
+        observations,
+        tuple(switches),
+        track,
+        places,
+        tuple(notes),
+        power_note,
+        screen,
+        kind,
+        blind,
+        measured,
     )
 
 
@@ -219,7 +235,8 @@ def calibrate_runs(
     holdout: Sequence[RunStreams] = (),
 ) -> CalibrationResult:
     """Fit the energy model and the M-index to ``runs`` (see ``docs/calibration.md``) and
-    predict the ``holdout`` runs with it.
+    predict the ``holdout`` runs with it; every held-out prediction is blind to its run's
+    battery (:mod:`agpipe.calibration.validate.folds`).
 
     Raises :class:`CalibrationError` when there is no run, and when the fitted robot would not
     be a valid robot file (never expected: every value is bounded).
@@ -239,35 +256,30 @@ def calibrate_runs(
 
     every = [*runs, *holdout]
     prepared_all = [prepare_run(r, prior, options, terrain, layers, run_kind(r)) for r in every]
-    raw_screens = [p.screen for p in prepared_all if p.screen is not None]
-    screens, hover_bad = fleet_screen(raw_screens, every, prior)
-    by_id = {sc.run_id: sc for sc in screens}
-    prepared_all = [_screened(p, by_id[p.run.run_id]) for p in prepared_all]
+    # Screening looks at one run; the fleet-level hover rule only reports, over the training
+    # runs (a held-out run never votes).
+    screens = [p.screen for p in prepared_all if p.screen is not None]
+    hover_bad, suspects = fleet_screen(screens[: len(runs)], runs, prior)
+    prepared_all = [_screened(p, p.screen) if p.screen else p for p in prepared_all]
     contradictions += prior_contradictions(screens, every, prior, hover_bad)
+    notes += suspects
     prepared = tuple(prepared_all[: len(runs)])
     held = tuple(prepared_all[len(runs) :])
-    observations = {p.run.run_id: p.observations for p in prepared if p.observations is not None}
-    switches = {p.run.run_id: p.switches for p in prepared}
-    obs_list = list(observations.values())
-    sw_list = [s for ss in switches.values() for s in ss]
-    structure = choose_structure(obs_list, sw_list, prior.energy, options, step_m, kind)
-    fit_step = structure.fit_step_m if step_m is None else step_m
-    fixed = {"drag_coefficient": "drag off (the chosen structure)"} if structure.drag_off else {}
     empty_reason = "; ".join(
         f"{p.run.run_id}: {p.screen.reason if p.screen and p.screen.reason else p.power_note}"
         for p in prepared
     )
-    energy_fit = fit_energy(
-        obs_list,
-        sw_list,
-        structure.energy,
+    training = _training(prepared)
+    model = fit_fold(
+        training,
+        prior.energy,
         options,
-        fit_step,
+        step_m,
+        kind,
         empty_reason=f"no run has a measured power ({empty_reason})",
-        kind=kind,
-        fixed=fixed,
     )
-    energy_fit = _written_standby(energy_fit, prior, step_m, fit_step)
+    structure, fit_step = model.structure, model.step_m
+    energy_fit = _written_standby(model.fit, prior, step_m, fit_step)
     limits_fit = fit_limits(
         [p.track for p in prepared if p.track is not None],
         [pl for p in prepared for pl in p.places],
@@ -277,8 +289,10 @@ def calibrate_runs(
     )
     if not kind.drives:
         limits_fit = _no_drive_limits(limits_fit, prior, kind)
-    fleet = _fleet(prepared, held, energy_fit, structure.energy, options, fit_step, fixed, kind)
+    fleet = _fleet(prepared, held, model, prior.energy, options, step_m, kind)
     notes += [*energy_fit.notes, *limits_fit.notes, *fleet.notes]
+    uncertainty, why = _robot_uncertainty(fleet.checks)
+    notes.append(why)
     when = (now or dt.datetime.now(dt.UTC)).replace(microsecond=0)
     table = calibration_table(
         prepared, energy_fit, limits_fit, fleet.checks, prior_source, step_m, when
@@ -298,6 +312,7 @@ def calibrate_runs(
             energy=energy_fit.energy,
             limits=limits_fit.limits,
             calibration=table,
+            uncertainty=uncertainty,
         )
     except ConfigError as err:
         raise CalibrationError(f"calibration produced an invalid robot file: {err}") from err
@@ -317,6 +332,36 @@ def calibrate_runs(
         configurations=tuple(fleet.configurations),
         holdout=held,
         proxy=fleet.proxy,
+        uncertainty=uncertainty,
+    )
+
+
+def _robot_uncertainty(
+    checks: Sequence[RunEnergyCheck],
+) -> tuple[EnergyUncertainty | None, str]:
+    """The predictive distribution for the robot file, from the leave-one-run-out log errors
+    of the runs used for energy, and a note saying what it is."""
+    fly: list[float] = []
+    drive: list[float] = []
+    for c in checks:
+        if c.role != "fit" or not c.used_for_energy:
+            continue
+        for errors, measured, predicted in (
+            (fly, c.measured_fly_j, c.held_out_fly_j),
+            (drive, c.measured_drive_j, c.held_out_drive_j),
+        ):
+            if (e := log_error(measured, predicted)) is not None:
+                errors.append(e)
+    source = f"leave-one-run-out log errors (fly {len(fly)} runs, drive {len(drive)} runs)"
+    unc = heldout_spread(fly, drive, source)
+    if unc is None:
+        return None, (
+            f"no [uncertainty] written (plans with this robot carry no band): {source}; a "
+            "spread needs at least 3 held-out runs in each mode that has energy"
+        )
+    return unc, (
+        f"[uncertainty] from {source}: fly sigma {unc.fly_log_sigma:.3f}, drive sigma "
+        f"{unc.drive_log_sigma:.3f} (log energy), Student-t dof {unc.dof:g}"
     )
 
 
@@ -363,30 +408,38 @@ class _Fleet:
     notes: list[str]
 
 
+def _training(prepared: Sequence[RunCalibration]) -> list[TrainingRun]:
+    """The runs a fit may use: screened in for energy, with observations to fit."""
+    out = []
+    for p in prepared:
+        o = p.observations
+        if o is None or p.blind is None or p.measured is None or not o.used.any():
+            continue
+        if "energy" not in p.used_for:
+            continue
+        out.append(TrainingRun(p.run.run_id, o, p.switches, p.blind, p.measured))
+    return out
+
+
 def _fleet(
     prepared: Sequence[RunCalibration],
     held: Sequence[RunCalibration],
-    energy_fit: EnergyFit,
-    base: EnergyParams,
+    model: FoldModel,
+    prior: EnergyParams,
     options: CalibrationOptions,
-    step: float | None,
-    fixed: dict[str, str],
+    step_m: float | None,
     kind: RobotKind,
 ) -> _Fleet:
-    """Configurations, the hover-thrust proxy and every run's energy check (fit and held out)."""
-    obs = {p.run.run_id: p.observations for p in prepared if p.observations is not None}
-    switches = {p.run.run_id: p.switches for p in prepared}
-    used = [
-        r
-        for r, o in obs.items()
-        if o.used.any() and next(p for p in prepared if p.run.run_id == r).used_for
-    ]
-    energy = energy_fit.energy
+    """Configurations, the hover-thrust proxy and every run's energy check: the fit on all
+    runs (in-sample, own configuration), each leave-one-run-out fold, and ``--holdout``."""
+    training = _training(prepared)
+    obs = {t.run_id: t.observations for t in training}
+    energy, step = model.energy, model.step_m
     notes: list[str] = []
-    hovers = run_hover({r: obs[r] for r in used}, energy, options, step) if kind.flies else []
-    has_mass = any(np.isfinite(obs[r].mass_kg).any() for r in used)
+    hovers = run_hover(obs, energy, options, step) if kind.flies else []
+    has_mass = any(np.isfinite(o.mass_kg).any() for o in obs.values())
     configs = configurations(hovers) if len(hovers) >= 2 else []
-    calibrated: dict[str, EnergyParams] = dict.fromkeys(obs, energy)
+    calibrated: dict[str, EnergyParams] = {}
     config_of = {run: c.name for c in configs for run in c.runs}
     if len(configs) > 1:
         notes.append(
@@ -405,88 +458,88 @@ def _fleet(
         for p in (*prepared, *held)
         if "hover_thrust" in p.run.vehicle
     }
-    proxy = None if has_mass else hover_proxy(hovers, thrust)
+    proxy = model.proxy
     if has_mass:
-        notes += _thrust_mass_note({r: float(obs[r].mass_kg[0]) for r in used}, thrust)
+        notes += _thrust_mass_note({r: float(o.mass_kg[0]) for r, o in obs.items()}, thrust)
     if proxy is not None:
         notes.append(
             f"PX4 hover thrust as a mass proxy over {proxy.n} runs: hover power ~ thrust^"
             f"{proxy.b:.2f} (R2 {proxy.r2:.2f}; leave-one-out hover power error median "
             f"{proxy.loo_error:.1%})"
         )
-
-    def refit(others: Sequence[str]) -> EnergyParams:
-        fit = fit_energy(
-            [obs[r] for r in others],
-            [s for r in others for s in switches.get(r, ())],
-            base,
-            options,
-            step,
-            kind=kind,
-            fixed=fixed,
-        )
-        return fit.energy
-
-    def predict(
-        run_id: str, o: PowerObservations, params: EnergyParams, training: Sequence[str], how: str
-    ) -> tuple[EnergyParams, str]:
-        if np.isfinite(o.mass_kg).any():
-            return params, f"{how} with the run's own mass (runs CSV)"
-        if run_id in thrust:
-            loo = hover_proxy([h for h in hovers if h.run_id in training], thrust)
-            if loo is not None:
-                hover = loo.predict(thrust[run_id])
-                return with_hover_power(params, hover), (
-                    f"{how}; its hover power {hover:.1f} W from its hover thrust estimate"
-                )
-        return params, how
-
-    def held_out(run_id: str, others: Sequence[str]) -> tuple[EnergyParams, str] | None:
-        return predict(run_id, obs[run_id], refit(others), others, "fit on the other runs")
-
-    checks = list(
-        leave_one_run_out(
-            obs, switches, base, calibrated, options, step, used=used, held_out=held_out
-        )
-    )
-    by_run = {p.run.run_id: p for p in prepared}
+    blinds = [p.blind for p in prepared if p.blind is not None and p.blind.predicted.any()]
+    problem = FoldProblem(tuple(training), tuple(blinds), prior, options, step_m, kind)
+    folds = leave_one_run_out(problem)
+    used = {t.run_id for t in training}
     out: list[RunEnergyCheck] = []
-    for check in checks:
-        p = by_run[check.run_id]
+    for p in prepared:
+        fold = folds.get(p.run.run_id)
+        if fold is None or p.blind is None or p.measured is None:
+            continue
+        run_id = p.run.run_id
+        own = model_energy(calibrated.get(run_id, energy), p.blind, step).total_j
+        prior_j = model_energy(model.structure.energy, p.blind, step).total_j
+        got = fold.prediction
         out.append(
-            dataclasses.replace(
-                check,
-                used_for_energy=check.run_id in used,
-                excluded_reason="" if check.run_id in used else _why_not(p),
-                configuration=config_of.get(check.run_id, ""),
+            _check(
+                p,
+                p.measured,
+                got,
+                prior_j,
+                own,
+                used_for_energy=run_id in used,
+                excluded_reason="" if run_id in used else _why_not(p),
+                configuration=config_of.get(run_id, ""),
             )
         )
     for p in held:
-        o = p.observations
-        if o is None:
+        if p.blind is None or p.measured is None or not p.blind.predicted.any():
             continue
-        mask = predictable(o, base, step)
-        if not mask.any():
-            continue
-        params, basis = predict(p.run.run_id, o, energy, used, "the fit on all runs")
-        measured, prior_j = run_energy_j(o, p.switches, base, mask, step)
-        _, value = run_energy_j(o, p.switches, params, mask, step)
+        got = predict(model, p.blind, "the fit on all runs")
+        prior_j = model_energy(model.structure.energy, p.blind, step).total_j
         ok = p.screen is None or p.screen.used_for_energy
         out.append(
-            RunEnergyCheck(
-                p.run.run_id,
-                float(np.sum(o.duration_s[mask])),
-                measured,
+            _check(
+                p,
+                p.measured,
+                got,
                 prior_j,
-                value,
-                value,
+                got.energy.total_j,
                 used_for_energy=False,
                 excluded_reason="" if ok else _why_not(p),
                 role="holdout",
-                held_out_basis=basis,
             )
         )
     return _Fleet(tuple(out), configs, proxy, notes)
+
+
+def _check(
+    p: RunCalibration,
+    measured: ModeEnergy,
+    got: Prediction | None,
+    prior_j: float,
+    calibrated_j: float,
+    **how: Any,
+) -> RunEnergyCheck:
+    """One run's energy check from its measured energy and its blind prediction."""
+    assert p.blind is not None
+    nan = math.nan
+    return RunEnergyCheck(
+        p.run.run_id,
+        float(np.sum(p.blind.duration_s[p.blind.predicted])),
+        measured.total_j,
+        prior_j,
+        calibrated_j,
+        got.energy.total_j if got is not None else nan,
+        held_out_basis=got.basis if got is not None else "no other run to fit on",
+        held_out_p05_j=got.p05_j if got is not None else nan,
+        held_out_p95_j=got.p95_j if got is not None else nan,
+        measured_fly_j=measured.fly_j,
+        measured_drive_j=measured.drive_j,
+        held_out_fly_j=got.energy.fly_j if got is not None else nan,
+        held_out_drive_j=got.energy.drive_j if got is not None else nan,
+        **how,
+    )
 
 
 def _thrust_mass_note(mass: dict[str, float], thrust: dict[str, float]) -> list[str]:

@@ -9,6 +9,7 @@ from agpipe.calibration.features.observations import PowerObservations, SwitchOb
 from agpipe.calibration.fit.limits import DriveTrack, SwitchPlace
 from agpipe.calibration.records import RunStreams
 from agpipe.calibration.screening import RunScreen
+from agpipe.calibration.validate.folds import BlindRun, ModeEnergy
 from agpipe.config import RobotKind
 
 __all__ = ["RunCalibration"]
@@ -28,6 +29,8 @@ class RunCalibration:
     power_note: str = ""
     screen: RunScreen | None = None
     kind: RobotKind = RobotKind.HYBRID
+    blind: BlindRun | None = None  # what a prediction of this run may see (no battery)
+    measured: ModeEnergy | None = None  # its measured energy over what the blind run predicts
 
     @property
     def used_for(self) -> tuple[str, ...]:

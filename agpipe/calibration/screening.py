@@ -8,13 +8,15 @@ rules that look at that run only, so a run is treated the same calibrated alone 
 - a clock jump (times going backwards in the battery or pose stream; a forward jump is a gap,
   reported and never bridged);
 - a bench log: a robot that only flies, powered but never airborne per the mode source;
-- per flight segment: zero power, or constant power (a stuck or simulated sensor) while flying.
+- per flight segment: zero power, constant power or a constant current (a stuck or simulated
+  sensor) while flying.
 
-One rule compares the runs with the prior: a flight whose median power is below the ideal
-induced (hover) power of the prior's mass cannot have carried that mass. When only a minority of
-the flying runs do so, they are excluded (rotors idling under a mis-detected flight); when most
-do, the prior is contradicted (its mass or rotors are wrong) and :func:`prior_contradictions`
-says so. The battery voltage is checked against the prior's cell count the same way.
+One rule compares the runs with the prior, and it only reports: a flight whose median power is
+below the ideal induced (hover) power of the prior's mass cannot have carried that mass. When
+only a minority of the flying runs do so, each is noted; when most do, the prior is
+contradicted (its mass or rotors are wrong) and :func:`prior_contradictions` says so. The
+battery voltage is checked against the prior's cell count the same way. Only the runs fitted
+on vote: a ``--holdout`` run's power never decides about another run.
 """
 
 from __future__ import annotations
@@ -102,6 +104,22 @@ def _clock_jump(run: RunStreams) -> str:
     return ""
 
 
+def _stuck_current(run: RunStreams, t0: float, t1: float) -> float | None:
+    """The current (A) when it never changes over ``[t0, t1]`` (a stuck sensor whose V*I
+    still sags with the voltage), else None."""
+    battery = run.battery
+    if battery is None:
+        return None
+    inside = (battery.t_s >= t0) & (battery.t_s <= t1) & np.isfinite(battery.current_a)
+    amps = battery.current_a[inside]
+    if amps.size < 10:
+        return None
+    median = float(np.median(amps))
+    if abs(median) < 1e-6 or float(np.ptp(amps)) > 1e-6 * max(1.0, abs(median)):
+        return None
+    return median
+
+
 def screen_run(
     run: RunStreams,
     power: MeasuredPower | None,
@@ -140,6 +158,8 @@ def screen_run(
             reason = f"zero power while flying (median {median:.2f} W)"
         elif float(np.ptp(p)) <= max(0.01, 1e-4 * abs(median)):
             reason = f"constant power while flying ({median:.1f} W throughout: a stuck sensor)"
+        elif (amps := _stuck_current(run, t0 + _GUARD_S, t1 - _GUARD_S)) is not None:
+            reason = f"constant current while flying ({amps:.2f} A throughout: a stuck sensor)"
         segments.append(SegmentScreen(t0, t1, median, not reason, reason))
     if kind is RobotKind.MULTIROTOR and airborne < _MIN_AIRBORNE_S:
         return out(
@@ -161,38 +181,27 @@ def _ideal_w(prior: RobotParams, mass_kg: float) -> float:
 
 def fleet_screen(
     screens: Sequence[RunScreen], runs: Sequence[RunStreams], prior: RobotParams
-) -> tuple[list[RunScreen], bool]:
-    """Apply the hover-power rule across runs: returns the screens (a minority of flying runs
-    below the ideal hover power of the prior's mass excluded) and whether most flying runs are
-    below it (then the prior is contradicted and no run is excluded for it)."""
+) -> tuple[bool, list[str]]:
+    """The hover-power rule across runs, which only reports (a fleet-level rule never excludes
+    a run: a run is screened the same alone or in a folder, and no run's power decides about
+    another's): whether most flying runs draw less than the ideal hover power of the prior's
+    mass (then the prior is contradicted), and one note per run below it when only a minority
+    is (rotors idling under a mis-detected flight, or a lighter configuration)."""
     mass = {r.run_id: r.mass_kg for r in runs}
     flying = [s for s in screens if s.used_for_energy and math.isfinite(s.flight_power_w_median)]
     below = [
         s for s in flying if s.flight_power_w_median < _ideal_w(prior, mass.get(s.run_id, math.nan))
     ]
     if not below:
-        return list(screens), False
+        return False, []
     if 2 * len(below) >= len(flying):
-        return list(screens), True
-    out = []
-    for s in screens:
-        if s in below:
-            ideal = _ideal_w(prior, mass.get(s.run_id, math.nan))
-            reason = (
-                f"flight power {s.flight_power_w_median:.1f} W is below the {ideal:.1f} W ideal "
-                f"hover power of the prior's mass: not carrying its weight (rotors idling?)"
-            )
-            s = RunScreen(
-                s.run_id,
-                False,
-                reason,
-                s.segments,
-                s.airborne_s,
-                s.flight_power_w_median,
-                s.voltage_v_median,
-            )
-        out.append(s)
-    return out, False
+        return True, []
+    return False, [
+        f"{s.run_id}: flight power {s.flight_power_w_median:.1f} W is below the "
+        f"{_ideal_w(prior, mass.get(s.run_id, math.nan)):.1f} W ideal hover power of the prior's "
+        "mass (rotors idling?); reported, not excluded (a fleet-level rule)"
+        for s in below
+    ]
 
 
 def prior_contradictions(

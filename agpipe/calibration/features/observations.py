@@ -39,7 +39,10 @@ __all__ = [
 @dataclass(frozen=True, eq=False)
 class MeasuredPower:
     """Measured power over intervals ``[t0_s, t1_s]`` (equal for instantaneous V*I samples),
-    watts positive while discharging; ``duration_s`` is the time each value stands for."""
+    watts positive while discharging; ``duration_s`` is the time each value stands for.
+    ``resolved`` (SOC slope) is False for a window whose SOC changed by too few quanta to
+    resolve a power: kept for the run's energy (so which windows exist depends on the sample
+    times alone), never fitted on."""
 
     t0_s: FloatArray
     t1_s: FloatArray
@@ -49,6 +52,7 @@ class MeasuredPower:
     soc_t_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     soc: FloatArray = field(default_factory=lambda: np.zeros(0))
     capacity_j: float = float("nan")
+    resolved: np.ndarray | None = None  # None: every value resolves a power
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,6 +148,7 @@ def _soc_slope_power(
     t0s: list[float] = []
     t1s: list[float] = []
     powers: list[float] = []
+    resolved: list[bool] = []
     pieces = piece_ids(t, options.max_gap_s)
     w, guard = options.soc_window_s, options.regime_guard_s
     for piece in np.unique(pieces):
@@ -163,15 +168,17 @@ def _soc_slope_power(
                     continue
                 slope = float(np.polyfit(t[sel], soc[sel], 1)[0])
                 span = float(t[sel[-1]] - t[sel[0]])
-                if abs(slope) * span < 3.0 * quantum:
-                    continue  # the SOC did not change by enough quanta to resolve a power
+                # Too few quanta of SOC change resolve no power (the window is not fitted on).
+                resolved.append(abs(slope) * span >= 3.0 * quantum)
                 t0s.append(float(t[sel[0]]))
                 t1s.append(float(t[sel[-1]]))
                 powers.append(-slope * capacity_j)
-    if not powers:
+    if not any(resolved):
         return None
     t0, t1 = np.array(t0s), np.array(t1s)
-    return MeasuredPower(t0, t1, np.array(powers), t1 - t0, "SOC slope", t, soc, capacity_j)
+    return MeasuredPower(
+        t0, t1, np.array(powers), t1 - t0, "SOC slope", t, soc, capacity_j, np.array(resolved)
+    )
 
 
 def power_observations(
@@ -203,6 +210,8 @@ def power_observations(
     cornering = (mode == Mode.DRIVE.code) & ~(np.degrees(turn) <= options.turn_guard_deg)
     clear &= ~cornering
     used = covered & clear & np.isfinite(power.power_w)
+    if power.resolved is not None:
+        used &= power.resolved
     used &= mode != Mode.TRANSITION.code
     return PowerObservations(
         run_id=run_id,

@@ -129,10 +129,12 @@ def _solve(
     names: Sequence[str],
     options: CalibrationOptions,
     step_m: float | None,
+    start: Mapping[str, float] | None = None,
 ) -> _Solution:
     lb = np.array([options.bounds[n][0] for n in names])
     ub = np.array([options.bounds[n][1] for n in names])
-    x0 = np.clip([float(getattr(base, n)) for n in names], lb, ub)
+    begin = {n: float(getattr(base, n)) for n in names} | dict(start or {})
+    x0 = np.clip([begin[n] for n in names], lb, ub)
     x0 = np.where(x0 <= lb, lb + 1e-3 * (ub - lb), np.where(x0 >= ub, ub - 1e-3 * (ub - lb), x0))
 
     def params(x: FloatArray) -> EnergyParams:
@@ -347,12 +349,14 @@ def fit_energy(
     empty_reason: str = "no power observation",
     kind: RobotKind = RobotKind.HYBRID,
     fixed: Mapping[str, str] | None = None,
+    start: Mapping[str, float] | None = None,
 ) -> EnergyFit:
     """Fit the energy parameters to the ``used`` observations of every run (see module doc).
 
     ``empty_reason`` is the reason every parameter keeps its prior when no run has an
     observation to fit; ``kind`` leaves out the parameters of modes the robot does not have;
-    ``fixed`` maps parameters held at the prior's value (the model structure) to the reason."""
+    ``fixed`` maps parameters held at the prior's value (the model structure) to the reason;
+    ``start`` gives starting values (default: the prior's) of parameters to fit."""
     everything = concat_observations(observations)
     base_pred = predicted_power_w(prior, everything, step_m)
     obs = _select(everything, everything.used & np.isfinite(base_pred))
@@ -361,7 +365,7 @@ def fit_energy(
     attempts: dict[str, tuple[_Solution, int]] = {}
     sol: _Solution | None = None
     while free:
-        sol = _solve(obs, prior, free, options, step_m)
+        sol = _solve(obs, prior, free, options, step_m, start)
         for j, name in enumerate(sol.names):
             attempts[name] = (sol, j)
         problems = [

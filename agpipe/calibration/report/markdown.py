@@ -19,6 +19,7 @@ from agpipe.calibration.fit.estimates import ParamEstimate
 from agpipe.calibration.fit.limits import LimitEstimate
 from agpipe.calibration.fit.power_model import predicted_power_w
 from agpipe.calibration.prepared import RunCalibration
+from agpipe.calibration.validate.heldout import RunEnergyCheck
 from agpipe.files import atomic_path
 from agpipe.logs.ingested import safe_run_id
 from agpipe.types import Mode
@@ -68,6 +69,14 @@ def _limit_line(e: LimitEstimate) -> str:
 def _plot_names(run_id: str) -> tuple[str, str]:
     safe = safe_run_id(run_id)
     return f"power_{safe}.png", f"scatter_{safe}.png"
+
+
+def _interval_cell(v: RunEnergyCheck) -> str:
+    inside = v.inside_interval
+    if inside is None:
+        return " - (too few other runs for a spread) |"
+    where = "measured inside" if inside else "measured OUTSIDE"
+    return f" {v.held_out_p05_j / 1e3:.2f} - {v.held_out_p95_j / 1e3:.2f} ({where}) |"
 
 
 def render_markdown(result: CalibrationResult, robot_path: str = "") -> str:
@@ -122,8 +131,8 @@ def render_markdown(result: CalibrationResult, robot_path: str = "") -> str:
     if result.validation:
         lines += [
             "| run | predicted time s | measured kJ | prior kJ | calibrated (all runs) kJ | "
-            "held out (other runs) kJ |",
-            "|---|---|---|---|---|---|",
+            "held out (other runs) kJ | held-out 90 % interval kJ |",
+            "|---|---|---|---|---|---|---|",
         ]
         for v in result.validation:
             lines.append(
@@ -135,6 +144,7 @@ def render_markdown(result: CalibrationResult, robot_path: str = "") -> str:
                     if math.isfinite(v.held_out_j)
                     else "- (no other run with power) |"
                 )
+                + _interval_cell(v)
             )
     else:
         lines.append("No run has measured power: nothing to check.")

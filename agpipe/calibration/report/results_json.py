@@ -4,9 +4,11 @@ Per run: ``run_id``, ``role`` (``fit``: leave-one-run-out; ``holdout``: given wi
 ``--holdout``), ``used_for_energy``, ``excluded_reason``, ``flight_power_w_median``,
 ``airborne_s``, ``configuration``, ``mass_kg``, ``energy_measured_j``, ``energy_predicted_j``
 (the fit on all runs, in the run's configuration), ``energy_heldout_j`` (fitted without the run,
-predicted from its motion and facts; for a holdout run, the fit on all runs) and
-``heldout_basis``. Per fitted parameter: ``value``, ``estimate``, ``ci_low``, ``ci_high``,
-``status``, ``reason``. Non-finite numbers are ``null``. Schema: ``schemas/calibration.json``.
+predicted from its motion and facts; for a holdout run, the fit on all runs), its 90 % interval
+``energy_heldout_p05_j`` to ``energy_heldout_p95_j`` and ``heldout_basis``. Per fitted
+parameter: ``value``, ``estimate``, ``ci_low``, ``ci_high``, ``status``, ``reason``.
+``uncertainty`` is the robot file's ``[uncertainty]`` (or null). Non-finite numbers are
+``null``. Schema: ``schemas/calibration.json``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from agpipe.files import atomic_path
 
 __all__ = ["SCHEMA_VERSION", "calibration_json", "write_calibration_json"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 def _num(value: float) -> float | None:
@@ -36,6 +38,15 @@ def _run_facts(p: RunCalibration) -> dict[str, Any]:
         "airborne_s": _num(screen.airborne_s) if screen else None,
         "mass_kg": _num(p.run.mass_kg),
     }
+
+
+def _uncertainty(result: CalibrationResult) -> dict[str, Any] | None:
+    unc = result.uncertainty
+    if unc is None:
+        return None
+    doc = unc.as_dict()
+    doc["dof"] = _num(unc.dof)
+    return doc
 
 
 def calibration_json(result: CalibrationResult) -> dict[str, Any]:
@@ -62,6 +73,8 @@ def calibration_json(result: CalibrationResult) -> dict[str, Any]:
                     "energy_measured_j": _num(c.measured_j) if c else None,
                     "energy_predicted_j": _num(c.calibrated_j) if c else None,
                     "energy_heldout_j": _num(c.held_out_j) if c else None,
+                    "energy_heldout_p05_j": _num(c.held_out_p05_j) if c else None,
+                    "energy_heldout_p95_j": _num(c.held_out_p95_j) if c else None,
                     "heldout_error": _num(c.held_out_error) if c else None,
                     "heldout_basis": c.held_out_basis if c else "",
                 }
@@ -103,6 +116,7 @@ def calibration_json(result: CalibrationResult) -> dict[str, Any]:
             for c in result.configurations
         ],
         "parameters": parameters,
+        "uncertainty": _uncertainty(result),
         "runs": runs,
     }
 

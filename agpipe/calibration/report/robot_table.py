@@ -80,6 +80,8 @@ def calibration_table(
                     "prior_j": v.prior_j,
                     "calibrated_j": v.calibrated_j,
                     "held_out_j": v.held_out_j,
+                    "held_out_p05_j": v.held_out_p05_j,
+                    "held_out_p95_j": v.held_out_p95_j,
                 }
             )
             for v in validation
