@@ -42,6 +42,7 @@ from agpipe.calibration.report.robot_table import calibration_table
 from agpipe.calibration.screening import RunScreen, fleet_screen, prior_contradictions, screen_run
 from agpipe.calibration.validate.crossval import FoldProblem, leave_one_run_out
 from agpipe.calibration.validate.folds import (
+    BlindRun,
     FoldModel,
     ModeEnergy,
     Prediction,
@@ -477,8 +478,11 @@ def _fleet(
         if fold is None or p.blind is None or p.measured is None:
             continue
         run_id = p.run.run_id
-        own = model_energy(calibrated.get(run_id, energy), p.blind, step).total_j
-        prior_j = model_energy(model.structure.energy, p.blind, step).total_j
+        # In sample (fit on all, prior) the run is seen as the fit saw it, spin-ups on the
+        # ground; held out, only as its blind view.
+        seen = _as_fitted(p)
+        own = model_energy(calibrated.get(run_id, energy), seen, step).total_j
+        prior_j = model_energy(model.structure.energy, seen, step).total_j
         got = fold.prediction
         out.append(
             _check(
@@ -511,6 +515,15 @@ def _fleet(
             )
         )
     return _Fleet(tuple(out), configs, proxy, notes)
+
+
+def _as_fitted(p: RunCalibration) -> BlindRun:
+    """The run's motion with the modes the fit used (low-power flight ends on the ground):
+    for in-sample energies only, never for a held-out prediction."""
+    assert p.blind is not None
+    if p.observations is None:
+        return p.blind
+    return dataclasses.replace(p.blind, mode=p.observations.mode, regime=p.observations.regime)
 
 
 def _check(
