@@ -52,12 +52,16 @@ def read_csv_table(
     unless ``multiline_cells``; a quote left open is reported there and the lines it swallowed
     are read again as records of their own, so no good row is lost without a word."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        data = path.read_bytes()
     except OSError as err:
         raise error(f"could not read the {what} {path}: {err.strerror or err}") from err
+    try:
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
         raise error(
-            f"{path}: not a readable CSV file: not UTF-8 text (byte offset {err.start})"
+            f"{path}: not a readable CSV file: not UTF-8 text (line {line}, byte offset "
+            f"{err.start}); save it as UTF-8"
         ) from err
     lines = text.splitlines(keepends=True)
     try:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+# AGPIPE_SHARED_DATA: the folder elsewhere (a worktree whose parent has no shared/ beside it)
+SHARED_DATA = Path(os.environ.get("AGPIPE_SHARED_DATA") or REPO.parent / "shared" / "data")
 
 
 @pytest.fixture(scope="session")

@@ -33,6 +33,7 @@ from agpipe.logs import (
     ingest_paths,
     read_run,
     read_runs,
+    resolve_profile,
 )
 from agpipe.logs.ulog import VEHICLE_NOTE
 from agpipe.types import FloatArray, Mode
@@ -188,8 +189,9 @@ def collect_runs(
     for folder in (p for p in paths if is_ingested_folder(p)):
         runs += load_ingested(folder)
     if raw:
+        chosen = resolve_profile(profile)
         try:
-            found = discover_logs(list(raw))
+            found = discover_logs(list(raw), tables=chosen is not None and chosen.table is not None)
         except LogError as err:
             raise CalibrationError(str(err)) from err
         failures += [str(err) for _, err in found.rejected]

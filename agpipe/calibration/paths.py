@@ -22,7 +22,8 @@ from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.report.markdown import write_report
 from agpipe.calibration.report.results_json import write_calibration_json
 from agpipe.config import load_robot, save_robot
-from agpipe.logs import IngestFailure, LogPath, RunRecord
+from agpipe.logs import IngestFailure, LogPath, RunRecord, resolve_profile
+from agpipe.run_facts import RunsMap
 from agpipe.terrain import load_dem
 
 __all__ = ["CalibrationOutput", "calibrate_paths"]
@@ -53,13 +54,15 @@ def calibrate_paths(
     on_stage: Callable[[str], None] | None = None,
     holdout: Sequence[Path] = (),
     runs_csv: Path | None = None,
+    runs_map: RunsMap | None = None,
     pool: Callable[[], Any] | None = None,
 ) -> CalibrationOutput:
     """Calibrate from ``paths`` (logs, folders of logs, or ingest output folders) and write the
     robot TOML ``out`` and, with ``report``, the report folder.
 
     ``holdout`` logs are screened and predicted with the fit, never fitted on; ``runs_csv``
-    gives per-run facts (``run_id``, ``mass_kg`` or ``payload_kg``).
+    gives per-run facts (``run_id``, ``mass_kg`` or ``payload_kg``), read through ``runs_map``
+    (default: a table profile's ``[runs]`` map when ``profile`` is one, else agpipe's columns).
 
     Raises :class:`~agpipe.errors.ConfigError` for a bad prior,
     :class:`~agpipe.errors.DemError` for a bad DEM and
@@ -72,7 +75,9 @@ def calibrate_paths(
     if dem is not None:
         stage(f"loading {dem.name}")
         terrain = load_dem(dem, cell_size_m=cell_size_m, resolution_m=resolution_m)
-    masses = read_runs_csv(runs_csv, prior_robot) if runs_csv is not None else {}
+    if runs_map is None and runs_csv is not None:
+        runs_map = _profile_runs_map(profile)
+    masses = read_runs_csv(runs_csv, prior_robot, runs_map) if runs_csv is not None else {}
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
         runs, failures = collect_runs(
@@ -101,6 +106,14 @@ def calibrate_paths(
         report_path = write_report(result, report, str(written))
         write_calibration_json(result, report)
     return CalibrationOutput(written, report_path, result, tuple(failures))
+
+
+def _profile_runs_map(profile: str) -> RunsMap | None:
+    """The ``[runs]`` map of a table profile file, if ``profile`` names one."""
+    chosen = resolve_profile(profile)
+    if chosen is None or chosen.table is None or chosen.table.runs is None:
+        return None
+    return chosen.table.runs
 
 
 def _with_masses(runs: list[RunStreams], masses: dict[str, float]) -> list[RunStreams]:

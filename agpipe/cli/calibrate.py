@@ -11,10 +11,11 @@ from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from agpipe.calibration import CalibrationOptions, CalibrationOutput, calibrate_paths
-from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
+from agpipe.cli.options import CellSizeOpt, ResolutionOpt, fail, handle_errors
 from agpipe.files import ensure_output_dir
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 from agpipe.logs.parallel import ingest_pool
+from agpipe.run_facts import parse_runs_map
 
 __all__ = ["calibrate", "register"]
 
@@ -110,8 +111,18 @@ def calibrate(
         Path | None,
         typer.Option(
             "--runs",
-            help="CSV of per-run facts: run_id (or the log's file name) and mass_kg or payload_kg.",
+            help="CSV of per-run facts: run_id (or the log's file name) and mass_kg or payload_kg "
+            "(other layouts: --runs-map).",
             dir_okay=False,
+        ),
+    ] = None,
+    runs_map: Annotated[
+        str | None,
+        typer.Option(
+            "--runs-map",
+            help="Columns of the --runs CSV as KEY=COLUMN[:UNIT],...: run_id, mass_kg or "
+            "payload_kg with a unit kg|g|lb|oz (e.g. run_id=flight,payload_kg=payload:g). "
+            "Default: the [runs] section of a table --profile, else run_id, mass_kg, payload_kg.",
         ),
     ] = None,
     accept_prior_mismatch: Annotated[
@@ -145,6 +156,8 @@ def calibrate(
     robot kind), a warning line is printed, it is recorded in the robot file's [calibration]
     table, and the exit status is 1 unless --accept-prior-mismatch is given.
     """
+    if runs_map is not None and runs_csv is None:
+        raise fail("--runs-map says how to read a --runs CSV; give --runs too")
     ensure_output_dir(out.parent)  # before any log is read
     options = CalibrationOptions(
         drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
@@ -179,6 +192,7 @@ def calibrate(
             on_stage=on_stage,
             holdout=tuple(holdout or ()),
             runs_csv=runs_csv,
+            runs_map=parse_runs_map(runs_map) if runs_map is not None else None,
             pool=ingest_pool(workers, scheduler),
         )
     for failure in output.failures:

@@ -1,4 +1,5 @@
-"""``agpipe ingest``: robot logs (ROS1, ROS2, MCAP, PX4 ULog) into canonical Parquet tables."""
+"""``agpipe ingest``: robot logs (ROS1, ROS2, MCAP, PX4 ULog, CSV/Parquet telemetry) into
+canonical Parquet tables."""
 
 from __future__ import annotations
 
@@ -14,7 +15,12 @@ from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
 from agpipe.logs.formats import LogPath, discover_logs
-from agpipe.logs.ingest import IngestFailure, RunRecord, resolve_profile
+from agpipe.logs.ingest import (
+    IngestFailure,
+    RunRecord,
+    resolve_profile,
+    without_facts_tables,
+)
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.parallel import ingest_paths, ingest_pool
 
@@ -27,7 +33,8 @@ def ingest(
         list[Path],
         typer.Argument(
             help="Logs: ROS1 .bag files, ROS2 bag folders (metadata.yaml), .mcap files, PX4 .ulg "
-            "files, or folders searched recursively for them.",
+            "files, .csv/.parquet telemetry tables (with a table --profile), or folders searched "
+            "recursively for them.",
             show_default=False,
         ),
     ],
@@ -36,8 +43,8 @@ def ingest(
         str,
         typer.Option(
             "--profile",
-            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, or a profile TOML "
-            "file (see docs/ingest.md).",
+            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, table, or a profile "
+            "TOML file (see docs/ingest.md; a table profile maps CSV/Parquet columns).",
         ),
     ] = "auto",
     fly_height_m: Annotated[
@@ -78,7 +85,7 @@ def ingest(
         bool, typer.Option("--quiet", "-q", help="No progress bar or summary.")
     ] = False,
 ) -> None:
-    """Read robot logs and write OUT/<run_id>/{battery,pose,imu,gnss,mode}.parquet (the streams
+    """Read robot logs and write OUT/<run_id>/{battery,pose,imu,gnss,wind,mode}.parquet (the streams
     each run has) and the run index OUT/runs.parquet.
 
     Only the topics of the profile are read. Conventions found in the data (battery current
@@ -93,7 +100,8 @@ def ingest(
     if scheduler is not None and workers is not None:
         raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
     chosen = resolve_profile(profile)
-    found = discover_logs(paths)
+    found = discover_logs(paths, tables=chosen is not None and chosen.table is not None)
+    logs = without_facts_tables(found.logs, chosen)
     ensure_output_dir(out)  # before any log is read
     console = Console(stderr=True, quiet=quiet)
     done: list[RunRecord] = []
@@ -106,7 +114,7 @@ def ingest(
         console=console,
         transient=True,
     ) as progress:
-        task = progress.add_task("ingesting", total=len(found.logs))
+        task = progress.add_task("ingesting", total=len(logs))
 
         def advance(log: LogPath, outcome: RunRecord | IngestFailure) -> None:
             if isinstance(outcome, RunRecord):
@@ -120,7 +128,7 @@ def ingest(
                 chosen if chosen is not None else "auto",
                 inference=ModeInference(fly_height_m=fly_height_m),
                 on_log=advance,
-                logs=found.logs,
+                logs=logs,
                 pool=ingest_pool(workers, scheduler),
                 resume=resume,
             )
@@ -136,9 +144,10 @@ def ingest(
             missing = f", missing {','.join(run.streams_missing)}" if run.streams_missing else ""
             warned = f", {len(run.warnings)} warnings" if run.warnings else ""
             counts = " ".join(f"{s}={run.counts[s]}" for s in run.streams)
+            notices = "".join(f"; {n}" for n in run.notices)
             typer.echo(
                 f"{run.run_id}: {run.format} ({run.profile}) {run.duration_s:.1f} s, "
-                f"{counts}{missing}{warned}"
+                f"{counts}{missing}{warned}{notices}"
             )
             for warning in run.warnings:
                 typer.echo(f"  warning: {warning}")

@@ -1,8 +1,10 @@
 """Which files are robot logs, what format each one is, and the content hash of a log.
 
 A log is one ROS1 ``.bag`` file, one ROS2 bag folder (``metadata.yaml`` beside its sqlite3 or
-mcap storage files), one bare ``.mcap`` file or one PX4 ``.ulg`` file. Folders given on the
-command line are searched recursively; a ROS2 bag folder is one log and is not searched further.
+mcap storage files), one bare ``.mcap`` file or one PX4 ``.ulg`` file; with a table profile, also
+one ``.csv`` or ``.parquet`` telemetry table (a CSV has no magic bytes, so CSV files count as
+logs only when the profile reads tables). Folders given on the command line are searched
+recursively; a ROS2 bag folder is one log and is not searched further.
 """
 
 from __future__ import annotations
@@ -30,7 +32,10 @@ __all__ = [
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _ULOG_MAGIC = b"ULog\x01\x12\x35"
+_PARQUET_MAGIC = b"PAR1"
 _SUFFIXES = (".bag", ".mcap", ".ulg")
+_TABLE_SUFFIXES = (".csv", ".parquet")
+_INGEST_INDEX = "runs.parquet"  # an agpipe ingest output folder: its tables are not telemetry
 _EXPECTED = "a ROS1 .bag, a ROS2 bag folder (metadata.yaml), a .mcap or a PX4 .ulg"
 
 
@@ -42,11 +47,18 @@ class LogFormat(StrEnum):
     ROS2_MCAP = "ros2-mcap"
     MCAP = "mcap"
     ULOG = "ulog"
+    CSV = "csv"
+    PARQUET = "parquet"
 
     @property
     def is_bag(self) -> bool:
-        """True for the formats read with rosbags (everything but ULog)."""
-        return self is not LogFormat.ULOG
+        """True for the formats read with rosbags."""
+        return self not in (LogFormat.ULOG, LogFormat.CSV, LogFormat.PARQUET)
+
+    @property
+    def is_table(self) -> bool:
+        """True for telemetry tables (CSV, Parquet), read through a table profile."""
+        return self in (LogFormat.CSV, LogFormat.PARQUET)
 
 
 class LogPath(NamedTuple):
@@ -80,9 +92,26 @@ def _ros2_storage(folder: Path) -> LogFormat:
     )
 
 
-def detect_format(path: Path) -> LogFormat:
+def _table_format(path: Path, tables: bool) -> LogFormat:
+    if not tables:
+        raise LogError(
+            f"{path}: a telemetry table is read through a table profile (--profile FILE with "
+            'base = "table", see docs/ingest.md)'
+        )
+    head = _magic(path, len(_PARQUET_MAGIC))
+    if not head:
+        raise LogError(f"{path}: the file is empty, not a telemetry table")
+    if path.suffix.lower() == ".csv":
+        return LogFormat.CSV
+    if head != _PARQUET_MAGIC:
+        raise LogError(f"{path}: not a Parquet file (its first bytes are {head!r})")
+    return LogFormat.PARQUET
+
+
+def detect_format(path: Path, tables: bool = False) -> LogFormat:
     """The format of the log at ``path``, checked against the file's magic bytes.
 
+    ``tables``: the profile reads telemetry tables, so ``.csv`` and ``.parquet`` files are logs.
     Raises :class:`LogError` naming the file when it is not one of the supported formats.
     """
     if path.is_dir():
@@ -92,6 +121,8 @@ def detect_format(path: Path) -> LogFormat:
     if not path.exists():
         raise LogError(f"{path}: no such file or folder")
     suffix = path.suffix.lower()
+    if suffix in _TABLE_SUFFIXES:
+        return _table_format(path, tables)
     checks = {
         ".bag": (_ROS1_MAGIC, LogFormat.ROS1, "ROS1 bag"),
         ".mcap": (_MCAP_MAGIC, LogFormat.MCAP, "MCAP file"),
@@ -109,9 +140,11 @@ def detect_format(path: Path) -> LogFormat:
     return fmt
 
 
-def _walk(folder: Path, found: list[Path]) -> None:
+def _walk(folder: Path, found: list[Path], tables: bool) -> None:
     if (folder / "metadata.yaml").exists():
         found.append(folder)
+        return
+    if tables and (folder / _INGEST_INDEX).is_file():
         return
     try:
         entries = sorted(folder.iterdir())
@@ -121,8 +154,10 @@ def _walk(folder: Path, found: list[Path]) -> None:
         if entry.name.startswith("."):
             continue
         if entry.is_dir():
-            _walk(entry, found)
-        elif entry.suffix.lower() in _SUFFIXES:
+            _walk(entry, found, tables)
+        elif entry.suffix.lower() in _SUFFIXES or (
+            tables and entry.suffix.lower() in _TABLE_SUFFIXES
+        ):
             found.append(entry)
 
 
@@ -133,8 +168,10 @@ class Discovered(NamedTuple):
     rejected: list[tuple[Path, LogError]]
 
 
-def discover_logs(paths: list[Path]) -> Discovered:
-    """Every log named by ``paths`` (files, ROS2 bag folders, or folders searched recursively).
+def discover_logs(paths: list[Path], tables: bool = False) -> Discovered:
+    """Every log named by ``paths`` (files, ROS2 bag folders, or folders searched recursively);
+    with ``tables`` (a table profile) also ``.csv`` and ``.parquet`` telemetry files, outside
+    folders that ``agpipe ingest`` wrote.
 
     A file or bag folder named explicitly must be a supported log, else :class:`LogError`.
     Inside searched folders only files with a log suffix and folders with ``metadata.yaml`` are
@@ -153,7 +190,7 @@ def discover_logs(paths: list[Path]) -> Discovered:
         candidates = [path]
         if not explicit:
             candidates = []
-            _walk(path, candidates)
+            _walk(path, candidates, tables)
             if not candidates:
                 raise LogError(f"{path}: no robot logs found in this folder; expected {_EXPECTED}")
         for candidate in candidates:
@@ -162,7 +199,7 @@ def discover_logs(paths: list[Path]) -> Discovered:
                 continue
             seen.add(key)
             try:
-                found.logs.append(LogPath(candidate, detect_format(candidate)))
+                found.logs.append(LogPath(candidate, detect_format(candidate, tables)))
             except LogError as err:
                 if explicit:
                     raise

@@ -39,6 +39,7 @@ __all__ = [
     "publish_run",
     "resolve_profile",
     "stage_log",
+    "without_facts_tables",
 ]
 
 _LISTED_UNUSED = 12
@@ -68,6 +69,7 @@ class RunRecord:
     simulated: bool
     notes: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
+    notices: tuple[str, ...] = ()  # conversions worth the terminal line (also in notes)
 
     @property
     def duration_s(self) -> float:
@@ -124,6 +126,20 @@ def resolve_profile(spec: str | Path) -> Profile | None:
     return load_profile(spec)
 
 
+def without_facts_tables(logs: Sequence[LogPath], profile: Profile | None) -> list[LogPath]:
+    """``logs`` less the per-run facts table a table profile names (``[runs] file``, relative
+    to each table's folder): found among the telemetry files, it is not one of them."""
+    if profile is None or profile.table is None or not profile.table.runs_file:
+        return list(logs)
+    name = Path(profile.table.runs_file)
+
+    def facts(log: LogPath) -> bool:
+        path = name if name.is_absolute() else log.path.parent / name
+        return log.format.is_table and path.resolve() == log.path.resolve()
+
+    return [log for log in logs if not facts(log)]
+
+
 def _interest(profile: Profile | None) -> set[str] | None:
     chosen = profile or builtin_profile("ulog")
     return {t for s in chosen.slots for t in s.topics}
@@ -178,11 +194,15 @@ def _read(
     log: LogPath, profile: Profile | None, inference: ModeInference
 ) -> tuple[Profile, Any, Any, dict[str, StreamTable], bool]:
     ulog = log.format is LogFormat.ULOG
-    if profile is not None and profile.ulog != ulog:
-        kind = "ULog files" if profile.ulog else "bags and MCAP files"
-        raise LogError(f"{log.path}: profile {profile.name} reads {kind}, not {log.format} logs")
+    table = log.format.is_table
+    if profile is not None and (profile.ulog != ulog or (profile.table is not None) != table):
+        raise LogError(
+            f"{log.path}: profile {profile.name} reads {profile.reads}, not {log.format} logs"
+        )
+    if table and profile is None:
+        raise LogError(f"{log.path}: a telemetry table needs a table profile (base = table)")
     try:
-        source = open_log(log, _interest(profile) if ulog else None)
+        source = open_log(log, _interest(profile) if ulog else None, profile)
         try:
             topics = source.topics()
             chosen_profile = profile or detect_profile(ulog, topics)
@@ -275,7 +295,13 @@ def _record(
     tables: dict[str, StreamTable],
     simulated: bool,
 ) -> RunRecord:
-    missing = tuple(s for s in STREAMS if s not in tables or (s == "mode" and tables[s].inferred))
+    # wind is expected only of profiles that read it (tables); the others as always
+    expected = {s for s in STREAMS if s != "wind"} | {s.stream for s in profile.slots}
+    missing = tuple(
+        s
+        for s in STREAMS
+        if s in expected and (s not in tables or (s == "mode" and tables[s].inferred))
+    )
     notes = [*selection.notes, *result.notes]
     warnings = list(result.warnings)
     for table in tables.values():
@@ -302,4 +328,5 @@ def _record(
         simulated=simulated,
         notes=tuple(notes),
         warnings=tuple(warnings),
+        notices=tuple(t.notice for t in tables.values() if t.notice),
     )

@@ -101,6 +101,10 @@ def read_runs(out_dir: Path) -> pd.DataFrame:
         raise LogError(
             f"{path}: the run index is unreadable ({err}); move it aside to rebuild"
         ) from err
+    if "n_wind" not in table.column_names and "n_gnss" in table.column_names:
+        # an index written before the wind stream existed: none of its runs has one
+        at = table.column_names.index("n_gnss") + 1
+        table = table.add_column(at, "n_wind", pa.array([0] * table.num_rows, pa.int64()))
     problems = check_table(table, "runs")
     if problems:
         raise LogError(f"{path}: not an agpipe run index ({'; '.join(problems)})")

@@ -39,6 +39,7 @@ from agpipe.logs.ingest import (
     publish_run,
     resolve_profile,
     stage_log,
+    without_facts_tables,
 )
 from agpipe.logs.ingested import read_runs
 from agpipe.logs.modes import ModeInference
@@ -270,6 +271,7 @@ def ingest_paths(
         found = discover_logs(list(paths))
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
+    logs = without_facts_tables(logs, chosen)
     clean_stale_staging(out_dir)
     runs: list[RunRecord] = []
     failures = list(rejected)

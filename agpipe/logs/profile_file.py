@@ -18,6 +18,22 @@
     current_sign = "discharge_negative"
     soc_scale = "percent"
 
+A table profile (``base = "table"``, CSV and Parquet telemetry) names columns instead of field
+paths, and has two more tables::
+
+    [time]
+    column = "time"                 # the time column
+    unit = "s"                      # s | ms | us | ns
+    origin = "start"                # start (from the run's start) | epoch (Unix time, UTC)
+
+    [runs]                          # per-run facts: the start time of each run (origin = start)
+    file = "../parameters.csv"      # relative to each table's folder
+    run_id = "flight"               # matched to the table's file name without suffix
+    start_date = "date"
+    start_time = "local_time"
+    time_zone = "America/New_York"
+    payload_kg = "payload:g"        # used by calibrate --runs with this profile
+
 The slots and inputs of each base are listed in ``docs/ingest.md``. Every unknown table, key or
 value is a :class:`~agpipe.errors.ConfigError` naming the file and the key.
 """
@@ -40,7 +56,9 @@ from agpipe.logs.profiles import (
     builtin_profile,
     with_slots,
 )
+from agpipe.logs.table_spec import TIME_ORIGINS, TIME_UNITS, TableSpec, TableTime
 from agpipe.logs.topics import FieldSource
+from agpipe.run_facts import runs_map_from_table
 
 __all__ = ["ProfileDocument", "SlotTable", "load_profile", "profile_from_dict"]
 
@@ -58,6 +76,8 @@ class SlotTable(TypedDict, total=False):
     frame: str
     velocity_frame: str
     modes: dict[str, str]
+    position: str
+    direction: str
 
 
 class ProfileDocument(TypedDict, total=False):
@@ -76,17 +96,22 @@ class ProfileDocument(TypedDict, total=False):
     mode: SlotTable
     land_detected: SlotTable
     vehicle_status: SlotTable
+    wind: SlotTable
+    runs: dict[str, Any]
 
 
 _TOP_KEYS = ("name", "base", "time", "max_stamp_skew_s", "only")
+_TABLE_TOP_KEYS = ("name", "base", "only", "time", "runs")
+_TIME_KEYS = ("column", "unit", "origin")
 _SLOT_KEYS = ("topic", "type", "stamp")
 _TIME_POLICIES = ("auto", "header", "log")
 _FRAMES = {"pose": ("enu", "ned"), "imu": ("flu", "frd")}  # world frames, body frames
 _STREAM_OPTIONS = {
     "battery": ("current_sign", "soc_scale", "unmeasured"),
-    "pose": ("frame", "velocity_frame"),
+    "pose": ("frame", "velocity_frame", "position"),
     "imu": ("frame",),
     "gnss": (),
+    "wind": ("direction",),
     "mode": ("modes",),
 }
 
@@ -157,13 +182,13 @@ def _options(
     return replace(base, **changes)
 
 
-def _slot(source: str, base: SlotSpec, table: Any, ulog: bool) -> SlotSpec:
+def _slot(source: str, base: SlotSpec, table: Any, ulog: bool, tabular: bool) -> SlotSpec:
     where = f"{source}: [{base.name}]"
     if not isinstance(table, dict):
         raise ConfigError(f"{where} must be a table")
     inputs = (*base.values, *base.texts)
     options = _STREAM_OPTIONS[base.stream]
-    keys = ("topic",) if ulog else _SLOT_KEYS
+    keys: tuple[str, ...] = () if tabular else ("topic",) if ulog else _SLOT_KEYS
     valid = (*keys, *inputs, *options)
     for key in table:
         if key not in valid:
@@ -192,6 +217,47 @@ def _slot(source: str, base: SlotSpec, table: Any, ulog: bool) -> SlotSpec:
     return replace(slot, options=_options(where, base.stream, slot.options, table, options))
 
 
+def _table_time(source: str, value: Any) -> TableTime:
+    where = f"{source}: [time]"
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: a table profile's time is a table (column, unit, origin)")
+    for key in value:
+        if key not in _TIME_KEYS:
+            raise ConfigError(f"{where}: unknown key {key!r} (valid keys: {', '.join(_TIME_KEYS)})")
+    column = _text(f"{where} column", value.get("column", TableTime.column))
+    unit = _text(f"{where} unit", value.get("unit", TableTime.unit))
+    origin = _text(f"{where} origin", value.get("origin", TableTime.origin))
+    if not column:
+        raise ConfigError(f"{where} column: must not be empty")
+    if unit not in TIME_UNITS:
+        raise ConfigError(f"{where} unit = {unit!r}: expected one of {', '.join(TIME_UNITS)}")
+    if origin not in TIME_ORIGINS:
+        raise ConfigError(f"{where} origin = {origin!r}: expected one of {', '.join(TIME_ORIGINS)}")
+    return TableTime(column, unit, origin)
+
+
+def _table_spec(source: str, data: dict[str, Any], slots: list[SlotSpec]) -> TableSpec:
+    time = _table_time(source, data.get("time", {}))
+    runs, runs_file = None, ""
+    if "runs" in data:
+        table = data["runs"]
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: [runs] must be a table")
+        runs_file = _text(f"{source}: [runs] file", table.get("file", ""))
+        rest = {k: v for k, v in table.items() if k != "file"}
+        runs = runs_map_from_table(rest, f"{source}: [runs]")
+    if time.origin == "epoch" and runs is not None and runs.has_start:
+        raise ConfigError(f"{source}: [runs] gives start times but [time] origin = epoch")
+    declared = frozenset(
+        (slot.name, key)
+        for slot in slots
+        if isinstance(data.get(slot.name), dict)
+        for key in data[slot.name]
+        if key in slot.values or key in slot.texts
+    )
+    return TableSpec(time, runs, runs_file, declared)
+
+
 def profile_from_dict(document: ProfileDocument, source: str = "<profile>") -> Profile:
     """A profile from a parsed TOML document (see the module docstring for the format).
 
@@ -206,13 +272,17 @@ def profile_from_dict(document: ProfileDocument, source: str = "<profile>") -> P
     except ConfigError as err:
         raise ConfigError(f"{source}: base: {err}") from None
     slot_names = [s.name for s in base.slots]
+    tabular = base.table is not None
+    top_keys = _TABLE_TOP_KEYS if tabular else _TOP_KEYS
     for key in data:
-        if key not in _TOP_KEYS and key not in slot_names:
-            valid = ", ".join((*_TOP_KEYS, *(f"[{n}]" for n in slot_names)))
+        if key not in top_keys and key not in slot_names:
+            valid = ", ".join((*top_keys, *(f"[{n}]" for n in slot_names)))
             raise ConfigError(
                 f"{source}: unknown key {key!r} for base {base_name} (valid: {valid})"
             )
     name = _text(f"{source}: name", data.get("name", Path(source).stem))
+    if tabular:
+        return _table_profile(source, base, data, name)
     time = _text(f"{source}: time", data.get("time", base.time))
     if time not in _TIME_POLICIES:
         raise ConfigError(f"{source}: time = {time!r}: expected one of {', '.join(_TIME_POLICIES)}")
@@ -221,17 +291,35 @@ def profile_from_dict(document: ProfileDocument, source: str = "<profile>") -> P
     )
     if skew <= 0:
         raise ConfigError(f"{source}: max_stamp_skew_s = {skew}: must be positive")
+    only = _only(source, data)
+    slots = _slots(source, base, data, only)
+    return with_slots(base, slots, name=name, time=time, max_stamp_skew_s=skew, source=source)
+
+
+def _only(source: str, data: dict[str, Any]) -> bool:
     only = data.get("only", False)
     if not isinstance(only, bool):
         raise ConfigError(f"{source}: only = {only!r}: expected true or false")
+    return only
+
+
+def _slots(source: str, base: Profile, data: dict[str, Any], only: bool) -> list[SlotSpec]:
+    tabular = base.table is not None
     slots = [
-        _slot(source, s, data[s.name], base.ulog) if s.name in data else s
+        _slot(source, s, data[s.name], base.ulog, tabular) if s.name in data else s
         for s in base.slots
         if not only or s.name in data
     ]
     if not slots:
         raise ConfigError(f"{source}: only = true but no slot table is given")
-    return with_slots(base, slots, name=name, time=time, max_stamp_skew_s=skew, source=source)
+    return slots
+
+
+def _table_profile(source: str, base: Profile, data: dict[str, Any], name: str) -> Profile:
+    """A table profile: slots of column names, the [time] column and the [runs] facts."""
+    slots = _slots(source, base, data, _only(source, data))
+    spec = _table_spec(source, data, slots)
+    return with_slots(base, slots, name=name, source=source, table=spec)
 
 
 def load_profile(path: Path) -> Profile:

@@ -7,7 +7,10 @@ of each input value and the conventions the values follow. Three profiles are bu
 - ``ros``: ``sensor_msgs/msg/BatteryState``, ``nav_msgs/msg/Odometry``, ``sensor_msgs/msg/Imu``,
   ``sensor_msgs/msg/NavSatFix`` and a ``std_msgs/msg/String`` mode topic (drive/fly/transition);
 - ``px4-ros2``: ``px4_msgs`` under ``/fmu/out`` (NED local frame, FRD body, log-time stamps);
-- ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog.
+- ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog;
+- ``table``: CSV or Parquet telemetry, one row per sample, one column per value (canonical
+  column names by default; a profile file maps a data set's own names, see
+  :mod:`agpipe.logs.tables`).
 
 User profiles (TOML, see :mod:`agpipe.logs.profile_file` and ``docs/ingest.md``) start from one of
 these and override topics, types, field paths and conventions.
@@ -18,12 +21,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from agpipe.errors import ConfigError
+from agpipe.logs.table_spec import TableSpec
 from agpipe.logs.topics import (
     ACCELERATION,
     ANGULAR_RATE,
+    ATTITUDE,
     POSITION,
     VELOCITY,
     FieldSource,
@@ -34,6 +39,7 @@ from agpipe.types import Mode
 
 __all__ = [
     "BUILTIN_PROFILES",
+    "POSITION_UNITS",
     "STREAMS",
     "Family",
     "Profile",
@@ -46,8 +52,13 @@ __all__ = [
     "with_slots",
 ]
 
-STREAMS = ("battery", "pose", "imu", "gnss", "mode")
+STREAMS = ("battery", "pose", "imu", "gnss", "wind", "mode")
 """The canonical streams, in the order tables are written and reported."""
+
+POSITION_UNITS = ("auto", "metres", "lonlat")
+"""How a pose slot's x_m, y_m, z_m are to be read: ``auto`` (metres unless the values are
+degrees, see :mod:`agpipe.logs.geodetic`), ``metres``, or ``lonlat`` (longitude and latitude
+in degrees, altitude in metres)."""
 
 
 class Family(StrEnum):
@@ -55,6 +66,7 @@ class Family(StrEnum):
 
     ROS = "ros"
     PX4 = "px4"
+    TABLE = "table"
 
 
 @dataclass(frozen=True)
@@ -67,7 +79,9 @@ class SlotOptions:
     measured" in current and SOC (PX4: -1), or ``None``. ``frame``: ``enu`` or ``ned`` for
     positions and velocities, ``flu`` or ``frd`` for IMU axes. ``velocity_frame``: ``body``
     (ROS Odometry twist, in the child frame) or ``world`` (in the pose frame). ``modes``: extra
-    labels of a mode topic, label -> drive | fly | transition.
+    labels of a mode topic, label -> drive | fly | transition. ``position``: the unit of a pose
+    slot's positions, one of :data:`POSITION_UNITS`. ``direction``: what a wind direction
+    (degrees) is, as written to the notes (the values are kept as logged).
     """
 
     current_sign: str = "auto"
@@ -76,6 +90,8 @@ class SlotOptions:
     frame: str = "enu"
     velocity_frame: str = "world"
     modes: Mapping[str, str] = field(default_factory=dict)
+    position: str = "auto"
+    direction: str = "unknown"
 
 
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
@@ -83,6 +99,9 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "soc_scale": ("auto", "fraction", "percent"),
     "frame": ("enu", "ned", "flu", "frd"),  # enu/ned for pose, flu/frd for imu
     "velocity_frame": ("body", "world"),
+    "position": POSITION_UNITS,
+    # wind: where the direction points (from/to, clockwise from north or from the body's x axis)
+    "direction": ("unknown", "from_north", "to_north", "from_body", "to_body"),
 }
 
 MODE_LABELS = tuple(m.value for m in Mode)  # what a mode topic label maps to
@@ -120,7 +139,8 @@ class SlotSpec:
 
 @dataclass(frozen=True)
 class Profile:
-    """A named set of slots. ``ulog`` profiles read ``.ulg`` files, the others bags.
+    """A named set of slots. ``ulog`` profiles read ``.ulg`` files, ``table`` profiles (with a
+    :class:`~agpipe.logs.table_spec.TableSpec`) CSV and Parquet telemetry, the others bags.
 
     ``time`` is the time-stamp policy: ``auto`` (header stamps where set and within
     ``max_stamp_skew_s`` of the log time, else log time), ``header`` (header stamps only; a
@@ -134,6 +154,14 @@ class Profile:
     time: str = "auto"
     max_stamp_skew_s: float = 3600.0
     source: str = ""
+    table: TableSpec | None = None
+
+    @property
+    def reads(self) -> str:
+        """What logs the profile reads, in words (for errors)."""
+        if self.table is not None:
+            return "CSV and Parquet telemetry tables"
+        return "ULog files" if self.ulog else "bags and MCAP files"
 
     def slot(self, name: str) -> SlotSpec | None:
         """The slot called ``name``, if the profile has it."""
@@ -324,13 +352,44 @@ def _px4_profile(ulog: bool) -> Profile:
     return Profile("ulog" if ulog else "px4-ros2", Family.PX4, ulog, slots)
 
 
+def _table_profile() -> Profile:
+    """Telemetry tables with agpipe's own column names (a profile file maps others)."""
+
+    def own(*names: str) -> dict[str, tuple[FieldSource, ...]]:
+        return {n: _f(n) for n in names}
+
+    quat = ("qx", "qy", "qz", "qw")
+
+    def slot(name: str, values: dict[str, tuple[FieldSource, ...]], **kw: Any) -> SlotSpec:
+        return SlotSpec(name, name, (f"table/{name}",), (), values, **kw)
+
+    slots = (
+        slot("battery", own("voltage_v", "current_a", "soc", "temperature_c")),
+        slot(
+            "pose",
+            own(*POSITION, *quat, *ATTITUDE, *VELOCITY),
+            texts={"frame_id": _f("frame")},
+        ),
+        slot(
+            "imu",
+            own(*ANGULAR_RATE, *ACCELERATION, *quat, *ATTITUDE),
+            texts={"frame_id": _f("frame")},
+            options=SlotOptions(frame="flu"),
+        ),
+        slot("gnss", own("lat_deg", "lon_deg", "alt_m", "status")),
+        slot("wind", own("speed_mps", "direction_deg")),
+        slot("mode", {}, texts={"mode": _f("mode")}),
+    )
+    return Profile("table", Family.TABLE, False, slots, time="log", table=TableSpec())
+
+
 BUILTIN_PROFILES: Mapping[str, Profile] = {
-    p.name: p for p in (_ros_profile(), _px4_profile(False), _px4_profile(True))
+    p.name: p for p in (_ros_profile(), _px4_profile(False), _px4_profile(True), _table_profile())
 }
 
 
 def builtin_profile(name: str) -> Profile:
-    """The built-in profile ``name`` (``ros``, ``px4-ros2`` or ``ulog``)."""
+    """The built-in profile ``name`` (``ros``, ``px4-ros2``, ``ulog`` or ``table``)."""
     try:
         return BUILTIN_PROFILES[name]
     except KeyError:

@@ -5,8 +5,11 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from typing import Protocol
 
+from agpipe.errors import LogError
 from agpipe.logs.formats import LogPath
+from agpipe.logs.profiles import Profile
 from agpipe.logs.rosbag import BagSource
+from agpipe.logs.tables import TableSource
 from agpipe.logs.topics import ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.ulog import ULogSource
 
@@ -38,13 +41,21 @@ class LogSource(Protocol):
         ...
 
 
-def open_log(log: LogPath, interest: Collection[str] | None = None) -> LogSource:
-    """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog).
+def open_log(
+    log: LogPath, interest: Collection[str] | None = None, profile: Profile | None = None
+) -> LogSource:
+    """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog,
+    :class:`~agpipe.logs.tables.TableSource` for CSV and Parquet telemetry).
 
     ``interest`` names the ULog messages worth parsing (``None``: all); bags list every topic
-    from their index, so it does not apply to them. Raises :class:`~agpipe.errors.LogError`
-    naming the file when it cannot be read at all.
+    from their index, so it does not apply to them. A table is read through ``profile`` (a
+    table profile: its columns and time). Raises :class:`~agpipe.errors.LogError` naming the
+    file when it cannot be read at all.
     """
     if log.format.is_bag:
         return BagSource(log)
+    if log.format.is_table:
+        if profile is None or profile.table is None:
+            raise LogError(f"{log.path}: a telemetry table needs a table profile (base = table)")
+        return TableSource(log, profile)
     return ULogSource(log, interest)

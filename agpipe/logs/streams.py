@@ -1,4 +1,4 @@
-"""Canonical stream tables (battery, pose, imu, gnss, mode) from the raw topics of a profile.
+"""Canonical stream tables (battery, pose, imu, gnss, wind, mode) from the raw topics of a profile.
 
 Each builder takes the :class:`RawTopic` of its slots, picks the time of every message, sorts
 and de-duplicates, applies the slot's conventions, and returns the columns in the order of
@@ -25,6 +25,7 @@ from agpipe.logs.conventions import (
     quat_to_euler,
     rotate_by_quat,
 )
+from agpipe.logs.geodetic import lonlat_to_utm, position_units
 from agpipe.logs.modes import (
     ModeInference,
     ModeTrace,
@@ -47,6 +48,8 @@ from agpipe.logs.topics import (
 
 __all__ = ["StreamTable", "build_streams"]
 
+_MAX_PLAUSIBLE_V = 250.0  # a 60S pack is 250 V full; beyond it a voltage is mV, not V
+_MAX_PLAUSIBLE_A = 2000.0
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
 
@@ -61,6 +64,7 @@ class StreamTable(NamedTuple):
     notes: list[str]
     warnings: list[str]
     inferred: bool = False
+    notice: str = ""  # a conversion worth the terminal line (also in notes)
 
     def __len__(self) -> int:
         return len(self.columns["t_ns"])
@@ -119,7 +123,25 @@ def _battery(b: _Timed, profile: Profile) -> StreamTable:
         "temperature_c": b.value("temperature_c"),
     }
     notes = [f"battery: {n}" for n in notes]
-    return StreamTable("battery", columns, (b.raw.topic,), b.note, notes, b.warnings)
+    warnings = [*b.warnings, *_implausible_units(b.raw.topic, voltage, current)]
+    return StreamTable("battery", columns, (b.raw.topic,), b.note, notes, warnings)
+
+
+def _implausible_units(topic: str, voltage: FloatArray, current: FloatArray) -> list[str]:
+    """A warning per battery value whose median no robot battery has (a unit off by 1000)."""
+    out = []
+    for name, values, limit, unit in (
+        ("voltage", voltage, _MAX_PLAUSIBLE_V, "V"),
+        ("current", current, _MAX_PLAUSIBLE_A, "A"),
+    ):
+        finite = np.abs(values[np.isfinite(values)])
+        if finite.size and float(np.median(finite)) > limit:
+            out.append(
+                f"battery ({topic}): median {name} {float(np.median(finite)):.6g} {unit} is "
+                f"beyond any robot battery: is it in milli{'volts' if unit == 'V' else 'amperes'}"
+                " (a scale of 0.001 in the profile)?"
+            )
+    return out
 
 
 def _attitude(
@@ -131,6 +153,11 @@ def _attitude(
     if all(own.has(f"q{a}") for a in "wxyz"):
         rpy = quat_to_euler(*(own.value(f"q{a}") for a in "wxyz"))
         return (ned_to_enu_attitude(*rpy) if ned else rpy), "orientation from the same messages"
+    if all(own.has(name) for name in ATTITUDE):
+        euler = (own.value("roll_rad"), own.value("pitch_rad"), own.value("yaw_rad"))
+        return (
+            ned_to_enu_attitude(*euler) if ned else euler
+        ), "roll, pitch, yaw from the same rows"
     if other is not None and all(other.has(f"q{a}") for a in "wxyz"):
         r, p, y = quat_to_euler(*(other.value(f"q{a}") for a in "wxyz"))
         if other_ned:
@@ -185,7 +212,15 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     rpy, how = _attitude(p, att, ned, att_slot is not None and att_slot.options.frame == "ned")
     notes.append(how)
     frame = p.text("frame_id", "local")
-    if ned:
+    verdict = position_units(p.t_ns, x, y, v[0], v[1], slot.options.position)
+    warnings: list[str] = [verdict.warning] if verdict.warning else []
+    notice = ""
+    if verdict.degrees:
+        x, y, crs = lonlat_to_utm(x, y)
+        frame = [crs] * len(frame)
+        notice = f"positions were lon/lat degrees ({verdict.note}): converted to UTM metres, {crs}"
+        notes.append(notice)
+    elif ned:
         x, y, z = y, x, -z
         v = (v[1], v[0], -v[2])
         frame = [f"{f}_enu" for f in frame]
@@ -194,7 +229,18 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
         **dict(zip(POSITION, (x, y, z), strict=True)),
         **dict(zip(VELOCITY, v, strict=True)),
     }
-    return _oriented("pose", p, att, columns, rpy, frame, how, notes)
+    t = _oriented("pose", p, att, columns, rpy, frame, how, notes)
+    # not NamedTuple._replace: StreamTable's __len__ counts rows, which _replace relies on
+    return StreamTable(
+        t.stream,
+        t.columns,
+        t.topics,
+        t.time_source,
+        t.notes,
+        [*t.warnings, *warnings],
+        t.inferred,
+        notice,
+    )
 
 
 def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
@@ -244,6 +290,18 @@ def _gnss(g: _Timed) -> StreamTable:
     return StreamTable(
         "gnss", columns, (g.raw.topic,), g.note, [f"gnss: {n}" for n in notes], g.warnings
     )
+
+
+def _wind(w: _Timed, profile: Profile) -> StreamTable:
+    slot = profile.slot("wind")
+    direction = slot.options.direction if slot is not None else "unknown"
+    speed = w.value("speed_mps")
+    notes = [f"wind: direction_deg as logged (direction convention: {direction})"]
+    negative = speed < 0
+    if negative.any():
+        notes.append(f"wind: {int(negative.sum())} negative speeds kept as logged")
+    columns = {"t_ns": w.t_ns, "speed_mps": speed, "direction_deg": w.value("direction_deg")}
+    return StreamTable("wind", columns, (w.raw.topic,), w.note, notes, w.warnings)
 
 
 def _mode(
@@ -310,6 +368,8 @@ def build_streams(
         tables["imu"] = _imu(m, attitude, profile)
     if (g := timed.get("gnss")) is not None and len(g.rows):
         tables["gnss"] = _gnss(g)
+    if (w := timed.get("wind")) is not None and len(w.rows):
+        tables["wind"] = _wind(w, profile)
     mode = _mode(timed, tables.get("pose"), profile, inference)
     if mode is not None:
         tables["mode"] = mode

@@ -52,7 +52,7 @@ def test_runs_csv_masses_and_payloads(tmp_path: Path) -> None:
     path.write_text("run_id,mass_kg,payload_kg\na,40,\nb.bag,,2.5\n")
     assert read_runs_csv(path, prior) == {"a": 40.0, "b.bag": prior.energy.mass_kg + 2.5}
     path.write_text("run_id,mass_kg\nc,heavy\n")
-    with pytest.raises(CalibrationError, match="row 2"):
+    with pytest.raises(CalibrationError, match="line 2: mass_kg = 'heavy' is not a number"):
         read_runs_csv(path, prior)
     path.write_text("mass_kg\n3\n")
     with pytest.raises(CalibrationError, match="run_id"):

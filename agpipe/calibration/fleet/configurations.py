@@ -26,9 +26,9 @@ from agpipe.calibration.features.observations import PowerObservations
 from agpipe.calibration.fit.energy import fit_energy
 from agpipe.calibration.records import CalibrationOptions
 from agpipe.config import EnergyParams, RobotKind, RobotParams
-from agpipe.csvfile import read_csv_table
 from agpipe.energy.model import induced_power_w
 from agpipe.errors import CalibrationError
+from agpipe.run_facts import RunsMap, read_run_facts
 
 __all__ = [
     "Configuration",
@@ -80,30 +80,24 @@ class HoverProxy:
         return float(math.exp(self.a) * hover_thrust**self.b)
 
 
-def read_runs_csv(path: Path, prior: RobotParams) -> dict[str, float]:
-    """Per-run masses (kg) from a CSV with ``run_id`` and ``mass_kg`` or ``payload_kg`` (added
-    to the prior's mass). A run id may also be the log's file name. Bad rows are errors."""
-    table = read_csv_table(path, "runs CSV", CalibrationError)
-    if "run_id" not in table.columns:
-        raise CalibrationError(f"{path}: a runs CSV needs a run_id column")
-    problems = [r.problem for r in table.records if r.problem]
-    if problems:
-        raise CalibrationError(f"{path}: {problems[0]}")
+def read_runs_csv(
+    path: Path, prior: RobotParams, runs_map: RunsMap | None = None
+) -> dict[str, float]:
+    """Per-run masses (kg) from a facts table, read through ``runs_map`` (default: columns
+    ``run_id`` and ``mass_kg`` or ``payload_kg``; a payload is added to the prior's mass). A run
+    id may also be the log's file name. Bad rows, and a row with neither mass nor payload, are
+    errors naming the line."""
+    facts = read_run_facts(path, runs_map or RunsMap(), CalibrationError)
     out: dict[str, float] = {}
-    for i, row in table.rows():
-        run_id = (row.get("run_id") or "").strip()
-        mass, payload = (row.get("mass_kg") or "").strip(), (row.get("payload_kg") or "").strip()
-        try:
-            value = float(mass) if mass else prior.energy.mass_kg + float(payload)
-        except ValueError:
+    for run_id, fact in facts.items():
+        if fact.mass_kg is not None:
+            out[run_id] = fact.mass_kg
+        elif fact.payload_kg is not None:
+            out[run_id] = prior.energy.mass_kg + fact.payload_kg
+        else:
             raise CalibrationError(
-                f"{path}: row {i}: mass_kg or payload_kg must be a number"
-            ) from None
-        if not run_id or not (mass or payload) or not (math.isfinite(value) and value > 0):
-            raise CalibrationError(
-                f"{path}: row {i}: needs a run_id and a positive mass_kg or a payload_kg"
+                f"{path}: line {fact.line}: run {run_id!r} has neither a mass nor a payload"
             )
-        out[run_id] = value
     return out
 
 
