@@ -62,7 +62,7 @@ from agpipe.planning.graph import (
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search import ground, layered, params
-from agpipe.planning.search.edges import generic_edge_table
+from agpipe.planning.search.edges import generic_edge_table, least_edge
 from agpipe.terrain.dem import load_dem
 
 REPO = Path(__file__).resolve().parents[1]
@@ -115,6 +115,7 @@ def bench_field(n: int, repeat: int, contrast: float = 9.0) -> dict[str, Any]:
     ws = Workspace(n * n)
 
     def search(table: np.ndarray) -> np.ndarray:
+        gp[params.G_LEAST_EDGE] = least_edge(table)  # its scan is timed: the bucket queue's bound
         ground.ground_search_ws(
             table, landable, n, n, 0, -1, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
         )
@@ -174,6 +175,7 @@ def bench_astar(n: int, repeat: int) -> dict[str, Any]:
         return generic_edge_table(~blocked, None, mean_cost_times_length=False)
 
     def search(table: np.ndarray) -> tuple[float, int]:
+        gp[params.G_LEAST_EDGE] = least_edge(table)
         out = ground.ground_search_ws(
             table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
         )
@@ -221,6 +223,9 @@ def bench_layered(shape: tuple[int, int, int], repeat: int) -> dict[str, Any]:
     ws = Workspace(n * (levels + 1))
 
     def ours() -> np.ndarray:
+        # Every edge costs at least the least voxel cost x the shortest edge (1): the bound of
+        # the bucket queue, from a scan of the costs inside the timing.
+        fp[params.F_LEAST_EDGE] = float(flat_cost.min())
         layered.layered_search_ws(
             no_drive, np.zeros(n), np.zeros(n), zeros, zeros, flat_cost, rows, cols, levels,
             n, -1, gp, fp, False, no_targets, 0, 0.0, 10**12, ws.buffers, ws.next_gen(),

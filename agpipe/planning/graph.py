@@ -126,6 +126,16 @@ class PlanningGrid:
             self._tables[key] = table
         return table
 
+    def least_drive_edge(self, robot: RobotParams) -> float:
+        """The least energy of any drive edge of ``robot``'s table (0 when one costs nothing):
+        > 0 lets the exact searches on it run on the bucket queue (cached like the table)."""
+        key = "least:" + repr(sorted(vars(drive_edge_params(robot)).items()))
+        least = self._tables.get(key)
+        if least is None:
+            least = np.array(edges.least_edge(self.drive_table(robot)))
+            self._tables[key] = least
+        return float(least)
+
     def drivable_exit(self, robot: RobotParams) -> npt.NDArray[np.bool_]:
         """Flat mask of cells with at least one drive edge out that the M-index allows (cached
         per robot like the table)."""

@@ -179,6 +179,7 @@ class FitnessContext:
     grid: PlanningGrid
     robot: RobotParams
     table: FloatArray
+    least_edge_j: float  # of the table: > 0 runs its fields on the bucket queue
     levels: int
     r: FloatArray
     usable: BoolArray
@@ -206,6 +207,7 @@ def fitness_context(grid: PlanningGrid, robot: RobotParams, weights: Weights) ->
         grid=grid,
         robot=robot,
         table=grid.drive_table(energy_robot),
+        least_edge_j=grid.least_drive_edge(energy_robot),
         levels=levels,
         r=r,
         usable=(grid.landable(robot) > 0) & np.isfinite(r),
@@ -274,7 +276,7 @@ def switch_problem(
         ground_source = int(nodes[anchor])
         gdist, glink, gexp = ground_field(
             ctx.table, grid.rows, grid.cols, ground_source, False,
-            ground_targets.ravel(), int(ground_targets.sum()), max_exp,
+            ground_targets.ravel(), int(ground_targets.sum()), max_exp, ctx.least_edge_j,
         )  # fmt: skip
         land_cell = int(nodes[far.ground])
         flight_source = land_cell * levels + far.level
@@ -299,7 +301,7 @@ def switch_problem(
         ground_source = int(nodes[anchor])
         gdist, glink, gexp = ground_field(
             ctx.table, grid.rows, grid.cols, ground_source, True,
-            ground_targets.ravel(), int(ground_targets.sum()), max_exp,
+            ground_targets.ravel(), int(ground_targets.sum()), max_exp, ctx.least_edge_j,
         )  # fmt: skip
         fixed = float(cum[near.ground] + cum[-1] - cum[anchor])
         switch_j, level_j = ctx.drop_j, ctx.descend_j

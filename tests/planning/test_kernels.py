@@ -13,7 +13,7 @@ from skimage.graph import MCP_Geometric
 from agpipe.planning.graph import Workspace, generic_flight_params, generic_ground_params
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search import ground, layered, params
-from agpipe.planning.search.edges import generic_edge_table
+from agpipe.planning.search.edges import generic_edge_table, least_edge
 from agpipe.planning.search.ground import drive_search_ws
 from agpipe.planning.search.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
 from agpipe.planning.search.neighbours import DC8, DR8, REVERSE8, offsets8
@@ -77,13 +77,31 @@ def test_drive_search_forward_and_reverse_equal_scipy(reverse: bool) -> None:
     expected = dijkstra(matrix.T if reverse else matrix, indices=source)
     ws = Workspace(n * n)
     landable = np.zeros(n * n, dtype=np.uint8)
-    drive_search_ws(
-        flat, landable, n, n, source, -1, params.H_ZERO, 0.0, 10**9, reverse, landable, 0, 0, -1.0,
-        -1, 0.0, ws.buffers, ws.next_gen(),
-    )  # fmt: skip
-    got = ws.cost_field(n * n)
-    assert np.array_equal(np.isfinite(got), np.isfinite(expected))
-    np.testing.assert_allclose(got[np.isfinite(got)], expected[np.isfinite(expected)], rtol=1e-12)
+    least = least_edge(flat)
+    assert least > 0.0
+    # The heap (0), the bucket queue with the table's bound, and with a bound 1000x too small
+    # (many more buckets than the first allocation: the queue grows).
+    for bound in (0.0, least, least / 1000.0):
+        drive_search_ws(
+            flat, landable, n, n, source, -1, params.H_ZERO, 0.0, bound, 10**9, reverse,
+            landable, 0, 0, -1.0, -1, 0.0, ws.buffers, ws.next_gen(),
+        )  # fmt: skip
+        got = ws.cost_field(n * n)
+        assert np.array_equal(np.isfinite(got), np.isfinite(expected))
+        np.testing.assert_allclose(
+            got[np.isfinite(got)], expected[np.isfinite(expected)], rtol=1e-12
+        )
+    # A* on the bucket queue (99 % of the heuristic) finds the heap's cost to a far cell.
+    goal = n * n - 1 - 3 * n
+    costs = []
+    for bound in (0.0, least):
+        drive_search_ws(
+            flat, landable, n, n, source, goal, params.H_OCTILE, least / np.sqrt(2.0), bound,
+            10**9, reverse, landable, 0, 0, -1.0, -1, 0.0, ws.buffers, ws.next_gen(),
+        )  # fmt: skip
+        costs.append(float(ws.g[goal]))
+    assert costs[1] == pytest.approx(costs[0], rel=1e-12)
+    assert costs[0] == pytest.approx(expected[goal], rel=1e-12)
     # The full kernel (threshold armed far away, so it never fires) gives the same forward costs.
     if not reverse:
         gp = generic_ground_params(params.H_ZERO, 0.0)
@@ -113,3 +131,15 @@ def test_layered_flight_search_equals_mcp_3d() -> None:
     expected, _ = mcp.find_costs([(0, 0, 0)])
     assert status == params.LAYER_FOUND and end == goal
     assert ws.g[goal] == pytest.approx(expected[-1, -1, -1], rel=1e-12)
+    # The whole field by Dijkstra, on the heap and on the bucket queue (every edge costs at
+    # least the least voxel cost x the shortest edge, 1).
+    dijkstra_gp = generic_ground_params(params.H_ZERO, 0.0)
+    for bound in (0.0, float(cost.min())):
+        fp[params.F_LEAST_EDGE] = bound
+        status, _, _ = layered.layered_search_ws(
+            np.full(n * 8, np.nan), np.zeros(n), np.zeros(n), zeros, zeros, cost.ravel(),
+            rows, cols, levels, n, -1, dijkstra_gp, fp,
+            False, np.zeros(1, dtype=np.uint8), 0, 0.0, 10**9, ws.buffers, ws.next_gen(),
+        )  # fmt: skip
+        field = ws.cost_field(n * (levels + 1))[n:]
+        np.testing.assert_allclose(field, expected.ravel(), rtol=1e-12)

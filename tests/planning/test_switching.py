@@ -176,10 +176,13 @@ def test_the_cost_fields_agree_with_scipy_dijkstra(
     matrix = table_to_csr(table, grid.n, grid.cols)
     src = grid.node(40, 50)
     none = np.zeros(grid.n, dtype=np.uint8)
-    fwd, _, _ = ground_field(table, grid.rows, grid.cols, src, False, none, 0, 10**9)
-    rev, _, _ = ground_field(table, grid.rows, grid.cols, src, True, none, 0, 10**9)
-    np.testing.assert_allclose(fwd, dijkstra(matrix, indices=src), rtol=1e-9)
-    np.testing.assert_allclose(rev, dijkstra(matrix.T.tocsr(), indices=src), rtol=1e-9)
+    least = grid.least_drive_edge(ROBOT)
+    assert least > 0.0  # the fields run on the bucket queue; 0 runs them on the heap
+    for queue in (least, 0.0):
+        fwd, _, _ = ground_field(table, grid.rows, grid.cols, src, False, none, 0, 10**9, queue)
+        rev, _, _ = ground_field(table, grid.rows, grid.cols, src, True, none, 0, 10**9, queue)
+        np.testing.assert_allclose(fwd, dijkstra(matrix, indices=src), rtol=1e-9)
+        np.testing.assert_allclose(rev, dijkstra(matrix.T.tocsr(), indices=src), rtol=1e-9)
     # Flight: forward from a node to another equals reverse from the other back to it.
     levels = flight_levels(ROBOT)
     fp = flight_params(ROBOT, grid.cell_size_m, trap=False, allow_drive=False)

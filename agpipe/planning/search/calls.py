@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 from agpipe.config import RobotParams
 from agpipe.planning.graph import PlanningGrid, Workspace, flight_levels, ground_params
+from agpipe.planning.search import params
 from agpipe.planning.search.compiled import ground, layered
 
 __all__ = ["ParentArray", "ground_search", "layered_search"]
@@ -81,9 +82,13 @@ def ground_search(
     exclusion: int,
     exclusion_cells: float,
 ) -> tuple[int, int, int, ParentArray, int]:
-    """Ground A* (with the take-off decision ``gp`` asks for): ``(status, end, best_landable,
-    parent, expansions)``."""
+    """Ground A* (with the take-off decision ``gp`` asks for; on the bucket queue when no edge
+    is free and neither the counter nor the turn limit is armed): ``(status, end,
+    best_landable, parent, expansions)``."""
     ws = _workspace(grid, robot)
+    if gp[params.G_LEAST_EDGE] <= 0.0:  # the bucket queue where it is exact
+        gp = gp.copy()
+        gp[params.G_LEAST_EDGE] = grid.least_drive_edge(robot)
     status, end, best, exp = ground.ground_search_ws(
         grid.drive_table(robot),
         landable,

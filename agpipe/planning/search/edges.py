@@ -33,6 +33,7 @@ __all__ = [
     "EdgeParams",
     "drive_edge_table",
     "generic_edge_table",
+    "least_edge",
     "mindex_ok",
     "mindex_pass",
 ]
@@ -200,3 +201,15 @@ def generic_edge_table(
         else:
             table[:, :, k] = cv + 0.0 * cost
     return table.reshape(-1)
+
+
+@njit(cache=True)
+def least_edge(table: np.ndarray) -> float:
+    """The least cost of any edge of a drive-edge table (entries >= 0), or 0 when an edge
+    costs nothing or there is none: what the searches need to run on the bucket queue
+    (:mod:`agpipe.planning.search.buckets`; 0 keeps them on the heap)."""
+    least = np.inf
+    for e in table:
+        if e >= 0.0 and e < least:
+            least = e
+    return least if np.isfinite(least) else 0.0

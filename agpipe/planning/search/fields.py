@@ -34,8 +34,13 @@ from agpipe.planning.search.ground import drive_search_ws
 from agpipe.planning.search.layered import layered_search_ws
 from agpipe.planning.search.params import (
     F_ALLOW_DRIVE,
+    F_DOWN,
+    F_DZ,
     F_HMODE,
+    F_LEAST_EDGE,
     F_NODE_W,
+    F_PER_M,
+    F_STEP,
     G_CELL,
     G_COS_TURN,
     G_HKIND,
@@ -57,13 +62,16 @@ def ground_field(
     targets: np.ndarray,
     n_targets: int,
     max_expansions: int,
+    least_edge: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Drive energy (J) between ``source`` and every cell; returns ``(dist, link, expansions)``.
 
     ``reverse=False``: ``dist[v]`` is the least energy from ``source`` to ``v``. ``reverse=True``:
     ``dist[u]`` is the least energy from ``u`` to ``source``. ``inf`` where unreached (cut off by
     the M-index or nodata, or not reached before every target was settled). The search loop is
-    :func:`agpipe.planning.search.ground.drive_search_ws` (Dijkstra, forward or reverse).
+    :func:`agpipe.planning.search.ground.drive_search_ws` (Dijkstra, forward or reverse), on
+    the bucket queue when ``least_edge > 0`` (no edge of ``table`` costs less:
+    :func:`agpipe.planning.search.edges.least_edge`), else on the heap.
     """
     n = rows * cols
     g = np.empty(n, dtype=np.float64)
@@ -72,7 +80,7 @@ def ground_field(
     pos = np.empty(n, dtype=np.int32)
     no_landing = np.zeros(n, dtype=np.uint8)  # the kernel reads it per node
     _, _, _, expansions = drive_search_ws(
-        table, no_landing, rows, cols, source, -1, H_ZERO, 0.0, max_expansions, reverse,
+        table, no_landing, rows, cols, source, -1, H_ZERO, 0.0, least_edge, max_expansions, reverse,
         targets, n_targets, 0, -1.0, -1, 0.0, (g, parent, stamp, pos), 1,
     )  # fmt: skip
     dist = np.full(n, np.inf)
@@ -106,7 +114,8 @@ def flight_field(
     ``fp`` is the robot's flight parameter vector (:func:`agpipe.planning.graph.flight_params`;
     its clearance, level spacing and flight coefficients are read). ``dist`` starts at
     ``source_cost_j`` at the source (the take-off and climb before it, or the descent and
-    landing after it), so a look-up is already the energy of the whole flight. Flight node
+    landing after it), so a look-up is already the energy of the whole flight. It runs on the
+    bucket queue (every flight edge costs at least ``per_m * min(cell, dz)``). Flight node
     ``j`` here is ``cell*levels + level`` (the layered graph's node ``N + j``).
     """
     n = rows * cols
@@ -126,6 +135,9 @@ def flight_field(
     flight[F_HMODE] = HMODE_ADMISSIBLE
     flight[F_ALLOW_DRIVE] = 0.0
     flight[F_NODE_W] = 0.0
+    if flight[F_STEP] >= 0.0 and flight[F_DOWN] >= 0.0:
+        # Every flight edge is at least min(cell, dz) long and pays per_m per metre.
+        flight[F_LEAST_EDGE] = flight[F_PER_M] * min(cell_m, flight[F_DZ])
     _, _, expansions = layered_search_ws(
         np.empty(0), base, base, no_edges, no_edges, np.zeros(1), rows, cols, levels,
         n + source, -1, gp, flight, reverse, marks, n_targets, source_cost_j, max_expansions,

@@ -18,6 +18,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from agpipe.planning.search.buckets import (
+    HEURISTIC_SHARE,
+    bucket_grown,
+    bucket_new,
+    bucket_pop,
+    bucket_relax,
+    bucket_room,
+    bucket_width,
+)
 from agpipe.planning.search.heap import heap_grow, heap_new, heap_pop_min, heap_relax, heap_sift_up
 from agpipe.planning.search.neighbours import DC8, DR8, h2d_cells
 from agpipe.planning.search.params import (
@@ -25,6 +34,7 @@ from agpipe.planning.search.params import (
     G_COS_TURN,
     G_H_SCALE,
     G_HKIND,
+    G_LEAST_EDGE,
     G_THRESHOLD,
     GROUND_BUDGET,
     GROUND_GOAL,
@@ -48,6 +58,7 @@ def drive_search_ws(
     goal: int,
     hkind: int,
     hscale: float,
+    least_edge: float,
     max_expansions: int,
     reverse: bool,
     targets: np.ndarray,
@@ -70,6 +81,12 @@ def drive_search_ws(
     Edges with a negative or NaN entry are absent. The heuristic is ``hscale`` (cost per cell)
     times the grid distance ``hkind`` to ``goal``.
 
+    ``least_edge > 0`` (the caller's bound on every edge's cost) runs the search on the bucket
+    queue of :mod:`agpipe.planning.search.buckets` (exact; an A* keeps
+    :data:`~agpipe.planning.search.buckets.HEURISTIC_SHARE` of its heuristic) unless the
+    take-off counter or the turn limit is armed (they depend on the order of expansion, so
+    those searches stay on the heap); ``0`` runs it on the heap.
+
     The paper's take-off decision (``threshold > 0``): a counter of consecutive rejected edges
     (table entry -1, or a turn sharper than ``acos(cos_turn)`` from the move into the node when
     ``cos_turn > -1``; nodata, off-grid and closed neighbours are not evaluations) is kept
@@ -80,10 +97,17 @@ def drive_search_ws(
     g, parent, stamp, pos = ws  # the workspace (graph.Workspace.buffers)
     seen = 2 * gen
     done = seen + 1
-    keys, nodes = heap_new()
     off = DR8 * cols + DC8  # flat offsets of the 8 neighbours
     if goal < 0:
         hkind = H_ZERO
+    bucket = least_edge > 0.0 and threshold <= 0 and not cos_turn > -1.0
+    keys, nodes = heap_new()
+    heads, entry, link, meta = bucket_new(bucket)
+    share = 0.0
+    if bucket and hkind != H_ZERO:
+        share = HEURISTIC_SHARE
+        hscale *= share
+    inv_width = bucket_width(least_edge, share) if bucket else 0.0
     grow = goal // cols if goal >= 0 else 0
     gcol = goal % cols if goal >= 0 else 0
     er = excl_center // cols if excl_center >= 0 else -1
@@ -94,7 +118,10 @@ def drive_search_ws(
     parent[start] = -1
     stamp[start] = seen
     h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
-    heap_sift_up(keys, nodes, pos, 0, h0, start)
+    if bucket:
+        bucket_relax(g, parent, stamp, heads, entry, link, meta, seen, start, -1, 0.0, h0, h0, 1.0)
+    else:
+        heap_sift_up(keys, nodes, pos, 0, h0, start)
     size = 1
     left = n_targets
     expansions = 0
@@ -103,10 +130,18 @@ def drive_search_ws(
     status = GROUND_OPEN_EMPTY
     end = -1
     while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
-        size -= 1
-        if size + 8 > keys.shape[0]:  # room for this expansion's pushes (8 at most)
-            keys, nodes = heap_grow(keys, nodes)
+        if bucket:
+            u = bucket_pop(heads, entry, link, meta)
+            if u < 0:
+                break
+            if stamp[u] == done:  # an older entry of a node improved since
+                continue
+            entry, link = bucket_room(entry, link, meta, 8)
+        else:
+            u = heap_pop_min(keys, nodes, pos, size)
+            size -= 1
+            if size + 8 > keys.shape[0]:  # room for this expansion's pushes (8 at most)
+                keys, nodes = heap_grow(keys, nodes)
         stamp[u] = done
         expansions += 1
         if u == goal:
@@ -167,10 +202,18 @@ def drive_search_ws(
             hv = 0.0
             if hkind != H_ZERO:
                 hv = hscale * h2d_cells(ur + DR8[k] - grow, uc + DC8[k] - gcol, hkind)
-            size = heap_relax(
-                g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
-                v, u, ng, hv,
-            )  # fmt: skip
+            if bucket:
+                over = bucket_relax(
+                    g, parent, stamp, heads, entry, link, meta, seen, v, u, ng, ng + hv, h0,
+                    inv_width,
+                )  # fmt: skip
+                if over >= 0:
+                    heads = bucket_grown(heads, entry, link, meta, v, over)
+            else:
+                size = heap_relax(
+                    g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
+                    v, u, ng, hv,
+                )  # fmt: skip
             count = 0
         if triggered:
             status = GROUND_TAKEOFF
@@ -220,7 +263,7 @@ def ground_search_ws(
     return drive_search_ws(
         table, landable, rows, cols, start, goal,
         int(gp[G_HKIND]) if goal >= 0 else H_ZERO, gp[G_H_SCALE] * gp[G_CELL],
-        max_expansions, False, landable, 0,
+        gp[G_LEAST_EDGE], max_expansions, False, landable, 0,
         int(gp[G_THRESHOLD]), gp[G_COS_TURN], excl_center, excl_radius_cells,
         ws, gen,
     )  # fmt: skip

@@ -1,8 +1,8 @@
 """The priority queue of the energy planners' kernels: a 4-ary min-heap with decrease-key.
 
-(The per-cell-cost grid search, ``benchmarks/cost_search.py``, uses a bucket queue
-instead: its edges all cost at least a known positive amount, which drive-energy tables with
-regeneration need not.)
+(The loops take the bucket queue of :mod:`agpipe.planning.search.buckets` instead where it is
+exact: every edge costs at least a known positive amount, which drive-energy tables with
+regeneration need not, and nothing depends on the order of expansion.)
 
 Each open node is in the heap once; ``pos[node]`` is its slot, so lowering a node's key moves it
 up in place instead of pushing a duplicate, and the heap stays as small as the search frontier.

@@ -29,6 +29,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from agpipe.planning.search.buckets import (
+    bucket_grown,
+    bucket_new,
+    bucket_pop,
+    bucket_relax,
+    bucket_room,
+    bucket_width,
+)
 from agpipe.planning.search.energy import edge_energy_nb
 from agpipe.planning.search.heap import heap_grow, heap_new, heap_pop_min, heap_relax, heap_sift_up
 from agpipe.planning.search.neighbours import DC8, DC9, DR8, DR9, h2d_cells
@@ -45,6 +53,7 @@ from agpipe.planning.search.params import (
     F_H_SCALE,
     F_HMODE,
     F_LAND_MIN,
+    F_LEAST_EDGE,
     F_NODE_W,
     F_PER_M,
     F_SOC_REF_J,
@@ -115,6 +124,10 @@ def layered_search_ws(
     landing stage is forced and any landable cell may be used. The trap search ends at the
     first ground node popped other than the start (the landing point) or at ``goal``.
 
+    A Dijkstra (``H_ZERO``, or reverse) with ``fp[F_LEAST_EDGE] > 0`` (the caller's bound on
+    every edge's cost) runs on the bucket queue of :mod:`agpipe.planning.search.buckets`
+    (exact, costs equal to the heap's to rounding); everything else on the heap.
+
     The search also stops once every node with ``targets[node]`` is settled (``n_targets > 0``;
     status ``LAYER_TARGETS``) or more than ``max_expansions`` nodes were settled
     (``LAYER_BUDGET``). Works in the caller's workspace of at least ``N*(K+1)`` entries, with
@@ -151,18 +164,36 @@ def layered_search_ws(
     g[start] = source_cost
     parent[start] = -1
     stamp[start] = seen
-    heap_sift_up(keys, nodes, pos, 0, source_cost, start)
+    # A Dijkstra whose every edge costs at least F_LEAST_EDGE > 0 runs on the bucket queue.
+    bucket = h_zero and not trap and fp[F_LEAST_EDGE] > 0.0
+    heads, entry, link, meta = bucket_new(bucket)
+    inv_width = bucket_width(fp[F_LEAST_EDGE], 0.0) if bucket else 0.0
+    if bucket:
+        bucket_relax(
+            g, parent, stamp, heads, entry, link, meta, seen, start, -1, source_cost,
+            source_cost, source_cost, 1.0,
+        )  # fmt: skip
+    else:
+        heap_sift_up(keys, nodes, pos, 0, source_cost, start)
     size = 1
     left = n_targets
     expansions = 0
     status = LAYER_NONE
     end = -1
     while size > 0:
-        u = heap_pop_min(keys, nodes, pos, size)
-        size -= 1
         # Room for this expansion's pushes: 8 drive + take-off, or 26 flight + landing.
-        if size + _MOST_PUSHES > keys.shape[0]:
-            keys, nodes = heap_grow(keys, nodes)
+        if bucket:
+            u = bucket_pop(heads, entry, link, meta)
+            if u < 0:
+                break
+            if stamp[u] == done:  # an older entry of a node improved since
+                continue
+            entry, link = bucket_room(entry, link, meta, _MOST_PUSHES)
+        else:
+            u = heap_pop_min(keys, nodes, pos, size)
+            size -= 1
+            if size + _MOST_PUSHES > keys.shape[0]:
+                keys, nodes = heap_grow(keys, nodes)
         stamp[u] = done  # decrease-key: a node is in the heap once, popped once
         expansions += 1
         if u == goal or (trap and u < n and u != start):
@@ -214,10 +245,18 @@ def layered_search_ws(
                         if not h_zero:
                             h2v = cell * h2d_cells(ur + DR8[k] - grow, uc + DC8[k] - gcol, hkind)
                             hv = _ground_h(h2v, elev[v], z_goal, fp)
-                        size = heap_relax(
-                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
-                            v, u, ng, hv,
-                        )  # fmt: skip
+                        if bucket:
+                            over = bucket_relax(
+                                g, parent, stamp, heads, entry, link, meta, seen, v, u, ng,
+                                ng, source_cost, inv_width,
+                            )  # fmt: skip
+                            if over >= 0:
+                                heads = bucket_grown(heads, entry, link, meta, v, over)
+                        else:
+                            size = heap_relax(
+                                g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
+                                v, u, ng, hv,
+                            )  # fmt: skip
             if landing_mask[ui] if reverse else takeoff_mask[ui]:
                 v = n + ui * levels
                 sv = stamp[v]
@@ -233,9 +272,18 @@ def layered_search_ws(
                         hv = _flight_h(
                             h2u, zv, elev[ui], base[ui], zu, ng, h2d0, z_goal, trap, h_zero, fp
                         )
-                        size = heap_relax(
-                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen, v, u, ng, hv
-                        )
+                        if bucket:
+                            over = bucket_relax(
+                                g, parent, stamp, heads, entry, link, meta, seen, v, u, ng,
+                                ng, source_cost, inv_width,
+                            )  # fmt: skip
+                            if over >= 0:
+                                heads = bucket_grown(heads, entry, link, meta, v, over)
+                        else:
+                            size = heap_relax(
+                                g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
+                                v, u, ng, hv,
+                            )  # fmt: skip
             continue
         # Flight node: the 26 neighbours of the 9 columns, then the edge down from level 0.
         k_lo = uk - 1 if uk > 0 else 0
@@ -269,9 +317,18 @@ def layered_search_ws(
                     hv = _flight_h(
                         h2v, zv, elev[vi], base[vi], zu, ng, h2d0, z_goal, trap, h_zero, fp
                     )
-                    size = heap_relax(
-                        g, parent, stamp, keys, nodes, pos, size, seen, sv != seen, v, u, ng, hv
-                    )
+                    if bucket:
+                        over = bucket_relax(
+                            g, parent, stamp, heads, entry, link, meta, seen, v, u, ng, ng,
+                            source_cost, inv_width,
+                        )  # fmt: skip
+                        if over >= 0:
+                            heads = bucket_grown(heads, entry, link, meta, v, over)
+                    else:
+                        size = heap_relax(
+                            g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
+                            v, u, ng, hv,
+                        )  # fmt: skip
         if uk == 0 and (takeoff_mask[ui] if reverse else landing_mask[ui]) and stamp[ui] != done:
             allowed = True
             if trap:
@@ -289,10 +346,18 @@ def layered_search_ws(
                 sl = stamp[ui]
                 if sl != seen or ng < g[ui]:
                     hv = 0.0 if h_zero else _ground_h(h2u, elev[ui], z_goal, fp)
-                    size = heap_relax(
-                        g, parent, stamp, keys, nodes, pos, size, seen, sl != seen,
-                        ui, u, ng, hv,
-                    )  # fmt: skip
+                    if bucket:
+                        over = bucket_relax(
+                            g, parent, stamp, heads, entry, link, meta, seen, ui, u, ng, ng,
+                            source_cost, inv_width,
+                        )  # fmt: skip
+                        if over >= 0:
+                            heads = bucket_grown(heads, entry, link, meta, ui, over)
+                    else:
+                        size = heap_relax(
+                            g, parent, stamp, keys, nodes, pos, size, seen, sl != seen,
+                            ui, u, ng, hv,
+                        )  # fmt: skip
     return status, end, expansions
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "F_HMODE",
     "F_H_SCALE",
     "F_LAND_MIN",
+    "F_LEAST_EDGE",
     "F_NODE_W",
     "F_PER_M",
     "F_SIZE",
@@ -36,6 +37,7 @@ __all__ = [
     "G_COS_TURN",
     "G_HKIND",
     "G_H_SCALE",
+    "G_LEAST_EDGE",
     "G_SIZE",
     "G_THRESHOLD",
     "HMODE_ADMISSIBLE",
@@ -62,7 +64,8 @@ G_HKIND = 1  # H_OCTILE | H_MANHATTAN | H_CHEBYSHEV | H_ZERO
 G_THRESHOLD = 2  # take-off decision threshold (0 disables)
 G_CELL = 3  # cell size in metres
 G_COS_TURN = 4  # cos(max turn); -1 disables the turn check
-G_SIZE = 5
+G_LEAST_EDGE = 5  # J: no edge costs less (> 0: the bucket queue where exact; 0: the heap)
+G_SIZE = 6
 
 # Flight parameter vector (layered search). F_STEP, F_PER_M, F_UP and F_DOWN are the flight
 # mode's four coefficients of the affine edge energy (agpipe.energy.model.EdgeCoefficients).
@@ -84,7 +87,8 @@ F_CLIMB = 14  # admissible J per metre the goal is above a node (least climb cos
 F_LAND_MIN = 15  # admissible J still due from a flight node: the least landing edge
 F_STEP = 16  # J per flight edge
 F_DOWN = 17  # J per metre descended in flight (<= 0: a credit)
-F_SIZE = 18
+F_LEAST_EDGE = 18  # J: no flight edge costs less (> 0: a Dijkstra runs on the bucket queue)
+F_SIZE = 19
 
 HMODE_ADMISSIBLE = 0
 HMODE_TRAP = 1
