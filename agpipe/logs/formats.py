@@ -10,10 +10,9 @@ from __future__ import annotations
 import hashlib
 from enum import StrEnum
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from ruamel.yaml import YAML
-from ruamel.yaml.error import YAMLError
+import yaml
 
 from agpipe.errors import LogError
 
@@ -64,13 +63,35 @@ def _magic(path: Path, size: int) -> bytes:
         raise LogError(f"could not read {path}: {err.strerror or err}") from err
 
 
-def _ros2_storage(folder: Path) -> LogFormat:
+_METADATA: dict[tuple[str, int, int], dict[str, Any]] = {}
+
+
+def read_ros2_metadata(folder: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of a ROS2 bag folder's ``metadata.yaml``,
+    parsed once per file version (path, size, mtime) with PyYAML's C loader: format detection
+    and the reader both need it, and rosbags' pure-Python YAML parse costs a tenth of a
+    second a bag. A problem is one LogError line naming the file."""
     meta = folder / "metadata.yaml"
     try:
-        data = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
-        storage = data["rosbag2_bagfile_information"]["storage_identifier"]
-    except (OSError, YAMLError, KeyError, TypeError) as err:
-        raise LogError(f"{meta}: not a readable ROS2 bag metadata file ({err})") from err
+        st = meta.stat()
+        key = (str(meta.resolve()), st.st_size, st.st_mtime_ns)
+        if key not in _METADATA:
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+            data = yaml.load(meta.read_bytes(), Loader=loader)
+            info = data["rosbag2_bagfile_information"]
+            if not isinstance(info, dict):
+                raise TypeError("rosbag2_bagfile_information is not a mapping")
+            if len(_METADATA) > 64:
+                _METADATA.clear()
+            _METADATA[key] = info
+    except (OSError, yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as err:
+        text = " ".join(str(err).split())  # YAML errors span lines: one line for the terminal
+        raise LogError(f"{meta}: not a readable ROS2 bag metadata file ({text})") from err
+    return _METADATA[key]
+
+
+def _ros2_storage(folder: Path) -> LogFormat:
+    storage = read_ros2_metadata(folder).get("storage_identifier")
     if storage == "sqlite3":
         return LogFormat.ROS2_SQLITE3
     if storage == "mcap":

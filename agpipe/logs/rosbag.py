@@ -21,12 +21,11 @@ from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2.metadata import Metadata
 from rosbags.typesys.store import Typestore
-from ruamel.yaml import YAML
-from ruamel.yaml.error import YAMLError
 
 from agpipe.errors import LogError
-from agpipe.logs.extract import ColumnBuffer, compile_request, message_reader
-from agpipe.logs.formats import LogFormat, LogPath
+from agpipe.logs.byte_readers import message_reader
+from agpipe.logs.extract import ColumnBuffer, compile_request
+from agpipe.logs.formats import LogFormat, LogPath, read_ros2_metadata
 from agpipe.logs.salvage import SalvagedLog
 from agpipe.logs.topics import RawTopic, ReadResult, TopicInfo, TopicRequest
 
@@ -44,14 +43,7 @@ _READ_ERRORS = Exception
 
 def _ros2_metadata(folder: Path) -> Metadata:
     """The ``rosbag2_bagfile_information`` of a ROS2 bag folder (rosbags' TypedDict)."""
-    try:
-        data = YAML(typ="safe").load((folder / "metadata.yaml").read_text(encoding="utf-8"))
-        info = data["rosbag2_bagfile_information"]
-    except (OSError, YAMLError, KeyError, TypeError) as err:
-        raise LogError(f"{folder}/metadata.yaml is unreadable: {err}") from err
-    if not isinstance(info, dict):
-        raise LogError(f"{folder}/metadata.yaml: rosbag2_bagfile_information is not a mapping")
-    return cast("Metadata", info)
+    return cast("Metadata", read_ros2_metadata(folder))
 
 
 def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
@@ -250,7 +242,7 @@ class BagSource:
         """The hot loop: deserialise, call the compiled getter, append. Every
         ``batch_messages`` messages the rows become numpy columns, which bounds memory."""
         store, ros1 = self._typestore()
-        # ROS1 messages are read from their bytes, only the requested fields (extract.py).
+        # Messages are read from their bytes, only the requested fields (byte_readers.py).
         sinks = {
             t: (message_reader(b.compiled, store, ros1), b.times.append, b.rows.append, b)
             for t, b in buffers.items()

@@ -1,4 +1,4 @@
-"""ROS1 messages read from their bytes (agpipe.logs.extract.compile_ros1_reader) give what
+"""ROS1 and ROS2 (CDR) messages read from their bytes (agpipe.logs.byte_readers) give what
 rosbags' deserialiser and the getter give, and fail where it fails; ingest is unchanged by it."""
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from agpipe.logs import extract
-from agpipe.logs.extract import CompiledRequest, compile_ros1_reader, same_row
+from agpipe.logs import byte_readers
+from agpipe.logs.byte_readers import compile_byte_reader, same_row
+from agpipe.logs.extract import CompiledRequest
 from agpipe.logs.parallel import ingest_paths
 from agpipe.logs.topics import TopicRequest
 
@@ -74,23 +75,36 @@ PATHS = (
 )
 
 
-@pytest.fixture(scope="module")
-def store() -> Typestore:
-    ts = get_typestore(Stores.ROS1_NOETIC)
+@pytest.fixture(scope="module", params=["ros1", "cdr"])
+def store(request: pytest.FixtureRequest) -> Typestore:
+    ts = get_typestore(Stores.ROS1_NOETIC if request.param == "ros1" else Stores.ROS2_HUMBLE)
     ts.register(get_types_from_msg(KITCHEN, MSGTYPE))
     return ts
+
+
+def is_cdr(ts: Typestore) -> bool:
+    return "seq" not in dict(ts.fielddefs["std_msgs/msg/Header"][1])
+
+
+def serialize(ts: Typestore, msg: Any) -> bytes:
+    return bytes(ts.serialize_cdr(msg, MSGTYPE) if is_cdr(ts) else ts.serialize_ros1(msg, MSGTYPE))
+
+
+def compile_for(compiled: CompiledRequest, ts: Typestore) -> Any:
+    return compile_byte_reader(compiled, ts, cdr=is_cdr(ts))
 
 
 def kitchen(ts: Typestore, rng: np.random.Generator, n_seq: int) -> Any:
     t = ts.types
     point = t["geometry_msgs/msg/Point"]
-    header = t["std_msgs/msg/Header"](
-        seq=int(rng.integers(2**32)),
-        stamp=t["builtin_interfaces/msg/Time"](
-            sec=int(rng.integers(2**31)), nanosec=int(rng.integers(10**9))
-        ),
-        frame_id="base_link" if n_seq % 2 else "ünï",
+    stamp = t["builtin_interfaces/msg/Time"](
+        sec=int(rng.integers(2**31)), nanosec=int(rng.integers(10**9))
     )
+    frame = "base_link" if n_seq % 2 else "ünï"
+    if is_cdr(ts):
+        header = t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    else:
+        header = t["std_msgs/msg/Header"](seq=int(rng.integers(2**32)), stamp=stamp, frame_id=frame)
     pose = t["geometry_msgs/msg/Pose"](
         position=point(x=1.0, y=2.0, z=3.0),
         orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.6, w=0.8),
@@ -131,31 +145,32 @@ def compiled_for(paths: tuple[str, ...]) -> CompiledRequest:
 
 
 def full_row(ts: Typestore, compiled: CompiledRequest, raw: bytes) -> tuple[Any, ...]:
-    row = compiled.getter(ts.deserialize_ros1(raw, MSGTYPE))
+    deserialize = ts.deserialize_cdr if is_cdr(ts) else ts.deserialize_ros1
+    row = compiled.getter(deserialize(raw, MSGTYPE))
     return row if isinstance(row, tuple) else (row,)
 
 
 @pytest.mark.parametrize("n_seq", [0, 1, 3, 7])
 def test_reads_what_rosbags_deserialises(store: Typestore, n_seq: int) -> None:
     rng = np.random.default_rng(n_seq)
-    raw = bytes(store.serialize_ros1(kitchen(store, rng, n_seq), MSGTYPE))
-    for paths in (PATHS, PATHS[::-1], ("last",), ("fixed", "header.frame_id")):
+    raw = serialize(store, kitchen(store, rng, n_seq))
+    for paths in (PATHS, PATHS[::-1], ("last",), ("fixed", "header.frame_id"), ("i16", "f64")):
         compiled = compiled_for(paths)
-        read = compile_ros1_reader(compiled, store)
+        read = compile_for(compiled, store)
         assert read is not None
         ours, theirs = read(raw), full_row(store, compiled, raw)
         assert same_row(ours, theirs), (paths, ours, theirs)
 
 
 def test_a_path_the_definition_lacks_is_left_to_rosbags(store: Typestore) -> None:
-    assert compile_ros1_reader(compiled_for(("no_such_field",)), store) is None
-    assert compile_ros1_reader(compiled_for(("points",)), store) is None  # inside a sequence
+    assert compile_for(compiled_for(("no_such_field",)), store) is None
+    assert compile_for(compiled_for(("points",)), store) is None  # inside a sequence
 
 
 def test_fails_where_rosbags_fails(store: Typestore) -> None:
-    raw = bytes(store.serialize_ros1(kitchen(store, np.random.default_rng(9), 3), MSGTYPE))
+    raw = serialize(store, kitchen(store, np.random.default_rng(9), 3))
     compiled = compiled_for(PATHS)
-    read = compile_ros1_reader(compiled, store)
+    read = compile_for(compiled, store)
     assert read is not None
 
     def fails(fn: Any, data: bytes) -> bool:
@@ -177,6 +192,18 @@ def test_fails_where_rosbags_fails(store: Typestore) -> None:
             assert same_row(read(data), full_row(store, compiled, data))
 
 
+def test_big_endian_cdr_is_left_to_rosbags() -> None:
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ts.register(get_types_from_msg(KITCHEN, MSGTYPE))
+    msg = kitchen(ts, np.random.default_rng(4), 3)
+    compiled = compiled_for(PATHS)
+    read = compile_byte_reader(compiled, ts, cdr=True)
+    assert read is not None
+    big = bytes(ts.serialize_cdr(msg, MSGTYPE, little_endian=False))
+    assert big[1] == 0
+    assert same_row(read(big), full_row(ts, compiled, big))
+
+
 def test_same_row_compares_values_not_identity() -> None:
     a = (1, 2.5, "x", np.array([1.0, np.nan]))
     assert same_row(a, (1, 2.5, "x", np.array([1.0, np.nan])))
@@ -192,12 +219,14 @@ def _tables(out: Path) -> dict[str, Any]:
     return {p.name: pq.read_table(p) for p in sorted(runs[0].glob("*.parquet"))}
 
 
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-sqlite3", "ros2-mcap"])
 def test_ingest_of_the_husky_bag_equals_full_deserialisation(
-    husky_bag: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    husky_formats: dict[str, Path], fmt: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    ingest_paths([husky_bag], tmp_path / "fast")
-    monkeypatch.setattr(extract, "compile_ros1_reader", lambda compiled, typestore: None)
-    ingest_paths([husky_bag], tmp_path / "full")
+    bag = husky_formats[fmt]
+    ingest_paths([bag], tmp_path / "fast")
+    monkeypatch.setattr(byte_readers, "compile_byte_reader", lambda *args, **kwargs: None)
+    ingest_paths([bag], tmp_path / "full")
     fast, full = _tables(tmp_path / "fast"), _tables(tmp_path / "full")
     assert list(fast) == list(full) and fast
     for name in fast:
