@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -19,13 +20,17 @@ _VERSIONED = ("agpipe", "numpy", "foxglove-sdk", "mcap", "rerun-sdk", "rasterio"
 def package_versions(names: Sequence[str] = _VERSIONED) -> dict[str, str]:
     """Installed versions of the distributions ``names`` (default: agpipe and the libraries
     that shape its outputs); ``not installed`` for a missing one."""
-    out: dict[str, str] = {}
-    for name in names:
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "not installed"
-    return out
+    return {name: _version(name) for name in names}
+
+
+@functools.cache
+def _version(name: str) -> str:
+    # Looked up once per process: reading a distribution's metadata takes milliseconds, and
+    # every viewer file of a batch records the same versions.
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return "not installed"
 
 
 def json_safe(value: Any) -> Any:

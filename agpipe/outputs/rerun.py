@@ -206,6 +206,13 @@ def _rgb(rgba: Rgba) -> list[int]:
     return [round(255 * c) for c in rgba[:3]]
 
 
+def _mode_colors(fly: npt.NDArray[np.bool_]) -> npt.NDArray[np.uint8]:
+    """``(n, 3)`` RGB of each sample's mode (fly or drive), looked up rather than built per
+    sample."""
+    table = np.array([_rgb(_scene.DRIVE_RGBA), _rgb(_scene.FLY_RGBA)], dtype=np.uint8)
+    return table[np.asarray(fly, dtype=np.intp)]
+
+
 def log_path_entities(
     rec: rr.RecordingStream,
     prefix: str,
@@ -271,10 +278,7 @@ def log_path_entities(
         indexes=times,
         columns=rr.Points3D.columns(
             positions=points,
-            colors=np.array(
-                [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in path.fly.tolist()],
-                dtype=np.uint8,
-            ).reshape(-1, 3),
+            colors=_mode_colors(path.fly),
             radii=np.full(len(path), 0.5 * marker_size_m, dtype=np.float32),
         ),
     )
@@ -327,9 +331,9 @@ def _log_map(
     import rasterio.warp
 
     def lat_lon(p: PathArrays) -> npt.NDArray[np.float64]:
-        xs = (p.x + frame.origin_x_m).tolist()
-        ys = (p.y + frame.origin_y_m).tolist()
-        lon, lat = rasterio.warp.transform(frame.crs, "EPSG:4326", xs, ys)
+        lon, lat = rasterio.warp.transform(
+            frame.crs, "EPSG:4326", p.x + frame.origin_x_m, p.y + frame.origin_y_m
+        )
         return np.column_stack([lat, lon]).astype(np.float64)
 
     line_entity = entity_path("map", "path", prefix)
@@ -342,9 +346,7 @@ def _log_map(
         ),
         static=True,
     )
-    colors = np.array(
-        [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in fly.tolist()], dtype=np.uint8
-    ).reshape(-1, 3)
+    colors = _mode_colors(fly)
     rec.send_columns(
         robot_entity,
         indexes=times,
