@@ -268,10 +268,10 @@ def _write_mcap(
     path: Path, shown: _Shown, frame: MapFrame, terrain: Terrain | None, start_ns: int
 ) -> None:
     from agpipe.outputs.foxglove import (
+        add_number_channel,
         add_path_channels,
         add_terrain_channels,
         build_terrain_scene,
-        json_number_messages,
         open_mcap_atomic,
     )
 
@@ -281,11 +281,8 @@ def _write_mcap(
         for name, drawing in shown.drawings.items():
             add_path_channels(target, f"/{name}", drawing, frame=frame, start_ns=start_ns)
         for topic, _, key, t_s, values in shown.series:
-            channel = target.channel(topic, schema=_schema(key))
-            log_ns = (start_ns + np.rint(t_s * 1e9).astype(np.int64)).tolist()
-            for tns, payload in zip(log_ns, json_number_messages(key, values), strict=True):
-                channel.log(payload, log_time=tns)
-        target.writer.write_metadata("agpipe", shown.record)
+            add_number_channel(target, topic, _schema(key), t_s, values, start_ns=start_ns)
+        target.write_metadata("agpipe", shown.record)
 
 
 def _write_rrd(

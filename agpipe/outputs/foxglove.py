@@ -13,26 +13,23 @@ file under a topic prefix, so one file can hold ``/plan/*`` and ``/real/*``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import rasterio.warp
-from foxglove import channels as fch
 from foxglove import messages as fm
 
 from agpipe.outputs import _fox_messages as msg
-from agpipe.outputs import _scene
+from agpipe.outputs import _scene, _wire
 from agpipe.outputs._files import run_metadata
-from agpipe.outputs._mcap import McapTarget, open_mcap_atomic
+from agpipe.outputs._mcap import ChunkCompression, McapTarget, open_mcap_atomic
 from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, plan_drawing
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, Terrain
+from agpipe.types import FloatArray, Plan, Terrain
 
 __all__ = [
     "ENERGY_SCHEMA",
@@ -42,11 +39,11 @@ __all__ = [
     "SOC_SCHEMA",
     "McapTarget",
     "TerrainScene",
+    "add_number_channel",
     "add_path_channels",
     "add_terrain_channels",
     "build_terrain_scene",
     "child_frame_id",
-    "json_number_messages",
     "open_mcap_atomic",
     "topic_name",
     "write_plan_mcap",
@@ -195,31 +192,43 @@ def add_terrain_channels(
     ):
         topic = topic_name(prefix, name)
         channel = target.channel(topic, schema=schema, message_encoding="protobuf")
-        channel.log(payload, log_time=start_ns)
+        target.log(channel, payload, start_ns)
         counts[topic] = 1
     return counts
 
 
-def json_number_messages(key: str, values: npt.ArrayLike) -> list[bytes]:
-    """``{"key": value}`` per value, as ``json.dumps`` writes it (non-finite as ``null``),
-    formatted directly: this is most of a long timeline's writing time otherwise."""
-    head = f'{{"{key}": '.encode()
-    return [
-        head + (repr(v).encode() if math.isfinite(v) else b"null") + b"}"
-        for v in np.asarray(values, np.float64).tolist()
-    ]
+def add_number_channel(
+    target: McapTarget,
+    topic: str,
+    schema: dict[str, Any],
+    t_s: FloatArray,
+    values: FloatArray,
+    *,
+    start_ns: int,
+) -> int:
+    """Add a JSON channel ``topic`` of one number a sample: ``{"key": value}`` with ``key``
+    the one property of the JSON ``schema`` (non-finite values as ``null``), logged at
+    ``start_ns + round(t_s * 1e9)`` (s from the start; sorted here when they are not).
+    Returns the number of messages."""
+    (key,) = schema["properties"]
+    order = np.argsort(t_s, kind="stable")
+    log_ns = start_ns + np.rint(np.asarray(t_s, np.float64)[order] * 1e9).astype(np.int64)
+    channel = target.channel(topic, schema=schema)
+    number = np.asarray(values, np.float64)[order]
+    target.log_rows(log_ns, [(channel, _wire.json_number_layout(key, number))])
+    return len(log_ns)
 
 
 _MODE_MESSAGES = (b'{"mode": "drive", "fly": 0}', b'{"mode": "fly", "fly": 1}')
 
 
-def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[list[float], list[float]] | None:
+def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[FloatArray, FloatArray] | None:
     if frame.crs is None or len(path) == 0:
         return None
-    xs = (path.x + frame.origin_x_m).tolist()
-    ys = (path.y + frame.origin_y_m).tolist()
-    lon, lat = rasterio.warp.transform(frame.crs, "EPSG:4326", xs, ys)
-    return list(lon), list(lat)
+    lon, lat = rasterio.warp.transform(
+        frame.crs, "EPSG:4326", path.x + frame.origin_x_m, path.y + frame.origin_y_m
+    )
+    return np.asarray(lon, np.float64), np.asarray(lat, np.float64)
 
 
 def add_path_channels(
@@ -242,88 +251,76 @@ def add_path_channels(
     along the samples through ``map -> child_frame_id(prefix)`` transforms, heading along its
     motion, log times ``start_ns + round(t_s * 1e9)``. LocationFix messages are written only
     when ``frame.crs`` is set. Returns the number of messages written per topic.
+
+    The per-sample messages are built as arrays (:mod:`agpipe.outputs._wire`) and written in
+    one :meth:`McapTarget.log_rows`: no Python call per sample.
     """
     path = PathArrays.build(frame, drawing.samples)
     line, marker_size_m, switch_points = drawing.line, drawing.marker_size_m, drawing.switch_points
     shape = path if line is None else PathArrays.of_line(frame, line)
-    ctx = target.context
     base = child_frame_id(prefix)
     stamp0 = msg.timestamp(start_ns)
-    poses, quats = msg.path_poses(path)
-    shape_poses = poses if line is None else msg.path_poses(shape)[0]
 
     def topic(name: str) -> str:
         return topic_name(prefix, name)
 
-    fch.SceneUpdateChannel(topic("path"), context=ctx).log(
-        msg.path_scene(shape, frame.frame_id, stamp0), log_time=start_ns
-    )
-    fch.PosesInFrameChannel(topic("path/poses"), context=ctx).log(
-        fm.PosesInFrame(timestamp=stamp0, frame_id=frame.frame_id, poses=shape_poses),
-        log_time=start_ns,
-    )
-    fch.SceneUpdateChannel(topic("switch_points"), context=ctx).log(
-        msg.switch_scene(switch_points, frame, marker_size_m, stamp0), log_time=start_ns
-    )
-    fch.SceneUpdateChannel(topic("robot/model"), context=ctx).log(
-        msg.robot_scene(base, prefix.strip("/"), marker_size_m, stamp0), log_time=start_ns
-    )
-    pose_ch = fch.PoseInFrameChannel(topic("robot/pose"), context=ctx)
-    tf_ch = fch.FrameTransformChannel(topic("tf"), context=ctx)
-    soc_ch = target.channel(topic("soc"), schema=SOC_SCHEMA)
-    energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
-    mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
-    power_w = drawing.power_w
-    power_ch = target.channel(topic("power"), schema=POWER_SCHEMA) if power_w is not None else None
-    power_l = json_number_messages("power_w", power_w) if power_w is not None else []
-    lonlat = _lon_lat(path, frame)
-    fix_ch = fch.LocationFixChannel(topic("location"), context=ctx) if lonlat else None
+    def channel(name: str, schema: Any) -> int:
+        encoding = None if isinstance(schema, dict) else "protobuf"
+        return target.channel(topic(name), schema=schema, message_encoding=encoding)
 
-    log_ns = (start_ns + np.rint(path.t_s * 1e9).astype(np.int64)).tolist()
-    points = path.points().tolist()
-    soc_l = json_number_messages("soc", path.soc)
-    energy_l = json_number_messages("energy_j", path.energy_j)
-    fly_l = path.fly.tolist()
-    for i, (tns, p, q, pose) in enumerate(zip(log_ns, points, quats.tolist(), poses, strict=True)):
-        stamp = msg.timestamp(tns)
-        fly = bool(fly_l[i])
-        pose_ch.log(
-            fm.PoseInFrame(timestamp=stamp, frame_id=frame.frame_id, pose=pose), log_time=tns
-        )
-        tf_ch.log(
-            fm.FrameTransform(
-                timestamp=stamp,
-                parent_frame_id=frame.frame_id,
-                child_frame_id=base,
-                translation=fm.Vector3(x=p[0], y=p[1], z=p[2]),
-                rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
-            ),
-            log_time=tns,
-        )
-        soc_ch.log(soc_l[i], log_time=tns)
-        energy_ch.log(energy_l[i], log_time=tns)
-        mode_ch.log(_MODE_MESSAGES[int(fly)], log_time=tns)
-        if power_ch is not None:
-            power_ch.log(power_l[i], log_time=tns)
-        if fix_ch is not None and lonlat is not None:
-            fix_ch.log(
-                fm.LocationFix(
-                    timestamp=stamp,
-                    frame_id=base,
-                    latitude=lonlat[1][i],
-                    longitude=lonlat[0][i],
-                    altitude=p[2],
-                    color=msg.color(_scene.FLY_RGBA if fly else _scene.DRIVE_RGBA),
-                ),
-                log_time=tns,
-            )
+    shape_quats = _scene.yaw_quaternions(_scene.headings_rad(shape.x, shape.y))
+    statics = (
+        ("path", fm.SceneUpdate, msg.path_scene(shape, frame.frame_id, stamp0).encode()),
+        (
+            "path/poses",
+            fm.PosesInFrame,
+            _wire.poses_in_frame_list(start_ns, frame.frame_id, shape.points(), shape_quats),
+        ),
+        (
+            "switch_points",
+            fm.SceneUpdate,
+            msg.switch_scene(switch_points, frame, marker_size_m, stamp0).encode(),
+        ),
+        (
+            "robot/model",
+            fm.SceneUpdate,
+            msg.robot_scene(base, prefix.strip("/"), marker_size_m, stamp0).encode(),
+        ),
+    )
+    for name, message_type, payload in statics:
+        target.log(channel(name, message_type.get_schema()), payload, start_ns)
+
     n = len(path)
-    counts = {topic(k): 1 for k in ("path", "path/poses", "switch_points", "robot/model")}
-    counts |= {topic(k): n for k in ("robot/pose", "tf", "soc", "energy", "mode")}
-    if fix_ch is not None:
-        counts[topic("location")] = n
-    if power_ch is not None:
-        counts[topic("power")] = n
+    log_ns = start_ns + np.rint(path.t_s * 1e9).astype(np.int64)
+    when = _wire.stamps(log_ns)
+    points = path.points()
+    quats = _scene.yaw_quaternions(_scene.headings_rad(path.x, path.y))
+    series: list[tuple[str, Any, _wire.Layout]] = [
+        (
+            "robot/pose",
+            fm.PoseInFrame.get_schema(),
+            _wire.poses_in_frame(when, frame.frame_id, points, quats),
+        ),
+        (
+            "tf",
+            fm.FrameTransform.get_schema(),
+            _wire.frame_transforms(when, frame.frame_id, base, points, quats),
+        ),
+        ("soc", SOC_SCHEMA, _wire.json_number_layout("soc", path.soc)),
+        ("energy", ENERGY_SCHEMA, _wire.json_number_layout("energy_j", path.energy_j)),
+        ("mode", MODE_SCHEMA, _wire.json_choices(_MODE_MESSAGES, path.fly)),
+    ]
+    if drawing.power_w is not None:
+        series.append(("power", POWER_SCHEMA, _wire.json_number_layout("power_w", drawing.power_w)))
+    lonlat = _lon_lat(path, frame)
+    if lonlat is not None:
+        rgba = np.where(path.fly[:, None], _scene.FLY_RGBA, _scene.DRIVE_RGBA)
+        fixes = _wire.location_fixes(when, base, lonlat[1], lonlat[0], path.z, rgba)
+        series.append(("location", fm.LocationFix.get_schema(), fixes))
+    channels = [(channel(name, schema), layout) for name, schema, layout in series]
+    target.log_rows(log_ns, channels)
+    counts = {topic(k): 1 for k, _, _ in statics}
+    counts |= {topic(name): n for name, _, _ in series}
     return counts
 
 
@@ -339,6 +336,7 @@ def write_plan_mcap(
     scene: TerrainScene | None = None,
     start_ns: int = PLAN_EPOCH_NS,
     rate_hz: float = DEFAULT_RATE_HZ,
+    compression: ChunkCompression | None = None,
 ) -> Path:
     """Write ``plan`` over ``terrain`` as a Foxglove MCAP at ``path`` (atomically) and return it.
 
@@ -352,6 +350,8 @@ def write_plan_mcap(
     the terrain and the metadata. The ``agpipe`` metadata record holds the scenario, plan
     summary, parameters (``plan.metadata`` as JSON), versions, the time and frame conventions,
     the terrain resampling, and ``metadata`` (whose keys must not collide with those).
+    ``compression``: of the file's chunks (None: chosen by the timeline's size,
+    :func:`agpipe.outputs._mcap.chunk_compression`).
     """
     if scene is None:
         scene = build_terrain_scene(terrain, layers)
@@ -376,12 +376,12 @@ def write_plan_mcap(
     record = run_metadata(
         scenario_id=scenario_id, plan=plan, terrain=terrain, extra=metadata, facts=facts
     )
-    with open_mcap_atomic(path) as target:
+    with open_mcap_atomic(path, compression=compression) as target:
         add_terrain_channels(target, scene, start_ns=start_ns)
         if wp is not None and has_path:
             drawing = plan_drawing(
                 wp, plan.switch_points, 2.0 * terrain.grid.cell_size_m, rate_hz=rate_hz
             )
             add_path_channels(target, topic_prefix, drawing, frame=scene.frame, start_ns=start_ns)
-        target.writer.write_metadata("agpipe", record)
+        target.write_metadata("agpipe", record)
     return path

@@ -7,7 +7,6 @@ reader driven by the FileDescriptorSet each channel's schema carries.
 from __future__ import annotations
 
 import json
-import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -16,132 +15,16 @@ import numpy as np
 import pytest
 import rasterio.crs
 import rasterio.warp
-from mcap.reader import make_reader
 
-from agpipe.outputs import _scene
+from agpipe.outputs import _mcap, _scene
 from agpipe.outputs import foxglove as fx
 from agpipe.outputs.timeline import PathDrawing, Track
 from agpipe.terrain.layers import derive_layers
 from agpipe.types import Plan, PlanStatus, Terrain, Waypoints
+from tests.outputs.mcap_files import ProtoDecoder, decode, read_mcap
 from tests.outputs.scenes import drive_fly_plan, hill_terrain
 
 REPO = Path(__file__).resolve().parents[2]
-
-# --- reading MCAP and protobuf ----------------------------------------------------------------
-
-
-def read_mcap(path: Path) -> dict[str, Any]:
-    """Channels, schemas, messages (per topic, as (log_time, data)) and metadata of a file."""
-    with path.open("rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        assert summary is not None
-        channels = {ch.topic: ch for ch in summary.channels.values()}
-        schemas = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
-        messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in channels}
-        for _, channel, message in reader.iter_messages():
-            messages[channel.topic].append((message.log_time, message.data))
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return {"channels": channels, "schemas": schemas, "messages": messages, "metadata": metadata}
-
-
-def _varint(buf: bytes, i: int) -> tuple[int, int]:
-    shift = value = 0
-    while True:
-        byte = buf[i]
-        i += 1
-        value |= (byte & 0x7F) << shift
-        shift += 7
-        if not byte & 0x80:
-            return value, i
-
-
-def _wire(buf: bytes) -> Iterator[tuple[int, int, Any]]:
-    i = 0
-    while i < len(buf):
-        key, i = _varint(buf, i)
-        number, wire_type = key >> 3, key & 7
-        value: Any
-        if wire_type == 0:
-            value, i = _varint(buf, i)
-        elif wire_type == 1:
-            value, i = buf[i : i + 8], i + 8
-        elif wire_type == 2:
-            length, i = _varint(buf, i)
-            value, i = buf[i : i + length], i + length
-        elif wire_type == 5:
-            value, i = buf[i : i + 4], i + 4
-        else:
-            raise ValueError(f"unsupported wire type {wire_type}")
-        yield number, wire_type, value
-
-
-_FIXED = {1: "<d", 2: "<f", 6: "<Q", 7: "<I", 15: "<i", 16: "<q"}
-_VARINT = {3, 4, 5, 8, 13, 14, 17, 18}
-
-
-class ProtoDecoder:
-    """Decodes messages of the types described by a serialised FileDescriptorSet."""
-
-    def __init__(self, descriptor_set: bytes) -> None:
-        self.types: dict[str, dict[int, tuple[str, int, str, bool]]] = {}
-        for num, _, file_bytes in _wire(descriptor_set):
-            if num != 1:
-                continue
-            fields = list(_wire(file_bytes))
-            package = next((v.decode() for n, _, v in fields if n == 2), "")
-            for n, _, msg in fields:
-                if n == 4:
-                    self._add_message(package, msg)
-
-    def _add_message(self, scope: str, desc: bytes) -> None:
-        parts = list(_wire(desc))
-        name = f"{scope}.{next(v.decode() for n, _, v in parts if n == 1)}".lstrip(".")
-        fields: dict[int, tuple[str, int, str, bool]] = {}
-        for n, _, v in parts:
-            if n == 2:
-                f = {k: val for k, _, val in _wire(v)}
-                type_name = f.get(6, b"").decode().lstrip(".")
-                fields[f[3]] = (f[1].decode(), f[5], type_name, f.get(4) == 3)
-            elif n == 3:
-                self._add_message(name, v)
-        self.types[name] = fields
-
-    def decode(self, type_name: str, buf: bytes) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        fields = self.types[type_name]
-        for num, wire_type, raw in _wire(buf):
-            if num not in fields:
-                continue
-            name, ftype, sub, repeated = fields[num]
-            if ftype == 11:
-                values: list[Any] = [self.decode(sub, raw)]
-            elif ftype == 9:
-                values = [raw.decode("utf-8")]
-            elif ftype == 12:
-                values = [bytes(raw)]
-            elif ftype in _FIXED:
-                fmt = _FIXED[ftype]
-                values = [v for (v,) in struct.iter_unpack(fmt, raw)]
-            elif wire_type == 2:  # packed varints
-                values, i = [], 0
-                while i < len(raw):
-                    v, i = _varint(raw, i)
-                    values.append(v)
-            else:
-                values = [raw]
-            if repeated:
-                out.setdefault(name, []).extend(values)
-            else:
-                out[name] = values[0]
-        return out
-
-
-def decode(data: dict[str, Any], topic: str) -> list[dict[str, Any]]:
-    schema = data["schemas"][topic]
-    assert schema.encoding == "protobuf"
-    decoder = ProtoDecoder(schema.data)
-    return [decoder.decode(schema.name, payload) for _, payload in data["messages"][topic]]
 
 
 def documented_topics(prefix: str) -> dict[str, dict[str, Any]]:
@@ -429,18 +312,18 @@ def test_failed_write_leaves_no_half_file(tmp_path: Path, monkeypatch: pytest.Mo
     fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
     before = target.read_bytes()
     calls = {"n": 0}
-    real_timestamp = fx.msg.timestamp
+    real_compress = _mcap._compress
 
-    def failing_timestamp(ns: int) -> object:
+    def failing_compress(*args: Any) -> bytes:
         calls["n"] += 1
-        if calls["n"] > 20:  # midway through the per-sample messages
+        if calls["n"] > 1:  # after the static messages' chunk, in the timeline's
             raise RuntimeError("disk full (simulated)")
-        return real_timestamp(ns)
+        return real_compress(*args)
 
-    monkeypatch.setattr(fx.msg, "timestamp", failing_timestamp)
+    monkeypatch.setattr(_mcap, "_compress", failing_compress)
     with pytest.raises(RuntimeError, match="simulated"):
         fx.write_plan_mcap(target, scenario_id="s", plan=plan, terrain=terrain)
-    assert calls["n"] == 21
+    assert calls["n"] == 2
     assert target.read_bytes() == before
     fresh = tmp_path / "new.mcap"
     with pytest.raises(RuntimeError, match="simulated"):
@@ -493,9 +376,3 @@ def test_layout_refers_to_written_topics(plan_file: Written) -> None:
     for value in plotted:
         topic, field = value.split(".", 1)
         assert field in json.loads(data["schemas"][topic].data)["properties"]
-
-
-def test_json_number_messages_are_what_json_dumps_writes() -> None:
-    values = [0.1, 1.0, 1e-17, 123456789.123, float("nan"), float("inf"), -0.0, 5e300, 3]
-    expected = [json.dumps({"soc": float(v) if np.isfinite(v) else None}).encode() for v in values]
-    assert fx.json_number_messages("soc", values) == expected

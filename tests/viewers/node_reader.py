@@ -1,6 +1,7 @@
 """The TypeScript MCAP reader of Foxglove and Lichtblick (@mcap/core, protobufjs,
-@foxglove/wasm-zstd) run under node, installed once per machine with npm into a cache folder
-outside the repository (``$AGPIPE_NODE_CACHE``, default ``~/.cache/agpipe-node-test``).
+@foxglove/wasm-zstd and @foxglove/wasm-lz4) run under node, installed once per machine with
+npm into a cache folder outside the repository (``$AGPIPE_NODE_CACHE``, default
+``~/.cache/agpipe-node-test``).
 Tests that use it skip, with the reason, where node or npm is absent or the install fails."""
 
 from __future__ import annotations
@@ -15,7 +16,12 @@ from typing import Any
 
 import pytest
 
-PACKAGES = ("@mcap/core@2.2.2", "protobufjs@8.8.1", "@foxglove/wasm-zstd@1.0.1")
+PACKAGES = (
+    "@mcap/core@2.2.2",
+    "protobufjs@8.8.1",
+    "@foxglove/wasm-zstd@1.0.1",
+    "@foxglove/wasm-lz4@1.0.2",
+)
 SCRIPT = Path(__file__).with_name("read_mcap.mjs")
 
 

@@ -1,24 +1,29 @@
 // Read an MCAP file the way Foxglove and Lichtblick do: @mcap/core's indexed reader with the
-// zstd decompressor they ship (@foxglove/wasm-zstd), protobuf channels decoded with protobufjs
+// zstd and lz4 decompressors they ship (@foxglove/wasm-zstd, @foxglove/wasm-lz4), protobuf channels decoded with protobufjs
 // from the schema's FileDescriptorSet, JSON channels with JSON.parse. Prints one JSON summary:
 // per topic the schema, encodings, message count, first and last log time (ns, as strings),
-// the number of messages that failed to decode and the first decoded message; the metadata.
+// the number of messages that failed to decode and the first and last decoded messages; the
+// metadata.
 import { readFile } from "node:fs/promises";
 import { McapIndexedReader } from "@mcap/core";
 import zstd from "@foxglove/wasm-zstd";
+import lz4 from "@foxglove/wasm-lz4";
 import protobuf from "protobufjs";
 import descriptor from "protobufjs/ext/descriptor/index.js";
 
 const [, , path] = process.argv;
 const bytes = new Uint8Array(await readFile(path));
-await zstd.isLoaded;
+await Promise.all([zstd.isLoaded, lz4.isLoaded]);
 const readable = {
   size: async () => BigInt(bytes.byteLength),
   read: async (offset, size) => bytes.subarray(Number(offset), Number(offset + size)),
 };
 const reader = await McapIndexedReader.Initialize({
   readable,
-  decompressHandlers: { zstd: (buffer, size) => zstd.decompress(buffer, Number(size)) },
+  decompressHandlers: {
+    zstd: (buffer, size) => zstd.decompress(buffer, Number(size)),
+    lz4: (buffer, size) => lz4(buffer, Number(size)),
+  },
 });
 const decoders = new Map();
 const topics = {};
@@ -46,6 +51,7 @@ for (const channel of reader.channelsById.values()) {
     last_ns: null,
     decode_errors: 0,
     first: null,
+    last: null,
   };
 }
 for await (const message of reader.readMessages()) {
@@ -58,6 +64,7 @@ for await (const message of reader.readMessages()) {
   try {
     const value = decoders.get(message.channelId)(message.data);
     if (entry.first === null && value !== null) entry.first = value;
+    if (value !== null) entry.last = value;
   } catch (err) {
     entry.decode_errors += 1;
   }

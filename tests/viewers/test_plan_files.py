@@ -71,6 +71,17 @@ def check_plan_mcap(root: Path, path: Path, wp: Waypoints, rate_hz: float) -> di
         else:
             assert entry["count"] == 1, topic
     assert data["metadata"]["agpipe"]["rate_hz"] == repr(rate_hz)
+    # protobufjs and JSON.parse read the bulk-encoded values exactly (first and last sample).
+    for key, topic, values in (
+        ("soc", "/soc", track.soc),
+        ("energy_j", "/energy", track.energy_j),
+        ("power_w", "/power", track.power_w),
+    ):
+        assert topics[topic]["first"][key] == values[0], topic
+        assert topics[topic]["last"][key] == values[-1], topic
+    assert topics["/robot/pose"]["last"]["pose"]["position"]["z"] == track.z[-1]
+    stamp = topics["/tf"]["last"]["timestamp"]
+    assert int(stamp["seconds"]) * 10**9 + stamp["nanos"] == end_ns
     return data
 
 
