@@ -21,12 +21,20 @@ from typing import TYPE_CHECKING
 
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
+from agpipe.energy.band import (
+    BREACH_REASON,
+    at_model_energy,
+    check_risk,
+    priced_robot,
+    with_band,
+)
 from agpipe.errors import AgpipeError, PlanningError
 from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
 from agpipe.planning.memory import check_plan_fits
 from agpipe.planning.names import DEFAULT_PLANNER, OptimizerName, PlannerName
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
+from agpipe.planning.paths import reserve_status
 from agpipe.planning.planners import PLANNERS, plan_path
 from agpipe.terrain.crs import points_to_grid_crs
 from agpipe.terrain.dem import load_dem
@@ -60,7 +68,9 @@ class Scenario:
     plans (``hybrid-energy``, ``hybrid``) with
     ``evaluations`` fitness evaluations per point and ``seed``; other planners ignore it.
     ``smooth`` Bezier-smooths the plan's mode segments (off by default: the smoothed waypoints
-    leave the grid nodes).
+    leave the grid nodes). ``risk``: the largest accepted probability of falling below the
+    battery reserve (None: not judged); the planner then prices every edge at its mode's
+    ``1 - risk`` energy quantile (the robot file needs ``[uncertainty]``).
     """
 
     scenario_id: str
@@ -80,6 +90,13 @@ class Scenario:
     cell_size: float | None = None
     resolution: float | None = None
     smooth: bool = False
+    risk: float | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            check_risk(self.risk, "risk")
+        except ValueError as err:
+            raise PlanningError(f"scenario {self.scenario_id!r}: {err}") from None
 
     def input_hash(self, digest: Callable[[Path], str] | None = None) -> str:
         """Hash of the scenario fields and the contents of the DEM and robot files.
@@ -219,6 +236,10 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
     if problems:
         raise PlanningError("; ".join(problems.values()))
     robot = apply_overrides(cache.robot(scenario.robot), scenario)
+    # Under a risk the search prices edges at the energy quantile (agpipe.energy.band).
+    searched = robot
+    if scenario.risk is not None:
+        searched = priced_robot(robot, scenario.risk, str(scenario.robot or "the default robot"))
     terrain = cache.terrain(scenario.dem, scenario.cell_size, scenario.resolution)
     spec = terrain.grid
     xs, ys = points_to_grid_crs(
@@ -234,6 +255,38 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         goal = cell_of(spec, *goal_xy)
     except PlanningError as err:
         raise PlanningError(f"goal: {err}") from err
+    plan, grid = _search(scenario, cache, terrain, start, goal, robot, searched)
+    plan = with_band(plan, robot, scenario.risk)
+    if searched is not robot and _over_risk(plan):
+        # Pricing minimises the quantile sum, not the breach probability itself: the model's own
+        # optimum may still be under the risk (or nearer to it).
+        plain, plain_grid = _search(scenario, cache, terrain, start, goal, robot, robot)
+        plain = with_band(plain, robot, scenario.risk)
+        if plain.ok or (
+            _over_risk(plain) and plain.reserve_breach_probability < plan.reserve_breach_probability
+        ):
+            note = f"priced at the energy quantile: {plan.reason}; planned at the model's energy"
+            plan = dataclasses.replace(plain, metadata={**plain.metadata, "risk_fallback": note})
+            grid = plain_grid
+    return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy)
+
+
+def _over_risk(plan: Plan) -> bool:
+    """A plan with full waypoints that only its breach probability made infeasible."""
+    return plan.status is PlanStatus.INFEASIBLE and plan.reason.startswith(BREACH_REASON)
+
+
+def _search(
+    scenario: Scenario,
+    cache: TerrainCache,
+    terrain: Terrain,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    robot: RobotParams,
+    searched: RobotParams,
+) -> tuple[Plan, PlanningGrid]:
+    """The planner, the switching-point optimiser and smoothing with ``searched`` (``robot``
+    itself, or priced at the energy quantile), the plan at ``robot``'s energies."""
     windowed = None
     key = cache.key(scenario.dem, scenario.cell_size, scenario.resolution)
     cells = terrain.grid.rows * terrain.grid.cols
@@ -244,7 +297,7 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         and cells >= window.WINDOW_MIN_CELLS
     ):
         # Large DEM: the exact optimum inside a proven window (planning/window.py).
-        windowed = window.plan_optimal_windowed(terrain, start, goal, robot)
+        windowed = window.plan_optimal_windowed(terrain, start, goal, searched)
     if windowed is not None:
         plan, grid, (r0, c0) = windowed
         start, goal = (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
@@ -252,9 +305,26 @@ def plan_scenario(scenario: Scenario, cache: TerrainCache | None = None) -> Scen
         grid = cache.grid(
             scenario.dem, scenario.cell_size, scenario.resolution, levels=flight_levels(robot)
         )
-        plan = plan_path(grid, start, goal, robot, scenario.planner)
-    plan = _refine(grid, robot, plan, start, goal, scenario)
-    return ScenarioResult(scenario, plan, grid, robot, start_xy, goal_xy)
+        plan = plan_path(grid, start, goal, searched, scenario.planner)
+    plan = _refine(grid, searched, plan, start, goal, scenario)
+    if searched is not robot:
+        plan = _at_model_energy(plan, robot, searched)
+    return plan, grid
+
+
+def _at_model_energy(plan: Plan, robot: RobotParams, searched: RobotParams) -> Plan:
+    """A plan searched at the energy quantile, with the model's energies and the reserve
+    checked on them (the band then judges the risk). The search's SOC is never below the
+    model's (:func:`~agpipe.energy.band.priced_robot`), so a path it rejected on the battery
+    fails here too, now with the model's numbers in the reason."""
+    plan = at_model_energy(plan, robot, searched)
+    wp = plan.waypoints
+    if wp is None or len(wp) == 0:
+        return plan
+    status, reason = reserve_status(robot, wp.t_s, wp.x, wp.y, wp.energy_j, wp.soc)
+    if status is PlanStatus.OK:
+        return plan
+    return dataclasses.replace(plan, status=status, reason=reason)
 
 
 def _refine(

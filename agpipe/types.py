@@ -105,7 +105,8 @@ class Waypoints:
     edge that arrives at it; the first waypoint has the mode of the first edge), ``t_s`` seconds
     from the start, ``energy_j`` cumulative energy, ``soc`` state of charge in [0, 1].
     ``row``/``col`` are the grid cell of each waypoint (-1 where a smoothed point has none),
-    ``level`` the flight level index (-1 on the ground).
+    ``level`` the flight level index (-1 on the ground). ``soc_p05``/``soc_p95``: the SOC's 5 %
+    and 95 % quantiles at each waypoint (the plan's band, ``agpipe.energy.band``; None without).
     """
 
     x: FloatArray
@@ -118,6 +119,8 @@ class Waypoints:
     row: npt.NDArray[np.int64]
     col: npt.NDArray[np.int64]
     level: npt.NDArray[np.int64]
+    soc_p05: FloatArray | None = None
+    soc_p95: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -165,7 +168,9 @@ class Plan:
 
     A failed plan has ``status`` ``infeasible`` (the request was fine; no path within the limits)
     or ``error`` and a ``reason``; its ``waypoints`` may hold the part planned before failing,
-    or ``None``. Energies in joules, times in seconds, SOC in [0, 1].
+    or ``None``. Energies in joules, times in seconds, SOC in [0, 1]. ``energy_j_p95``: the 95 %
+    quantile of the energy; ``reserve_breach_probability``: the probability that the SOC falls
+    below the battery reserve (both NaN without a band; ``agpipe.energy.band``).
     """
 
     status: PlanStatus
@@ -181,6 +186,8 @@ class Plan:
     soc_final: float = float("nan")
     soc_min: float = float("nan")
     plan_time_s: float = float("nan")
+    energy_j_p95: float = float("nan")
+    reserve_breach_probability: float = float("nan")
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @property

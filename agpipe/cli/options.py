@@ -20,6 +20,7 @@ __all__ = [
     "OutDirOpt",
     "PlanDirOpt",
     "ResolutionOpt",
+    "RiskOpt",
     "RobotOpt",
     "ScenarioOpt",
     "SeedOpt",
@@ -57,6 +58,27 @@ ResolutionOpt = Annotated[
     typer.Option("--resolution", help="Resample the DEM to this cell size in metres.", min=0.0),
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Random seed (optimisers).")]
+
+
+def _risk(value: float | None) -> float | None:
+    from agpipe.energy.band import check_risk
+
+    try:
+        return check_risk(value)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+
+
+RiskOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--risk",
+        help="Largest accepted probability of falling below the battery reserve, e.g. 0.05: "
+        "the planner prices every edge at its mode's 1-P energy quantile, and a plan above P "
+        "is infeasible. Needs the robot file's [uncertainty] (docs/robot.md).",
+        callback=_risk,
+    ),
+]
 
 PLAN_DIR_OPTION = typer.Option(
     "--plan",

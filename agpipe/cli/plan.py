@@ -14,11 +14,13 @@ from agpipe.cli.options import (
     DemOpt,
     OutDirOpt,
     ResolutionOpt,
+    RiskOpt,
     RobotOpt,
     SeedOpt,
     handle_errors,
     parse_xy,
 )
+from agpipe.energy.band import band_note
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
@@ -100,13 +102,18 @@ def plan(
             help="Playback rate (Hz) of the plan's timeline in the MCAP and .rrd files.",
         ),
     ] = DEFAULT_RATE_HZ,
+    risk: RiskOpt = None,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
     DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet; with --mcap / --rrd also the
     viewer files, the plan's timeline sampled at --rate Hz.
 
-    Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
-    input.
+    The plan carries the band of the robot file's [uncertainty] (waypoint soc_p05/soc_p95,
+    summary energy_j_p95 and reserve_breach_probability, on the terminal line too); without
+    that table the line says "no uncertainty calibrated".
+
+    Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed, also a
+    breach probability above --risk), 2 on bad input.
     """
     check_rate(rate)
     sx, sy = parse_xy(start, "--start")
@@ -132,21 +139,24 @@ def plan(
         cell_size=cell_size,
         resolution=resolution,
         smooth=smooth,
+        risk=risk,
     )
     result = replace(plan_scenario(scenario), input_hash=scenario.input_hash())
     write_results(out, [result])
     if (mcap or rrd) and result.grid is not None:
         _write_viewers(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)
     p = result.plan
+    band = band_note(p, result.robot)
     if p.ok:
         typer.echo(
             f"{scenario_id}: ok, {p.energy_j / 1000:.1f} kJ, {p.duration_s:.0f} s, "
             f"drive {p.drive_distance_m:.0f} m, fly {p.fly_distance_m:.0f} m, "
-            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, planned in {p.plan_time_s:.2f} s "
-            f"by {p.planner}"
+            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, {band}, "
+            f"planned in {p.plan_time_s:.2f} s by {p.planner}"
         )
-        if "fallback" in p.metadata:
-            typer.echo(f"{scenario_id}: fallback: {p.metadata['fallback']}")
+        for key in ("fallback", "risk_fallback"):
+            if key in p.metadata:
+                typer.echo(f"{scenario_id}: {key.replace('_', ' ')}: {p.metadata[key]}")
         return
     typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
     raise typer.Exit(1)

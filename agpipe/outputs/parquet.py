@@ -101,12 +101,14 @@ PLAN_NUMBERS = (
     "soc_final",
     "soc_min",
     "plan_time_s",
+    "energy_j_p95",
+    "reserve_breach_probability",
 )
 """The float fields of a :class:`~agpipe.types.Plan` that are summary columns of the same name
 (written by :func:`summary_row`, read back by :func:`read_plan`; NaN stays NaN)."""
 
 
-def _finite(v: float) -> float:
+def _finite(v: float | None) -> float:
     return float(v) if v is not None else math.nan
 
 
@@ -129,6 +131,8 @@ def summary_row(result: ScenarioResult) -> dict[str, Any]:
         # Switching-point optimisation applies to the paper-shaped planners' plans only.
         "optimizer": sc.optimizer if _optimised(plan.planner or sc.planner) else "none",
         **{key: _finite(getattr(plan, key)) for key in PLAN_NUMBERS},
+        "risk": _finite(sc.risk),
+        "uncertainty": str(plan.metadata.get("uncertainty", "")),
         "n_switches": int(plan.n_switches),
         "expansions": int(plan.stats.expansions),
         "seed": int(sc.seed),
@@ -167,6 +171,9 @@ def waypoints_table(result: ScenarioResult) -> pa.Table:
             "mode": wp.modes,
             "energy_j": wp.energy_j,
             "soc": wp.soc,
+            # Null without a band (a robot without [uncertainty]).
+            "soc_p05": [None] * len(wp) if wp.soc_p05 is None else wp.soc_p05,
+            "soc_p95": [None] * len(wp) if wp.soc_p95 is None else wp.soc_p95,
         },
         schema=schema,
     )
@@ -224,7 +231,7 @@ PLAN_FOLDER_FACTS = ("dem", "crs_wkt", "cell_size_m", "start_x", "start_y", "goa
 """Summary columns :func:`read_plan` puts into ``Plan.metadata`` beside the run metadata
 (``robot``, ``param_hash``, ``seed``, ``optimizer``, ``input_hash``)."""
 
-_RUN_KEYS = ("robot", "param_hash", "seed", "optimizer", "input_hash")
+_RUN_KEYS = ("robot", "param_hash", "seed", "optimizer", "input_hash", "risk", "uncertainty")
 _WAYPOINT_COLUMNS = ("seq", "t_s", "x", "y", "z", "mode", "energy_j", "soc")
 _SWITCH_NUMBERS: tuple[str, ...] = ("x", "y", "z", "initial_x", "initial_y", "initial_z")
 _SWITCH_NUMBERS += ("r_value", "fitness", "initial_fitness")
@@ -280,6 +287,13 @@ def _read_waypoints(path: Path, grid: GridSpec | None) -> Waypoints:
             raise ScenarioError(f"{path}: column {name} is not finite at waypoint {bad}")
         return values
 
+    def band(name: str) -> FloatArray | None:
+        # Absent (a folder written before the band) or all null (no [uncertainty]): no band.
+        values = cols.get(name)
+        if values is None or all(v is None for v in values):
+            return None
+        return np.asarray([math.nan if v is None else v for v in values], np.float64)[order]
+
     modes = [str(m) for m in np.asarray(cols["mode"], dtype=object)[order]]
     bad_modes = [i for i, m in enumerate(modes) if m not in ("drive", "fly")]
     if bad_modes:
@@ -307,6 +321,8 @@ def _read_waypoints(path: Path, grid: GridSpec | None) -> Waypoints:
         row=rows,
         col=cells,
         level=np.full(x.shape, -1, dtype=np.int64),
+        soc_p05=band("soc_p05"),
+        soc_p95=band("soc_p95"),
     )
 
 
