@@ -271,6 +271,12 @@ def add_path_channels(
     pose_ch = fch.PoseInFrameChannel(topic("robot/pose"), context=ctx)
     tf_ch = fch.FrameTransformChannel(topic("tf"), context=ctx)
     soc_ch = target.channel(topic("soc"), schema=SOC_SCHEMA)
+    # The plan's SOC band (PlanTrack.soc_p05/soc_p95), same schema as the SOC, when it has one.
+    band = {
+        name: (target.channel(topic(name), schema=SOC_SCHEMA), json_number_messages("soc", values))
+        for name in ("soc_p05", "soc_p95")
+        if (values := getattr(drawing.samples, name, None)) is not None
+    }
     energy_ch = target.channel(topic("energy"), schema=ENERGY_SCHEMA)
     mode_ch = target.channel(topic("mode"), schema=MODE_SCHEMA)
     power_w = drawing.power_w
@@ -301,6 +307,8 @@ def add_path_channels(
             log_time=tns,
         )
         soc_ch.log(soc_l[i], log_time=tns)
+        for band_ch, band_l in band.values():
+            band_ch.log(band_l[i], log_time=tns)
         energy_ch.log(energy_l[i], log_time=tns)
         mode_ch.log(_MODE_MESSAGES[int(fly)], log_time=tns)
         if power_ch is not None:
@@ -319,7 +327,7 @@ def add_path_channels(
             )
     n = len(path)
     counts = {topic(k): 1 for k in ("path", "path/poses", "switch_points", "robot/model")}
-    counts |= {topic(k): n for k in ("robot/pose", "tf", "soc", "energy", "mode")}
+    counts |= {topic(k): n for k in ("robot/pose", "tf", "soc", "energy", "mode", *band)}
     if fix_ch is not None:
         counts[topic("location")] = n
     if power_ch is not None:

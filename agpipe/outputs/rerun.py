@@ -17,6 +17,7 @@ out) are documented in ``docs/outputs.md``:
 - ``plots/soc/P``, ``plots/energy_j/P``, ``plots/power_w/P``, ``plots/mode/P`` (1 flying,
   0 driving): ``Scalars``, one row per sample on ``time``. A plan's samples are its timeline
   at the playback rate (:mod:`agpipe.outputs.timeline`).
+- ``plots/soc/P/p05``, ``plots/soc/P/p95``: the SOC band of a plan with one, in the SOC plot.
 
 ``time`` is a duration timeline in seconds from the start (``t_s``), so a real run aligned to
 the same start shares it. The run metadata is the recording property ``agpipe``.
@@ -290,6 +291,17 @@ def log_path_entities(
         mode_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.fly.astype(float))
     )
     n = len(path)
+    # The plan's SOC band (PlanTrack.soc_p05/soc_p95) under the SOC entity, in its plot.
+    band_entities = []
+    for name in ("soc_p05", "soc_p95"):
+        values = getattr(drawing.samples, name, None)
+        if values is not None:
+            band_entities.append(f"{soc_entity}/{name.removeprefix('soc_')}")
+            rec.send_columns(
+                band_entities[-1],
+                indexes=times,
+                columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)),
+            )
     counts = {
         path_entity: 1,
         switch_entity: 1,
@@ -297,6 +309,7 @@ def log_path_entities(
         soc_entity: n,
         energy_entity: n,
         mode_entity: n,
+        **dict.fromkeys(band_entities, n),
     }
     counts |= counts_map
     power_w = drawing.power_w

@@ -101,9 +101,13 @@ class Track:
 @dataclass(frozen=True, eq=False)
 class PlanTrack(Track):
     """A plan's timeline (:func:`plan_track`): a :class:`Track` in the plan CRS whose ``fly``
-    is the mode of the edge being travelled, plus ``power_w`` that edge's power (W)."""
+    is the mode of the edge being travelled, plus ``power_w`` that edge's power (W) and, for a
+    plan with a band, ``soc_p05``/``soc_p95`` the SOC's 5 % and 95 % quantiles (None without;
+    ``agpipe.energy.band``)."""
 
     power_w: FloatArray
+    soc_p05: FloatArray | None = None
+    soc_p95: FloatArray | None = None
 
 
 PathLine = tuple[FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]
@@ -190,9 +194,11 @@ def plan_track(path: TimedPath, rate_hz: float = DEFAULT_RATE_HZ) -> PlanTrack:
     f = np.asarray(path.fly, dtype=bool)
     s = np.asarray(path.soc, np.float64)
     e = np.asarray(path.energy_j, np.float64)
+    band = [_series(path, "soc_p05"), _series(path, "soc_p95")]  # Waypoints' band, if any
     if len(t) < 2 or not t[-1] > t[0]:
         zero = np.zeros(min(len(t), 1))
-        return PlanTrack(t[:1], xa[:1], ya[:1], za[:1], f[:1], s[:1], e[:1], zero)
+        lo, hi = (None if b is None else b[:1] for b in band)
+        return PlanTrack(t[:1], xa[:1], ya[:1], za[:1], f[:1], s[:1], e[:1], zero, lo, hi)
     kt, kp, kf = path_knots(t, xa, ya, za, f)
     n = math.floor((t[-1] - t[0]) * rate + 1e-9)
     grid = t[0] + np.arange(n + 1, dtype=np.float64) / rate
@@ -211,7 +217,15 @@ def plan_track(path: TimedPath, rate_hz: float = DEFAULT_RATE_HZ) -> PlanTrack:
         soc=np.interp(grid, t, s),
         energy_j=np.interp(grid, t, e),
         power_w=np.asarray(power[edge], np.float64),
+        soc_p05=None if band[0] is None else np.interp(grid, t, band[0]),
+        soc_p95=None if band[1] is None else np.interp(grid, t, band[1]),
     )
+
+
+def _series(path: TimedPath, name: str) -> FloatArray | None:
+    """An optional per-point series of ``path`` (e.g. the band of Waypoints), or None."""
+    values = getattr(path, name, None)
+    return None if values is None else np.asarray(values, np.float64)
 
 
 @dataclass(frozen=True, eq=False)

@@ -67,3 +67,16 @@ def drive_fly_plan() -> Plan:
         soc_final=float(soc[-1]),
         metadata={"robot": "demo.toml", "optimizer": "pso", "seed": 7, "w_energy": 0.5},
     )
+
+
+def banded_drive_fly_plan() -> Plan:
+    """:func:`drive_fly_plan` with its SOC band (``agpipe.energy.band.with_band``) for a robot
+    whose battery matches the plan's SOC (100 Wh) and whose [uncertainty] is 0.2 flying, 0.1
+    driving."""
+    from agpipe.config import RobotParams
+    from agpipe.energy.band import with_band
+    from agpipe.energy.uncertainty import EnergyUncertainty
+
+    robot = RobotParams().with_overrides("energy", battery_capacity_wh=100.0)
+    unc = EnergyUncertainty(0.2, 0.1, source="test", runs=5)
+    return with_band(drive_fly_plan(), robot.with_uncertainty(unc))

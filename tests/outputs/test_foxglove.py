@@ -144,9 +144,14 @@ def decode(data: dict[str, Any], topic: str) -> list[dict[str, Any]]:
     return [decoder.decode(schema.name, payload) for _, payload in data["messages"][topic]]
 
 
-def documented_topics(prefix: str) -> dict[str, dict[str, Any]]:
+def documented_topics(prefix: str, *, band: bool = False) -> dict[str, dict[str, Any]]:
+    """The documented topics under ``prefix``; the SOC band's only for a path with a band."""
     doc = json.loads((REPO / "schemas" / "mcap_channels.json").read_text())
-    return {t["topic"].replace("{prefix}", prefix): t for t in doc["topics"]}
+    return {
+        t["topic"].replace("{prefix}", prefix): t
+        for t in doc["topics"]
+        if band or "band" not in t["written"]
+    }
 
 
 # --- tests ------------------------------------------------------------------------------------
@@ -490,8 +495,12 @@ def test_layout_refers_to_written_topics(plan_file: Written) -> None:
     assert map_panel["followTopic"] == "/location"
     plotted = [p["value"] for k, v in configs.items() if k.startswith("Plot!") for p in v["paths"]]
     assert {"/soc.soc", "/energy.energy_j", "/power.power_w"} <= set(plotted)
+    band = documented_topics("", band=True)
     for value in plotted:
         topic, field = value.split(".", 1)
+        if topic not in data["schemas"]:  # the SOC band: written for a plan with a band only
+            assert "band" in band[topic]["written"] and band[topic]["schema"] == "agpipe.Soc"
+            continue
         assert field in json.loads(data["schemas"][topic].data)["properties"]
 
 

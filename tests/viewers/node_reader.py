@@ -47,7 +47,7 @@ def install() -> Path:
 
 def read_mcap_with_node(root: Path, path: Path) -> dict[str, Any]:
     """The summary ``read_mcap.mjs`` prints for ``path``: topics (schema, encodings, count,
-    first/last log time in ns, decode errors, first decoded message) and metadata."""
+    first/last log time in ns, decode errors, first and last decoded messages) and metadata."""
     out = subprocess.run(
         ["node", str(root / SCRIPT.name), str(path)],
         check=True,

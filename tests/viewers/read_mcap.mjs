@@ -2,7 +2,8 @@
 // zstd decompressor they ship (@foxglove/wasm-zstd), protobuf channels decoded with protobufjs
 // from the schema's FileDescriptorSet, JSON channels with JSON.parse. Prints one JSON summary:
 // per topic the schema, encodings, message count, first and last log time (ns, as strings),
-// the number of messages that failed to decode and the first decoded message; the metadata.
+// the number of messages that failed to decode and the first and last decoded messages; the
+// metadata.
 import { readFile } from "node:fs/promises";
 import { McapIndexedReader } from "@mcap/core";
 import zstd from "@foxglove/wasm-zstd";
@@ -46,6 +47,7 @@ for (const channel of reader.channelsById.values()) {
     last_ns: null,
     decode_errors: 0,
     first: null,
+    last: null,
   };
 }
 for await (const message of reader.readMessages()) {
@@ -58,6 +60,7 @@ for await (const message of reader.readMessages()) {
   try {
     const value = decoders.get(message.channelId)(message.data);
     if (entry.first === null && value !== null) entry.first = value;
+    if (value !== null) entry.last = value;
   } catch (err) {
     entry.decode_errors += 1;
   }

@@ -29,9 +29,14 @@ def node_root() -> Path:
     return install()
 
 
-def documented() -> dict[str, dict[str, Any]]:
+def documented(*, band: bool = False) -> dict[str, dict[str, Any]]:
+    """The documented topics of a plan file; the SOC band's only for a plan with a band."""
     doc = json.loads((SCHEMAS / "mcap_channels.json").read_text())
-    return {t["topic"].replace("{prefix}", ""): t for t in doc["topics"]}
+    return {
+        t["topic"].replace("{prefix}", ""): t
+        for t in doc["topics"]
+        if band or "band" not in t["written"]
+    }
 
 
 def hour_plan() -> Plan:
@@ -53,7 +58,7 @@ def hour_plan() -> Plan:
 def check_plan_mcap(root: Path, path: Path, wp: Waypoints, rate_hz: float) -> dict[str, Any]:
     data = read_mcap_with_node(root, path)
     topics = data["topics"]
-    docs = documented()
+    docs = documented(band=wp.soc_p05 is not None)
     assert set(topics) == set(docs)
     track = plan_track(wp, rate_hz=rate_hz)
     end_ns = fx.PLAN_EPOCH_NS + round(float(wp.t_s[-1]) * 1e9)
@@ -65,7 +70,7 @@ def check_plan_mcap(root: Path, path: Path, wp: Waypoints, rate_hz: float) -> di
         ), topic
         assert entry["decode_errors"] == 0, topic
         assert int(entry["first_ns"]) == fx.PLAN_EPOCH_NS, topic
-        if topic in PER_SAMPLE:
+        if topic in PER_SAMPLE or topic in ("/soc_p05", "/soc_p95"):
             assert entry["count"] == len(track), topic
             assert int(entry["last_ns"]) == end_ns, topic
         else:
