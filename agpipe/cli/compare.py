@@ -16,6 +16,7 @@ from agpipe.cli.options import PLAN_DIR_OPTION, SCENARIO_OPTION, OutDirOpt, fail
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.comparison import CompareOptions, RunPair, compare_batch, compare_run
 from agpipe.compare.metrics import CompareMetrics, MetricParams
+from agpipe.compare.report import band_summary
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["compare", "metrics_line", "register"]
@@ -47,7 +48,7 @@ def metrics_line(scenario_id: str, m: CompareMetrics | Mapping[str, Any]) -> str
         f"SOC RMSE {_num(get('soc_rmse'), '', '.4f').strip()}, cross-track RMSE "
         f"{_num(get('cross_track_rmse_m'), 'm')} max {_num(get('cross_track_max_m'), 'm')}, "
         f"duration error {_num(get('duration_error_s'), 's', '+.1f')}, switch distance "
-        f"{_num(get('switch_distance_m'), 'm')}"
+        f"{_num(get('switch_distance_m'), 'm')}; band: {band_summary(values)}"
     )
 
 

@@ -45,6 +45,7 @@ class PlannedPath:
     ``t_s`` seconds from the start, ``energy_j`` cumulative joules, ``soc`` in [0, 1].
     ``switch_points`` are the rows of ``switch_points.parquet`` (for the viewers);
     ``cell_size_m`` is the planning cell and ``dem`` the DEM path the plan was made on.
+    ``soc_p05``/``soc_p95``: the plan's SOC band per waypoint (None for a plan without one).
     """
 
     scenario_id: str
@@ -60,6 +61,8 @@ class PlannedPath:
     cell_size_m: float
     dem: str
     robot: str = ""
+    soc_p05: FloatArray | None = None
+    soc_p95: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -114,6 +117,8 @@ def read_planned_path(plan_dir: Path, scenario_id: str) -> PlannedPath:
         cell_size_m=float(meta["cell_size_m"]),
         dem=str(meta["dem"]),
         robot=str(meta.get("robot") or ""),
+        soc_p05=wp.soc_p05,
+        soc_p95=wp.soc_p95,
     )
 
 

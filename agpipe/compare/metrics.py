@@ -18,6 +18,8 @@ metric; in short:
   matched progress. ``soc_rmse``: measured against predicted SOC at the same plan time.
 * Modes: the plan charges the fold/unfold of a switch to the take-off and landing edges, which
   are flight edges, so measured ``transition`` energy counts as ``fly`` (and is also reported).
+* The band: whether the measured energy and SOC stayed inside the plan's 90 % band
+  (:mod:`agpipe.compare.band`), for a plan with one.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from agpipe.compare.align import AlignedRun
+from agpipe.compare.band import band_check
 from agpipe.compare.inputs import PlannedPath
 from agpipe.errors import ConfigError
 from agpipe.types import FloatArray
@@ -140,6 +143,12 @@ class CompareMetrics:
     switch_distance_m: float
     switch_distance_max_m: float
     switch_time_error_s: float
+    # The plan's predictive band against the run (agpipe.compare.band; NaN / "" without one).
+    energy_predicted_p05_j: float = math.nan
+    energy_predicted_p95_j: float = math.nan
+    energy_in_band: str = ""
+    soc_in_band_fraction: float = math.nan
+    soc_final_in_band: str = ""
     switches: tuple[SwitchMatch, ...] = ()
     notes: tuple[str, ...] = ()
 
@@ -502,6 +511,7 @@ def compute_metrics(
         switch_time_error_s=float(np.mean([m.time_error_s for m in matched]))
         if matched
         else math.nan,
+        **asdict(band_check(plan, end_plan, e_meas_end, bt, soc_meas)),
         switches=tuple(switches),
         notes=(*run.notes, *notes),
     )

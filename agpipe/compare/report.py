@@ -25,6 +25,7 @@ from agpipe.outputs.schema import arrow_schema
 
 __all__ = [
     "PLOTS",
+    "band_summary",
     "error_row",
     "metrics_row",
     "mismatch_row",
@@ -41,6 +42,25 @@ def _finite_or_none(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def band_summary(m: CompareMetrics | Mapping[str, Any]) -> str:
+    """Whether the run stayed inside the plan's 90 % band (``agpipe.compare.band``), in words:
+    ``energy inside 180.1..260.2 kJ, SOC inside at 97 % of samples (final inside)``; ``the plan
+    has no band`` without one."""
+    values = m.scalars() if isinstance(m, CompareMetrics) else m
+    lo, hi = values["energy_predicted_p05_j"], values["energy_predicted_p95_j"]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "the plan has no band (no uncertainty calibrated)"
+    energy = values["energy_in_band"] or "not measured"
+    out = f"energy {energy} {lo / 1000:.1f}..{hi / 1000:.1f} kJ"
+    fraction = values["soc_in_band_fraction"]
+    if math.isfinite(fraction):
+        out += (
+            f", SOC inside at {100 * fraction:.0f} % of samples "
+            f"(final {values['soc_final_in_band']})"
+        )
+    return out
 
 
 def metrics_row(
@@ -203,6 +223,10 @@ def _plots(
     title = f"SOC (RMSE {m.soc_rmse:.4f})"
     with _plot(out_dir / "soc.png", written, "plan time (s)", "SOC", title) as ax:
         ax.plot(plan.t_s, plan.soc, color="0.3", lw=2, label="predicted")
+        if plan.soc_p05 is not None and plan.soc_p95 is not None:
+            ax.fill_between(
+                plan.t_s, plan.soc_p05, plan.soc_p95, color="0.8", lw=0, label="90 % band"
+            )
         if len(s.battery_t_s):
             ax.plot(s.battery_t_s, s.soc_measured, color="tab:blue", lw=1, label="measured")
 
@@ -286,6 +310,7 @@ def write_report(
             f"{_fmt(m.switch_distance_m, ' m')} / {_fmt(m.switch_distance_max_m, ' m')}",
         ),
         ("switch time error", _fmt(m.switch_time_error_s, " s")),
+        ("90 % band", band_summary(m)),
     ]
     lines += [f"| {k} | {v} |" for k, v in rows]
     if m.switches:
