@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import math
 import signal
 import threading
 import time
@@ -57,6 +58,7 @@ class BatchOptions:
     summary_interval_s: float = 1.0
     rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
     max_worker_deaths: int = 3
+    risk: float | None = None  # --risk: the risk of rows with an empty risk cell
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,8 @@ class RowOutcome:
     reason: str
     source: str
     timing: TaskTiming | None = None
+    # The plan's reserve breach probability (NaN without a band: agpipe.energy.band).
+    breach_probability: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -134,7 +138,7 @@ def run_batch(
     scenario needs planning. Raises ScenarioError for a bad CSV file (nothing is written)."""
     t0 = time.perf_counter()
     out_dir = out_dir.absolute()
-    rows = read_scenarios(csv_path, out_dir)
+    rows = read_scenarios(csv_path, out_dir, risk=options.risk)
     store = ResultStore(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with store.locked():
@@ -203,7 +207,16 @@ def _outcome(
     row: ScenarioRow, stored: StoredResult, source: str, timing: TaskTiming | None = None
 ) -> RowOutcome:
     s = stored.summary
-    return RowOutcome(row.line, row.scenario_id, str(s["status"]), str(s["reason"]), source, timing)
+    breach = s.get("reserve_breach_probability")
+    return RowOutcome(
+        row.line,
+        row.scenario_id,
+        str(s["status"]),
+        str(s["reason"]),
+        source,
+        timing,
+        breach_probability=float(breach) if isinstance(breach, int | float) else math.nan,
+    )
 
 
 def _replay(entries: _Entries, observer: BatchObserver) -> None:

@@ -43,6 +43,7 @@ OPTIONAL_COLUMNS = (
     "cell_size",
     "resolution",
     "smooth",
+    "risk",
 )
 _COORDINATES = ("start_x", "start_y", "goal_x", "goal_y")
 
@@ -60,9 +61,12 @@ class ScenarioRow:
     raw: Mapping[str, str] | None = None
 
 
-def read_scenarios(csv_path: Path, out_dir: Path) -> list[ScenarioRow]:
+def read_scenarios(
+    csv_path: Path, out_dir: Path, *, risk: float | None = None
+) -> list[ScenarioRow]:
     """Parse ``csv_path`` into rows in file order; ids are checked as file names under
-    ``out_dir``. Raises ScenarioError for a problem that concerns the whole file."""
+    ``out_dir``; ``risk`` is the risk of rows with an empty ``risk`` cell (``--risk``). Raises
+    ScenarioError for a problem that concerns the whole file."""
     table = read_csv_table(csv_path, "scenarios", ScenarioError)
     columns = table.columns
     _check_header(csv_path, columns)
@@ -74,7 +78,7 @@ def read_scenarios(csv_path: Path, out_dir: Path) -> list[ScenarioRow]:
             values = dict(zip(columns, (c.strip() for c in record), strict=False))
             rows.append(ScenarioRow(line, values.get("scenario_id", ""), None, problem, values))
         elif any(cell.strip() for cell in record):
-            rows.append(_row(line, columns, record, base, out_dir, first_line))
+            rows.append(_row(line, columns, record, base, out_dir, first_line, risk))
     if not rows:
         raise ScenarioError(f"{csv_path}: no scenario rows below the header")
     return rows
@@ -106,6 +110,7 @@ def _row(
     base: Path,
     out_dir: Path,
     first_line: dict[str, int],
+    risk: float | None,
 ) -> ScenarioRow:
     values = {c: (record[i].strip() if i < len(record) else "") for i, c in enumerate(columns)}
     scenario_id = values["scenario_id"]
@@ -125,6 +130,8 @@ def _row(
     fields["dem"] = _file(values, "dem", base, problems, required=True)
     fields["robot"] = _file(values, "robot", base, problems)
     fields["smooth"] = _parse(values, "smooth", problems, _boolean)
+    # An empty risk cell takes the batch's --risk.
+    fields["risk"] = _parse(values, "risk", problems, _risk) if values.get("risk") else risk
     named = name_problems({name: values.get(name) for name in NAME_CHOICES})
     problems += [f"{name}: {problem}" for name, problem in named.items()]
     for name in ("crs", "planner", "optimizer"):
@@ -167,6 +174,13 @@ def _parse(
     except ValueError as err:
         problems.append(f"{name}: {err}, got {text!r}")
         return None
+
+
+def _risk(text: str) -> float:
+    value = _finite_float(text)
+    if not 0.0 < value < 1.0:
+        raise ValueError("expected a probability above 0 and below 1")
+    return value
 
 
 def _finite_float(text: str) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -28,11 +29,12 @@ from agpipe.batch import (
     local_cores,
     run_batch,
 )
-from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.cli.options import OutDirOpt, RiskOpt, fail, handle_errors
+from agpipe.energy.band import NO_BAND_NOTE
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
-__all__ = ["ProgressDisplay", "plan_batch", "register", "report_line"]
+__all__ = ["ProgressDisplay", "band_line", "plan_batch", "register", "report_line"]
 
 
 class ProgressDisplay:
@@ -101,7 +103,23 @@ def report_line(report: BatchReport) -> str:
             f"interrupted: {len(report.rows)} of {report.total} scenarios finished: {counts} "
             f"({how}); run again with --resume to finish"
         )
-    return f"{report.total} scenarios: {counts} ({how}) in {report.elapsed_s:.1f} s"
+    band = band_line(report)
+    return f"{report.total} scenarios: {counts} ({how}) in {report.elapsed_s:.1f} s{band}"
+
+
+def band_line(report: BatchReport) -> str:
+    """The band's part of the last line: how many plans carry a band and the highest reserve
+    breach probability (``; band: 12 plans, breach up to 3.2 % (s7)``), or ``; no uncertainty
+    calibrated`` when no plan has one; empty when nothing was planned."""
+    banded = [r for r in report.rows if math.isfinite(r.breach_probability)]
+    if not banded:
+        planned = any(r.status in ("ok", "infeasible") for r in report.rows)
+        return f"; {NO_BAND_NOTE}" if planned else ""
+    worst = max(banded, key=lambda r: r.breach_probability)
+    return (
+        f"; band: {len(banded)} plans, breach up to {100 * worst.breach_probability:.1f} % "
+        f"({worst.scenario_id})"
+    )
 
 
 @handle_errors
@@ -111,7 +129,7 @@ def plan_batch(
         typer.Argument(
             help="Scenario CSV: scenario_id, dem, start_x, start_y, goal_x, goal_y and optional "
             "crs, planner, optimizer, evaluations, seed, robot, soc0, soc_ref, cell_size, "
-            "resolution. Paths are relative to the CSV.",
+            "resolution, smooth, risk. Paths are relative to the CSV.",
             exists=True,
             dir_okay=False,
         ),
@@ -149,6 +167,7 @@ def plan_batch(
             help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
         ),
     ] = DEFAULT_RATE_HZ,
+    risk: RiskOpt = None,
 ) -> None:
     """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
     order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
@@ -168,7 +187,11 @@ def plan_batch(
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
 
     options = BatchOptions(
-        resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
+        resume=resume,
+        write_mcap=not no_mcap,
+        write_rrd=rerun,
+        rate_hz=check_rate(rate),
+        risk=risk,
     )
     console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:

@@ -170,3 +170,34 @@ def test_without_uncertainty_there_is_no_band_and_risk_is_refused(site: Path) ->
     assert "has no [uncertainty] table" in refused.stderr and "plain.toml" in refused.stderr
     bad = plan(site, ACROSS_WALL, "bad_risk", "--risk", "1.5")
     assert bad.exit_code == 2 and "--risk" in bad.stderr
+
+
+def test_plan_batch_judges_each_row_at_its_risk(site: Path) -> None:
+    """--risk for rows with an empty risk cell, a row's own cell otherwise; the band in the
+    summary and on the last line, the breach reason on stderr."""
+    (sx, sy), (ax, ay), (px, py) = (xy(c).split(",") for c in (START, ACROSS_WALL, ON_PLATEAU))
+    csv = site / "scenarios.csv"
+    csv.write_text(
+        "scenario_id,dem,start_x,start_y,goal_x,goal_y,robot,risk\n"
+        f"wall,wall.tif,{sx},{sy},{ax},{ay},robot.toml,\n"
+        f"wall_loose,wall.tif,{sx},{sy},{ax},{ay},robot.toml,0.5\n"
+        f"plateau,wall.tif,{sx},{sy},{px},{py},robot.toml,\n"
+        f"bad,wall.tif,{sx},{sy},{px},{py},robot.toml,2\n"
+    )
+    out = site / "batch"
+    args = ["plan-batch", str(csv), "--out", str(out), "--workers", "1", "--no-mcap"]
+    result = runner.invoke(app, [*args, "--risk", "0.05"])
+    assert result.exit_code == 1, result.output
+    table = pq.read_table(out / "summary.parquet")
+    assert check_table(table, "summary") == []
+    rows = {r["scenario_id"]: r for r in table.to_pylist()}
+    assert [rows[k]["status"] for k in ("wall", "wall_loose", "plateau", "bad")] == [
+        "ok", "ok", "infeasible", "error",
+    ]  # fmt: skip
+    assert (rows["wall"]["risk"], rows["wall_loose"]["risk"]) == (0.05, 0.5)
+    assert rows["wall"]["fly_distance_m"] == 0.0 < rows["wall_loose"]["fly_distance_m"]
+    assert rows["plateau"]["reason"].startswith("reserve breach probability")
+    assert "risk: expected a probability above 0 and below 1" in rows["bad"]["reason"]
+    assert "plateau: infeasible: line 4: reserve breach probability" in result.stderr
+    worst = max(rows[k]["reserve_breach_probability"] for k in ("wall", "wall_loose", "plateau"))
+    assert f"; band: 3 plans, breach up to {100 * worst:.1f} % (plateau)" in result.stdout
