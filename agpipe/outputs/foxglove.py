@@ -307,6 +307,12 @@ def add_path_channels(
             _wire.frame_transforms(when, frame.frame_id, base, points, quats),
         ),
         ("soc", SOC_SCHEMA, _wire.json_number_layout("soc", path.soc)),
+        # The plan's SOC band (PlanTrack.soc_p05/soc_p95), same schema as the SOC, if any.
+        *(
+            (name, SOC_SCHEMA, _wire.json_number_layout("soc", values))
+            for name in ("soc_p05", "soc_p95")
+            if (values := getattr(drawing.samples, name, None)) is not None
+        ),
         ("energy", ENERGY_SCHEMA, _wire.json_number_layout("energy_j", path.energy_j)),
         ("mode", MODE_SCHEMA, _wire.json_choices(_MODE_MESSAGES, path.fly)),
     ]
