@@ -17,6 +17,7 @@ out) are documented in ``docs/outputs.md``:
 - ``plots/soc/P``, ``plots/energy_j/P``, ``plots/power_w/P``, ``plots/mode/P`` (1 flying,
   0 driving): ``Scalars``, one row per sample on ``time``. A plan's samples are its timeline
   at the playback rate (:mod:`agpipe.outputs.timeline`).
+- ``plots/soc/P/p05``, ``plots/soc/P/p95``: the SOC band of a plan with one, in the SOC plot.
 
 ``time`` is a duration timeline in seconds from the start (``t_s``), so a real run aligned to
 the same start shares it. The run metadata is the recording property ``agpipe``.
@@ -206,6 +207,13 @@ def _rgb(rgba: Rgba) -> list[int]:
     return [round(255 * c) for c in rgba[:3]]
 
 
+def _mode_colors(fly: npt.NDArray[np.bool_]) -> npt.NDArray[np.uint8]:
+    """``(n, 3)`` RGB of each sample's mode (fly or drive), looked up rather than built per
+    sample."""
+    table = np.array([_rgb(_scene.DRIVE_RGBA), _rgb(_scene.FLY_RGBA)], dtype=np.uint8)
+    return table[np.asarray(fly, dtype=np.intp)]
+
+
 def log_path_entities(
     rec: rr.RecordingStream,
     prefix: str,
@@ -271,10 +279,7 @@ def log_path_entities(
         indexes=times,
         columns=rr.Points3D.columns(
             positions=points,
-            colors=np.array(
-                [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in path.fly.tolist()],
-                dtype=np.uint8,
-            ).reshape(-1, 3),
+            colors=_mode_colors(path.fly),
             radii=np.full(len(path), 0.5 * marker_size_m, dtype=np.float32),
         ),
     )
@@ -290,6 +295,17 @@ def log_path_entities(
         mode_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.fly.astype(float))
     )
     n = len(path)
+    # The plan's SOC band (PlanTrack.soc_p05/soc_p95) under the SOC entity, in its plot.
+    band_entities = []
+    for name in ("soc_p05", "soc_p95"):
+        values = getattr(drawing.samples, name, None)
+        if values is not None:
+            band_entities.append(f"{soc_entity}/{name.removeprefix('soc_')}")
+            rec.send_columns(
+                band_entities[-1],
+                indexes=times,
+                columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)),
+            )
     counts = {
         path_entity: 1,
         switch_entity: 1,
@@ -297,6 +313,7 @@ def log_path_entities(
         soc_entity: n,
         energy_entity: n,
         mode_entity: n,
+        **dict.fromkeys(band_entities, n),
     }
     counts |= counts_map
     power_w = drawing.power_w
@@ -327,9 +344,9 @@ def _log_map(
     import rasterio.warp
 
     def lat_lon(p: PathArrays) -> npt.NDArray[np.float64]:
-        xs = (p.x + frame.origin_x_m).tolist()
-        ys = (p.y + frame.origin_y_m).tolist()
-        lon, lat = rasterio.warp.transform(frame.crs, "EPSG:4326", xs, ys)
+        lon, lat = rasterio.warp.transform(
+            frame.crs, "EPSG:4326", p.x + frame.origin_x_m, p.y + frame.origin_y_m
+        )
         return np.column_stack([lat, lon]).astype(np.float64)
 
     line_entity = entity_path("map", "path", prefix)
@@ -342,9 +359,7 @@ def _log_map(
         ),
         static=True,
     )
-    colors = np.array(
-        [_rgb(_scene.FLY_RGBA if f else _scene.DRIVE_RGBA) for f in fly.tolist()], dtype=np.uint8
-    ).reshape(-1, 3)
+    colors = _mode_colors(fly)
     rec.send_columns(
         robot_entity,
         indexes=times,
