@@ -36,9 +36,11 @@ from agpipe.calibration.paths import CalibrationOutput  # noqa: E402
 from agpipe.calibration.validate.heldout import RunEnergyCheck  # noqa: E402
 from agpipe.config import load_robot  # noqa: E402
 from agpipe.logs import ingest_paths  # noqa: E402
+from agpipe.logs.formats import discover_logs  # noqa: E402
 from tests.calibration.simulated import PATH_A, PATH_B, PATH_C, simulate, write_dem  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data" / "logs"
+CMU = REPO.parent / "shared" / "data" / "fleets" / "cmu_m100"
 ROBOTS = REPO / "sample_data" / "robots"
 FLIGHTS = {
     "px4_quad_8s_flight_86s.ulg": "px4_quad_8s_prior.toml",
@@ -198,10 +200,34 @@ def fleet(work: Path, n_runs: int = len(PAYLOADS)) -> None:
     _print("SIMULATED fleet, runs CSV with each run's mass", out)
 
 
+def cmu(work: Path) -> None:
+    """The real CMU DJI Matrice 100 fleet (48 flights): leave-one-run-out with each flight's
+    payload from parameters.csv, and without it (every flight at the prior's mass)."""
+    profile = REPO / "examples" / "profiles" / "cmu_m100.toml"
+    prior = ROBOTS / "dji_m100_prior.toml"
+    folder = work / "cmu"
+    found = discover_logs([CMU / "flights"], tables=True)
+    ingest_paths([], folder, profile, logs=found.logs).raise_for_failures()
+    out = calibrate_paths(
+        [folder],
+        work / "m100.toml",
+        prior=prior,
+        report=work / "cmu_report",
+        profile=str(profile),
+        runs_csv=CMU / "parameters.csv",
+    )
+    _print("REAL CMU M100 fleet, payload per flight (parameters.csv)", out)
+    out = calibrate_paths(
+        [folder], work / "m100_nofacts.toml", prior=prior, report=work / "cmu_nofacts"
+    )
+    _print("REAL CMU M100 fleet, no per-run facts", out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--real", action="store_true")
     parser.add_argument("--fleet", action="store_true")
+    parser.add_argument("--cmu", action="store_true", help="only the real CMU M100 fleet")
     parser.add_argument(
         "--fleet-runs",
         type=int,
@@ -211,6 +237,9 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
+        if args.cmu:
+            cmu(work)
+            return
         if args.real or not args.fleet:
             if SHARED.is_dir():
                 real(work)

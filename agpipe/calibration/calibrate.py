@@ -358,11 +358,12 @@ def _robot_uncertainty(
     if unc is None:
         return None, (
             f"no [uncertainty] written (plans with this robot carry no band): {source}; a "
-            "spread needs at least 3 held-out runs in each mode that has energy"
+            "spread needs at least 4 held-out runs in each mode that has energy"
         )
     return unc, (
-        f"[uncertainty] from {source}: fly sigma {unc.fly_log_sigma:.3f}, drive sigma "
-        f"{unc.drive_log_sigma:.3f} (log energy), Student-t dof {unc.dof:g}"
+        f"[uncertainty] from {source}: log energy bias / sigma fly {unc.fly_log_bias:+.3f} / "
+        f"{unc.fly_log_sigma:.3f}, drive {unc.drive_log_bias:+.3f} / {unc.drive_log_sigma:.3f}, "
+        f"Student-t dof {unc.dof:g}"
     )
 
 
@@ -508,7 +509,7 @@ def _fleet(
                 p.measured,
                 got,
                 prior_j,
-                got.energy.total_j,
+                got.median_j,
                 used_for_energy=False,
                 excluded_reason="" if ok else _why_not(p),
                 role="holdout",
@@ -543,7 +544,7 @@ def _check(
         measured.total_j,
         prior_j,
         calibrated_j,
-        got.energy.total_j if got is not None else nan,
+        got.median_j if got is not None else nan,
         held_out_basis=got.basis if got is not None else "no other run to fit on",
         held_out_p05_j=got.p05_j if got is not None else nan,
         held_out_p95_j=got.p95_j if got is not None else nan,

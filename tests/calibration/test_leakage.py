@@ -63,9 +63,11 @@ def heldout(
     }
 
 
-def assert_loo_blind(runs: list[RunStreams], prior: RobotParams) -> None:
+def assert_loo_blind(runs: list[RunStreams], prior: RobotParams, intervals: bool = False) -> None:
     reference = heldout(runs, prior)
     assert any(np.isfinite(v[0]) for v in reference.values()), reference
+    if intervals:  # the interval is checked too, not only NaN = NaN
+        assert all(np.isfinite(v).all() for v in reference.values()), reference
     for i, run in enumerate(runs):
         if run.battery is None or run.run_id not in reference:
             continue
@@ -80,10 +82,12 @@ def assert_loo_blind(runs: list[RunStreams], prior: RobotParams) -> None:
 
 
 def assert_holdout_blind(
-    runs: list[RunStreams], held: list[RunStreams], prior: RobotParams
+    runs: list[RunStreams], held: list[RunStreams], prior: RobotParams, intervals: bool = False
 ) -> None:
     reference = heldout(runs, prior, held)
     assert reference and any(np.isfinite(v[0]) for v in reference.values()), reference
+    if intervals:
+        assert all(np.isfinite(v).all() for v in reference.values()), reference
     again = heldout(runs, prior, [randomised(r, 5 + i) for i, r in enumerate(held)])
     for run_id, value in reference.items():
         assert np.array_equal(again[run_id], value, equal_nan=True), (run_id, value, again)
@@ -92,16 +96,19 @@ def assert_holdout_blind(
 def test_simulated_leave_one_run_out_is_blind_to_the_held_out_battery(
     campaign: SimulatedCampaign,
 ) -> None:
-    # Six runs (paths A and B, three seeds): enough for every fold to have an interval.
+    # Seven runs (paths A and B of three seeds, path C): enough for every fold (six training
+    # runs) to have an interval.
     runs = [r for seed in sorted(campaign.training) for r in load_ingested(campaign.training[seed])]
-    assert_loo_blind(runs, load_robot(PAPER_ROBOT))
+    runs += load_ingested(campaign.held_out)
+    assert_loo_blind(runs, load_robot(PAPER_ROBOT), intervals=True)
 
 
 def test_simulated_holdout_is_blind_to_the_held_out_battery(campaign: SimulatedCampaign) -> None:
-    runs = load_ingested(campaign.training[1])
-    held = [*load_ingested(campaign.held_out), *load_ingested(campaign.training[3])]
+    runs = [r for seed in sorted(campaign.training) for r in load_ingested(campaign.training[seed])]
+    # Path C and renamed copies of seed 1's runs (a copy held out is another run to predict).
+    held = [*load_ingested(campaign.held_out), *load_ingested(campaign.training[1])]
     held = [dataclasses.replace(r, run_id=f"h{i}") for i, r in enumerate(held)]
-    assert_holdout_blind(runs, held, load_robot(PAPER_ROBOT))
+    assert_holdout_blind(runs, held, load_robot(PAPER_ROBOT), intervals=True)
 
 
 @pytest.fixture(scope="module")

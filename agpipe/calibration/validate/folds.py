@@ -272,11 +272,13 @@ def _fitted(fit: EnergyFit, names: Sequence[str]) -> int:
 
 @dataclass(frozen=True)
 class Prediction:
-    """A blind run's predicted energy per mode, its :data:`INTERVAL_LEVEL` interval (J; NaN
-    when the fold has no spread) and how it was predicted."""
+    """A blind run's model energy per mode (``energy``), the prediction (``median_j``: the
+    model corrected by the fold's bias, when it has a spread), its :data:`INTERVAL_LEVEL`
+    interval (J; NaN when the fold has no spread) and how it was predicted."""
 
     energy: ModeEnergy
     basis: str
+    median_j: float
     p05_j: float = math.nan
     p95_j: float = math.nan
 
@@ -292,12 +294,14 @@ def predict(model: FoldModel, blind: BlindRun, how: str = "fit on the other runs
         params = with_hover_power(params, hover)
         basis = f"{how}; its hover power {hover:.1f} W from its hover thrust estimate"
     energy = model_energy(params, blind, model.step_m)
-    lo, hi = math.nan, math.nan
-    if model.uncertainty is not None and math.isfinite(energy.total_j):
-        lo, _, hi = energy_interval(
-            max(energy.fly_j, 0.0), max(energy.drive_j, 0.0), model.uncertainty, INTERVAL_LEVEL
-        )
-    return Prediction(energy, basis, lo, hi)
+    unc = model.uncertainty
+    if unc is None or not math.isfinite(energy.total_j):
+        return Prediction(energy, basis, energy.total_j)
+    fly, drive = max(energy.fly_j, 0.0), max(energy.drive_j, 0.0)
+    lo, _, hi = energy_interval(fly, drive, unc, INTERVAL_LEVEL)
+    # Each mode's median: its model energy times exp(bias).
+    median = fly * math.exp(unc.fly_log_bias) + drive * math.exp(unc.drive_log_bias)
+    return Prediction(energy, f"{basis}, times the fold's bias", median, lo, hi)
 
 
 def model_energy(params: EnergyParams, blind: BlindRun, step_m: float | None) -> ModeEnergy:

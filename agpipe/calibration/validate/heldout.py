@@ -21,8 +21,9 @@ class RunEnergyCheck:
     """Energies (J) of one run: measured, and predicted with the prior, with the fit on all runs
     (in the run's own configuration) and held out: fitted without this run, predicted from its
     motion and facts only (``held_out_basis`` says which), with its 90 % interval
-    (``held_out_p05_j``, ``held_out_p95_j``) and the measured and held-out energy per mode
-    (flight with its transitions, driving). NaN where it cannot be said."""
+    (``held_out_p05_j``, ``held_out_p95_j``), the measured energy per mode (flight with its
+    transitions, driving) and the held-out fold's model energy per mode (before the fold's
+    bias, which ``held_out_j`` includes). NaN where it cannot be said."""
 
     run_id: str
     duration_s: float
