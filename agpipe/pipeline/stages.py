@@ -146,7 +146,8 @@ class PlanBatchParams:
     """``workers``: local worker processes (0: all cores); ``scheduler``: a Dask scheduler
     address instead; ``in_process``: plan in the pipeline's own process (small batches, no
     start-up cost); ``mcap``/``rrd``: viewer files per scenario; ``allow_failed``: a row that is
-    infeasible or an error does not fail the stage."""
+    infeasible or an error does not fail the stage; ``risk``: ``agpipe plan-batch --risk`` (0:
+    none)."""
 
     workers: int = 0
     scheduler: str = ""
@@ -154,6 +155,11 @@ class PlanBatchParams:
     mcap: bool = True
     rrd: bool = False
     allow_failed: bool = False
+    risk: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.risk < 1.0:
+            raise ValueError(f"risk = {self.risk}: expected 0 (none) or a probability below 1")
 
 
 class InlinePool:
@@ -228,7 +234,12 @@ def plan_batch_step(
         factory = lambda: DaskPool(params.scheduler)  # noqa: E731
     else:
         factory = lambda: ProcessPool(params.workers or local_cores())  # noqa: E731
-    options = BatchOptions(resume=not context.force, write_mcap=params.mcap, write_rrd=params.rrd)
+    options = BatchOptions(
+        resume=not context.force,
+        write_mcap=params.mcap,
+        write_rrd=params.rrd,
+        risk=params.risk or None,
+    )
     report = run_batch(csv_path, plans, factory, options)
     counts = ", ".join(f"{v} {k}" for k, v in report.counts().items())
     if report.interrupted:

@@ -67,6 +67,7 @@ def test_graph_orders_stages_by_dependency(tmp_path: Path) -> None:
             "stages.plan.params.workers: expected int, got 'two'",
         ),
         (("params.workers = 2", "params.mcap = 1"), "stages.plan.params.mcap: expected bool"),
+        (("params.workers = 2", "params.risk = 1.5"), "stages.plan.params: risk = 1.5: expected"),
         (('kind = "plan-batch"', 'kind = "plan"'), "stages.plan.kind: unknown stage kind 'plan'"),
         (
             ('inputs.scenarios = "s.csv"', 'inputs.csv = "s.csv"'),
