@@ -57,6 +57,8 @@ def write_track_plan(root: Path, gnss: Any) -> tuple[Path, Path]:
         "mode": ["drive"] * len(x),
         "energy_j": energy,
         "soc": 1.0 - energy / joules_per_soc(robot.energy),
+        "soc_p05": [None] * len(x),  # no band: the robot has no [uncertainty]
+        "soc_p95": [None] * len(x),
     }
     pq.write_table(pa.table(columns, schema=arrow_schema("waypoints")), part / "part-0.parquet")
     summary: dict[str, list[Any]] = {}

@@ -98,6 +98,8 @@ def write_plan(root: Path, scenario_id: str = "S1", crs_wkt: str = CRS_WKT) -> P
         "mode": df["mode"].tolist(),
         "energy_j": np.linspace(0.0, 2.0e5, len(df)),
         "soc": np.linspace(1.0, 0.97, len(df)),
+        "soc_p05": [None] * len(df),  # no band
+        "soc_p95": [None] * len(df),
     }
     part = root / "waypoints" / f"scenario_id={scenario_id}"
     part.mkdir(parents=True)
