@@ -7,6 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pyastar2d
 import pytest
+from cost_search import (
+    COST_ENTER,
+    COST_MEAN_LENGTH,
+    HEURISTIC_SHARE,
+    cost_search,
+    grid_search_ws,
+)
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
@@ -15,13 +22,6 @@ from agpipe.planning.graph import Workspace
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search.edges import generic_edge_table
 from agpipe.planning.search.ground import reconstruct_path
-from benchmarks.cost_search import (
-    COST_ENTER,
-    COST_MEAN_LENGTH,
-    HEURISTIC_SHARE,
-    cost_search,
-    grid_search_ws,
-)
 from tests.planning.terrains import smooth_costs
 
 

@@ -12,10 +12,13 @@ rounding. Pushes and pops are O(1): an entry is an int32 node and an int32 link,
 head of its list (last in, first out). A node improved again is pushed again; its older entry
 is skipped when popped (the node is settled by then).
 
-State: ``heads`` (one entry index per bucket, -1 empty; absolute bucket numbers from the
-start's key, grown when a key goes past the end), ``entry`` and ``link`` (the entries; grown
-once per expansion, as the heap is, so a push never replaces an array), and ``meta`` (int64:
-the current bucket, the free list, the entries used, the highest bucket pushed).
+State: the arrays ``heads`` (one entry index per bucket, -1 empty; absolute bucket numbers from
+the start's key, grown by :func:`bucket_heads` when a key goes past the end), ``entry`` and
+``link`` (the entries; grown by :func:`bucket_room` once per expansion, as the heap is, so a
+push never replaces an array), and four ints the loop keeps in its own variables (in memory
+they cost the loop a fifth of its time): the current bucket ``cur``, the highest bucket pushed
+``top``, the free list ``free`` and the entries used ``used``. :func:`bucket_new` gives the
+start's entry in bucket 0.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ from numba import njit
 
 __all__ = [
     "HEURISTIC_SHARE",
-    "bucket_grown",
+    "bucket_heads",
+    "bucket_index",
     "bucket_new",
     "bucket_pop",
     "bucket_relax",
@@ -35,10 +39,6 @@ __all__ = [
 
 HEURISTIC_SHARE = 0.99  # a: the share of the heuristic an A* on buckets keeps
 _SAFETY = 1.0 - 1e-9  # a width just below the bound, against the rounding of the keys
-_CURRENT = 0
-_FREE = 1
-_USED = 2
-_TOP = 3
 _START = 1 << 12
 
 
@@ -49,27 +49,26 @@ def bucket_width(least_edge: float, share: float) -> float:
 
 
 @njit(inline="always")
-def bucket_new(
-    on: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """An empty queue (one-slot arrays when ``on`` is False: the loop runs on the heap)."""
+def bucket_new(on: bool, start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(heads, entry, link)`` of a queue holding ``start`` in bucket 0 (``cur = top = 0``,
+    ``free = -1``, ``used = 1``); one-slot arrays when ``on`` is False (the loop runs on the
+    heap)."""
     size = _START if on else 1
     heads = np.full(size, -1, dtype=np.int32)
     entry = np.empty(size, dtype=np.int32)
     link = np.empty(size, dtype=np.int32)
-    meta = np.zeros(4, dtype=np.int64)
-    meta[_FREE] = -1
-    return heads, entry, link, meta
+    heads[0] = 0
+    entry[0] = start
+    link[0] = -1
+    return heads, entry, link
 
 
 @njit(cache=True)
 def bucket_room(
-    entry: np.ndarray, link: np.ndarray, meta: np.ndarray, pushes: int
+    entry: np.ndarray, link: np.ndarray, used: int, pushes: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The entry arrays with room for ``pushes`` more entries (doubled when short)."""
-    used = meta[_USED]
-    if used + pushes <= entry.shape[0]:
-        return entry, link
+    """The entry arrays with room for ``pushes`` more entries (call it when
+    ``used + pushes > entry.shape[0]``)."""
     size = 2 * entry.shape[0] + pushes
     ne = np.empty(size, dtype=np.int32)
     nl = np.empty(size, dtype=np.int32)
@@ -78,71 +77,59 @@ def bucket_room(
     return ne, nl
 
 
-@njit(inline="always")
-def bucket_pop(heads: np.ndarray, entry: np.ndarray, link: np.ndarray, meta: np.ndarray) -> int:
-    """The node of an entry of the lowest non-empty bucket (-1: the queue is empty)."""
-    b = meta[_CURRENT]
-    top = meta[_TOP]
-    while b <= top:
-        e = heads[b]
-        if e >= 0:
-            heads[b] = link[e]
-            link[e] = meta[_FREE]
-            meta[_FREE] = e
-            meta[_CURRENT] = b
-            return int(entry[e])
-        b += 1
-    meta[_CURRENT] = b
-    return -1
-
-
-@njit(inline="always")
-def _push(
-    heads: np.ndarray, entry: np.ndarray, link: np.ndarray, meta: np.ndarray, v: int, b: int
-) -> None:
-    e = meta[_FREE]
-    if e >= 0:
-        meta[_FREE] = link[e]
-    else:
-        e = meta[_USED]
-        meta[_USED] = e + 1
-    entry[e] = v
-    link[e] = heads[b]
-    heads[b] = e
-    if b > meta[_TOP]:
-        meta[_TOP] = b
-
-
-@njit(inline="always")
-def bucket_relax(
-    g: np.ndarray, parent: np.ndarray, stamp: np.ndarray, heads: np.ndarray, entry: np.ndarray,
-    link: np.ndarray, meta: np.ndarray, seen: int, v: int, u: int, cost: float, key: float,
-    key0: float, inv_width: float,
-) -> int:  # fmt: skip
-    """Record the better cost ``cost`` of ``v`` reached from ``u`` (as :func:`heap_relax`
-    does) and push ``v`` into the bucket of ``key``. Returns -1, or the bucket when it lies
-    past ``heads`` (the caller then calls :func:`bucket_grown`)."""
-    g[v] = cost
-    parent[v] = u
-    stamp[v] = seen
-    b = int((key - key0) * inv_width)
-    if b < 0:  # a key below the start's by rounding
-        b = 0
-    if b >= heads.shape[0]:
-        return b
-    _push(heads, entry, link, meta, v, b)
-    return -1
-
-
 @njit(cache=True)
-def bucket_grown(
-    heads: np.ndarray, entry: np.ndarray, link: np.ndarray, meta: np.ndarray, v: int, b: int
-) -> np.ndarray:
-    """``heads`` long enough for bucket ``b``, with ``v`` pushed there."""
+def bucket_heads(heads: np.ndarray, b: int) -> np.ndarray:
+    """``heads`` long enough for bucket ``b`` (call it when ``b >= heads.shape[0]``)."""
     size = heads.shape[0]
     while size <= b:
         size *= 2
     out = np.full(size, -1, dtype=np.int32)
     out[: heads.shape[0]] = heads
-    _push(out, entry, link, meta, v, b)
     return out
+
+
+@njit(inline="always")
+def bucket_pop(
+    heads: np.ndarray, entry: np.ndarray, link: np.ndarray, cur: int, top: int, free: int
+) -> tuple[int, int, int]:
+    """``(node, cur, free)``: the node of an entry of the lowest non-empty bucket from ``cur``
+    on (-1: the queue is empty), that bucket, and the free list with the entry on it."""
+    while cur <= top:
+        e = heads[cur]
+        if e >= 0:
+            heads[cur] = link[e]
+            link[e] = free
+            return int(entry[e]), cur, int(e)
+        cur += 1
+    return -1, cur, free
+
+
+@njit(inline="always")
+def bucket_index(key: float, key0: float, inv_width: float) -> int:
+    """The bucket of ``key`` in a queue whose start had the key ``key0``."""
+    b = int((key - key0) * inv_width)
+    return b if b > 0 else 0  # a key below the start's by rounding: bucket 0
+
+
+@njit(inline="always")
+def bucket_relax(
+    g: np.ndarray, parent: np.ndarray, stamp: np.ndarray, heads: np.ndarray, entry: np.ndarray,
+    link: np.ndarray, free: int, used: int, top: int, seen: int, v: int, u: int, cost: float,
+    b: int,
+) -> tuple[int, int, int]:  # fmt: skip
+    """Record the better cost ``cost`` of ``v`` reached from ``u`` (as
+    :func:`~agpipe.planning.search.heap.heap_relax` does) and push ``v`` into bucket ``b``
+    (``heads`` long enough, room for the entry); returns ``(free, used, top)``."""
+    g[v] = cost
+    parent[v] = u
+    stamp[v] = seen
+    e = free
+    if e >= 0:
+        free = int(link[e])
+    else:
+        e = used
+        used += 1
+    entry[e] = v
+    link[e] = heads[b]
+    heads[b] = e
+    return free, used, (b if b > top else top)

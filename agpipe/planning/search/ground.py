@@ -20,7 +20,8 @@ from numba import njit
 
 from agpipe.planning.search.buckets import (
     HEURISTIC_SHARE,
-    bucket_grown,
+    bucket_heads,
+    bucket_index,
     bucket_new,
     bucket_pop,
     bucket_relax,
@@ -102,7 +103,8 @@ def drive_search_ws(
         hkind = H_ZERO
     bucket = least_edge > 0.0 and threshold <= 0 and not cos_turn > -1.0
     keys, nodes = heap_new()
-    heads, entry, link, meta = bucket_new(bucket)
+    heads, entry, link = bucket_new(bucket, start)
+    cur, top, free, used = 0, 0, -1, 1
     share = 0.0
     if bucket and hkind != H_ZERO:
         share = HEURISTIC_SHARE
@@ -118,9 +120,7 @@ def drive_search_ws(
     parent[start] = -1
     stamp[start] = seen
     h0 = hscale * h2d_cells(start // cols - grow, start % cols - gcol, hkind)
-    if bucket:
-        bucket_relax(g, parent, stamp, heads, entry, link, meta, seen, start, -1, 0.0, h0, h0, 1.0)
-    else:
+    if not bucket:
         heap_sift_up(keys, nodes, pos, 0, h0, start)
     size = 1
     left = n_targets
@@ -131,12 +131,13 @@ def drive_search_ws(
     end = -1
     while size > 0:
         if bucket:
-            u = bucket_pop(heads, entry, link, meta)
+            u, cur, free = bucket_pop(heads, entry, link, cur, top, free)
             if u < 0:
                 break
             if stamp[u] == done:  # an older entry of a node improved since
                 continue
-            entry, link = bucket_room(entry, link, meta, 8)
+            if used + 8 > entry.shape[0]:  # room for this expansion's pushes (8 at most)
+                entry, link = bucket_room(entry, link, used, 8)
         else:
             u = heap_pop_min(keys, nodes, pos, size)
             size -= 1
@@ -203,12 +204,12 @@ def drive_search_ws(
             if hkind != H_ZERO:
                 hv = hscale * h2d_cells(ur + DR8[k] - grow, uc + DC8[k] - gcol, hkind)
             if bucket:
-                over = bucket_relax(
-                    g, parent, stamp, heads, entry, link, meta, seen, v, u, ng, ng + hv, h0,
-                    inv_width,
-                )  # fmt: skip
-                if over >= 0:
-                    heads = bucket_grown(heads, entry, link, meta, v, over)
+                b = bucket_index(ng + hv, h0, inv_width)
+                if b >= heads.shape[0]:
+                    heads = bucket_heads(heads, b)
+                free, used, top = bucket_relax(
+                    g, parent, stamp, heads, entry, link, free, used, top, seen, v, u, ng, b
+                )
             else:
                 size = heap_relax(
                     g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,

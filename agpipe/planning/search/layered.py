@@ -30,7 +30,8 @@ import numpy as np
 from numba import njit
 
 from agpipe.planning.search.buckets import (
-    bucket_grown,
+    bucket_heads,
+    bucket_index,
     bucket_new,
     bucket_pop,
     bucket_relax,
@@ -166,14 +167,10 @@ def layered_search_ws(
     stamp[start] = seen
     # A Dijkstra whose every edge costs at least F_LEAST_EDGE > 0 runs on the bucket queue.
     bucket = h_zero and not trap and fp[F_LEAST_EDGE] > 0.0
-    heads, entry, link, meta = bucket_new(bucket)
+    heads, entry, link = bucket_new(bucket, start)
+    cur, top, free, used = 0, 0, -1, 1
     inv_width = bucket_width(fp[F_LEAST_EDGE], 0.0) if bucket else 0.0
-    if bucket:
-        bucket_relax(
-            g, parent, stamp, heads, entry, link, meta, seen, start, -1, source_cost,
-            source_cost, source_cost, 1.0,
-        )  # fmt: skip
-    else:
+    if not bucket:
         heap_sift_up(keys, nodes, pos, 0, source_cost, start)
     size = 1
     left = n_targets
@@ -183,12 +180,13 @@ def layered_search_ws(
     while size > 0:
         # Room for this expansion's pushes: 8 drive + take-off, or 26 flight + landing.
         if bucket:
-            u = bucket_pop(heads, entry, link, meta)
+            u, cur, free = bucket_pop(heads, entry, link, cur, top, free)
             if u < 0:
                 break
             if stamp[u] == done:  # an older entry of a node improved since
                 continue
-            entry, link = bucket_room(entry, link, meta, _MOST_PUSHES)
+            if used + _MOST_PUSHES > entry.shape[0]:
+                entry, link = bucket_room(entry, link, used, _MOST_PUSHES)
         else:
             u = heap_pop_min(keys, nodes, pos, size)
             size -= 1
@@ -246,12 +244,25 @@ def layered_search_ws(
                             h2v = cell * h2d_cells(ur + DR8[k] - grow, uc + DC8[k] - gcol, hkind)
                             hv = _ground_h(h2v, elev[v], z_goal, fp)
                         if bucket:
-                            over = bucket_relax(
-                                g, parent, stamp, heads, entry, link, meta, seen, v, u, ng,
-                                ng, source_cost, inv_width,
-                            )  # fmt: skip
-                            if over >= 0:
-                                heads = bucket_grown(heads, entry, link, meta, v, over)
+                            b = bucket_index(ng, source_cost, inv_width)
+                            if b >= heads.shape[0]:
+                                heads = bucket_heads(heads, b)
+                            free, used, top = bucket_relax(
+                                g,
+                                parent,
+                                stamp,
+                                heads,
+                                entry,
+                                link,
+                                free,
+                                used,
+                                top,
+                                seen,
+                                v,
+                                u,
+                                ng,
+                                b,
+                            )
                         else:
                             size = heap_relax(
                                 g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
@@ -273,12 +284,25 @@ def layered_search_ws(
                             h2u, zv, elev[ui], base[ui], zu, ng, h2d0, z_goal, trap, h_zero, fp
                         )
                         if bucket:
-                            over = bucket_relax(
-                                g, parent, stamp, heads, entry, link, meta, seen, v, u, ng,
-                                ng, source_cost, inv_width,
-                            )  # fmt: skip
-                            if over >= 0:
-                                heads = bucket_grown(heads, entry, link, meta, v, over)
+                            b = bucket_index(ng, source_cost, inv_width)
+                            if b >= heads.shape[0]:
+                                heads = bucket_heads(heads, b)
+                            free, used, top = bucket_relax(
+                                g,
+                                parent,
+                                stamp,
+                                heads,
+                                entry,
+                                link,
+                                free,
+                                used,
+                                top,
+                                seen,
+                                v,
+                                u,
+                                ng,
+                                b,
+                            )
                         else:
                             size = heap_relax(
                                 g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
@@ -318,12 +342,12 @@ def layered_search_ws(
                         h2v, zv, elev[vi], base[vi], zu, ng, h2d0, z_goal, trap, h_zero, fp
                     )
                     if bucket:
-                        over = bucket_relax(
-                            g, parent, stamp, heads, entry, link, meta, seen, v, u, ng, ng,
-                            source_cost, inv_width,
-                        )  # fmt: skip
-                        if over >= 0:
-                            heads = bucket_grown(heads, entry, link, meta, v, over)
+                        b = bucket_index(ng, source_cost, inv_width)
+                        if b >= heads.shape[0]:
+                            heads = bucket_heads(heads, b)
+                        free, used, top = bucket_relax(
+                            g, parent, stamp, heads, entry, link, free, used, top, seen, v, u, ng, b
+                        )
                     else:
                         size = heap_relax(
                             g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
@@ -347,12 +371,25 @@ def layered_search_ws(
                 if sl != seen or ng < g[ui]:
                     hv = 0.0 if h_zero else _ground_h(h2u, elev[ui], z_goal, fp)
                     if bucket:
-                        over = bucket_relax(
-                            g, parent, stamp, heads, entry, link, meta, seen, ui, u, ng, ng,
-                            source_cost, inv_width,
-                        )  # fmt: skip
-                        if over >= 0:
-                            heads = bucket_grown(heads, entry, link, meta, ui, over)
+                        b = bucket_index(ng, source_cost, inv_width)
+                        if b >= heads.shape[0]:
+                            heads = bucket_heads(heads, b)
+                        free, used, top = bucket_relax(
+                            g,
+                            parent,
+                            stamp,
+                            heads,
+                            entry,
+                            link,
+                            free,
+                            used,
+                            top,
+                            seen,
+                            ui,
+                            u,
+                            ng,
+                            b,
+                        )
                     else:
                         size = heap_relax(
                             g, parent, stamp, keys, nodes, pos, size, seen, sl != seen,
