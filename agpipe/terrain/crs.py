@@ -25,6 +25,7 @@ __all__ = [
     "parse_crs",
     "points_to_grid_crs",
     "to_lonlat",
+    "track_to_lonlat",
     "transform_points",
     "utm_crs_for",
 ]
@@ -124,3 +125,73 @@ def points_to_grid_crs(
         )
         return x_arr.astype(np.float64, copy=True), y_arr.astype(np.float64, copy=True)
     return transform_points(crs, _grid_crs(grid, f"convert points from {crs}"), xs, ys)
+
+
+def _chebyshev_rows(u: FloatArray) -> FloatArray:
+    """``T_0(u) .. T_d(u)`` (``d`` = the track fit's degree) as rows, by the recurrence: one
+    table shared by both coordinates, cheaper than ``chebval2d``'s per-call Clenshaw."""
+    out = np.empty((_TRACK_DEGREE + 1, u.shape[0]))
+    out[0] = 1.0
+    out[1] = u
+    for k in range(2, _TRACK_DEGREE + 1):
+        out[k] = 2.0 * u * out[k - 1] - out[k - 2]
+    return out
+
+
+def _chebyshev_sum(tu: FloatArray, coef: FloatArray, tv: FloatArray) -> FloatArray:
+    """``sum_ij coef[i, j] T_i(u) T_j(v)`` per point, one row of ``coef`` at a time (faster
+    than one einsum over all three)."""
+    total = np.zeros(tu.shape[1])
+    for i in range(coef.shape[0]):
+        total += tu[i] * (coef[i] @ tv)
+    return total
+
+
+_TRACK_MIN_POINTS = 2048
+_TRACK_DEGREE = 7
+_TRACK_CHECKS = 64
+
+
+def track_to_lonlat(
+    crs: str, xs: npt.ArrayLike, ys: npt.ArrayLike, *, tolerance_deg: float = 1e-9
+) -> tuple[FloatArray, FloatArray]:
+    """WGS 84 longitude and latitude (degrees) of the many points of one track given in ``crs``
+    (metres), within ``tolerance_deg`` of :func:`transform_points`'s.
+
+    A projection is smooth over a track's extent, so instead of transforming each of tens of
+    thousands of samples (0.7 us each through PROJ), a Chebyshev polynomial of degree 7 in x
+    and y is fitted to the exact transform of 9 x 9 Chebyshev nodes over the points' bounding
+    box, and evaluated at every point. Its error is far below the tolerance (about 1e-9 m over
+    tens of kilometres in UTM; ``tests/terrain``): checked against the exact transform of 64
+    points spread over the track and the box's extremes, and where it is not within
+    ``tolerance_deg`` (a track across the antimeridian, a pole, a wild CRS) every point is
+    transformed exactly. Fewer than 2048 points are always transformed exactly.
+    """
+    x = np.asarray(xs, dtype=np.float64).ravel()
+    y = np.asarray(ys, dtype=np.float64).ravel()
+    n = x.shape[0]
+    if n < _TRACK_MIN_POINTS or not (np.isfinite(x).all() and np.isfinite(y).all()):
+        return transform_points(crs, LONLAT, x, y)
+    lo = np.array([x.min(), y.min()]) - 1.0  # a margin keeps a straight track's box 2-D
+    hi = np.array([x.max(), y.max()]) + 1.0
+    m = _TRACK_DEGREE + 2
+    nodes = np.cos(np.pi * (np.arange(m) + 0.5) / m)
+    gu, gv = (a.ravel() for a in np.meshgrid(nodes, nodes, indexing="ij"))
+    mid, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    glon, glat = transform_points(crs, LONLAT, mid[0] + half[0] * gu, mid[1] + half[1] * gv)
+    if not (np.isfinite(glon).all() and np.isfinite(glat).all()):
+        return transform_points(crs, LONLAT, x, y)
+    degrees = [_TRACK_DEGREE, _TRACK_DEGREE]
+    basis = np.polynomial.chebyshev.chebvander2d(gu, gv, degrees)
+    coef, *_ = np.linalg.lstsq(basis, np.column_stack([glon, glat]), rcond=None)
+    shape = (_TRACK_DEGREE + 1, _TRACK_DEGREE + 1)
+    tu = _chebyshev_rows((x - mid[0]) / half[0])
+    tv = _chebyshev_rows((y - mid[1]) / half[1])
+    lon, lat = (_chebyshev_sum(tu, coef[:, k].reshape(shape), tv) for k in (0, 1))
+    extremes = [int(np.argmin(x)), int(np.argmax(x)), int(np.argmin(y)), int(np.argmax(y))]
+    check = np.unique(np.concatenate([np.linspace(0, n - 1, _TRACK_CHECKS).astype(int), extremes]))
+    clon, clat = transform_points(crs, LONLAT, x[check], y[check])
+    error = max(float(np.max(np.abs(lon[check] - clon))), float(np.max(np.abs(lat[check] - clat))))
+    if not error <= tolerance_deg:
+        return transform_points(crs, LONLAT, x, y)
+    return np.asarray(lon, np.float64), np.asarray(lat, np.float64)

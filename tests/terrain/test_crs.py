@@ -10,6 +10,7 @@ from agpipe.terrain.crs import (
     from_lonlat,
     points_to_grid_crs,
     to_lonlat,
+    track_to_lonlat,
     transform_points,
     utm_crs_for,
 )
@@ -98,3 +99,27 @@ def test_points_to_grid_crs() -> None:
     xs, ys = points_to_grid_crs(UTM11, lon, lat, "EPSG:4326")
     ex, ey = from_lonlat(UTM11, lon, lat)
     assert float(xs) == float(ex) and float(ys) == float(ey)
+
+
+@pytest.mark.parametrize("extent_m", [50.0, 5_000.0, 60_000.0])
+def test_track_to_lonlat_is_within_a_nanodegree_of_proj(extent_m: float) -> None:
+    # A winding 36,000-sample track (an hour at 10 Hz) in UTM 11N: the fitted polynomial
+    # against PROJ's per-point transform.
+    t = np.linspace(0.0, 1.0, 36_000)
+    xs = 400_000.0 + extent_m * (t + 0.3 * np.sin(25.0 * t))
+    ys = 3_780_000.0 + 0.6 * extent_m * np.cos(9.0 * t)
+    lon, lat = track_to_lonlat("EPSG:32611", xs, ys)
+    exact_lon, exact_lat = transform_points("EPSG:32611", "EPSG:4326", xs, ys)
+    assert np.max(np.abs(lon - exact_lon)) < 1e-11
+    assert np.max(np.abs(lat - exact_lat)) < 1e-11
+
+
+def test_track_to_lonlat_falls_back_to_proj_where_the_fit_fails() -> None:
+    # A track across the antimeridian (UTM zone 60 run far east): longitudes jump by 360.
+    xs = np.linspace(700_000.0, 1_400_000.0, 5_000)
+    ys = np.full(5_000, 7_000_000.0)
+    lon, lat = track_to_lonlat("EPSG:32660", xs, ys)
+    exact_lon, exact_lat = transform_points("EPSG:32660", "EPSG:4326", xs, ys)
+    assert np.array_equal(lon, exact_lon) and np.array_equal(lat, exact_lat)
+    few_lon, _ = track_to_lonlat("EPSG:32611", xs[:10], ys[:10])
+    assert np.array_equal(few_lon, transform_points("EPSG:32611", "EPSG:4326", xs[:10], ys[:10])[0])
