@@ -25,17 +25,20 @@ from typing import TYPE_CHECKING
 from agpipe.batch.results import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.lazy import lazy_module
+from agpipe.outputs._scene import MapFrame
 from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
-from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
+from agpipe.outputs.viewers import PlanView, ViewerKind, plan_view, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
 from agpipe.scenario import Scenario, ScenarioResult, TerrainCache, error_result, plan_scenario
 
 if TYPE_CHECKING:
-    from agpipe.outputs import foxglove
+    from agpipe.outputs import foxglove, rerun
     from agpipe.outputs.foxglove import TerrainScene
-else:  # imported by the first task that writes an MCAP file: the batch's own process never does
+    from agpipe.outputs.rerun import TerrainMeshes
+else:  # imported by the first task that writes a viewer file: the batch's own process never does
     foxglove = lazy_module("agpipe.outputs.foxglove")
+    rerun = lazy_module("agpipe.outputs.rerun")
 
 __all__ = [
     "ScenarioTask",
@@ -102,6 +105,7 @@ class WorkerState:
 
     cache: TerrainCache = field(default_factory=TerrainCache)
     scenes: dict[int, TerrainScene] = field(default_factory=dict)
+    rrd_meshes: dict[int, TerrainMeshes] = field(default_factory=dict)
     tasks_run: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -113,6 +117,17 @@ class WorkerState:
             if key not in self.scenes:
                 self.scenes[key] = foxglove.build_terrain_scene(grid.terrain, grid.layers)
             return self.scenes[key]
+
+    def meshes(self, grid: PlanningGrid) -> TerrainMeshes:
+        """The Rerun terrain meshes of ``grid``, built once per DEM."""
+        key = id(grid)
+        with self.lock:
+            if key not in self.rrd_meshes:
+                frame = MapFrame.of_grid(grid.terrain.grid)
+                self.rrd_meshes[key] = rerun.build_terrain_meshes(
+                    grid.terrain, frame=frame, layers=grid.layers
+                )
+            return self.rrd_meshes[key]
 
     def next_index(self) -> int:
         with self.lock:
@@ -160,9 +175,11 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     t1 = time.perf_counter()
     has_waypoints = write_waypoints(task.out_dir, result) is not None
     t2 = time.perf_counter()
-    has_mcap = _viewer_file(task, result, ViewerKind.MCAP, state)
+    # The drawn path both files share is computed once (and timed with the MCAP).
+    view = _plan_view(task, result)
+    has_mcap = _viewer_file(task, result, ViewerKind.MCAP, state, view)
     t3 = time.perf_counter()
-    has_rrd = _viewer_file(task, result, ViewerKind.RRD, state)
+    has_rrd = _viewer_file(task, result, ViewerKind.RRD, state, view)
     t4 = time.perf_counter()
     sid = task.scenario.scenario_id
     stored = StoredResult(
@@ -222,9 +239,12 @@ def write_result_viewer(
     *,
     rate_hz: float,
     scene: TerrainScene | None = None,
+    view: PlanView | None = None,
+    meshes: TerrainMeshes | None = None,
 ) -> Path:
     """Write ``DIR/mcap/ID.mcap`` or ``DIR/rerun/ID.rrd`` of a planned ``result`` (one with a
-    grid), as ``agpipe plan`` and ``plan-batch`` lay them out, and return the path."""
+    grid), as ``agpipe plan`` and ``plan-batch`` lay them out, and return the path; ``view`` is
+    the plan's drawn path at ``rate_hz`` when the caller has it."""
     grid = result.grid
     if grid is None:
         raise ValueError(f"scenario {result.scenario.scenario_id} has no terrain to show")
@@ -240,11 +260,24 @@ def write_result_viewer(
         metadata=viewer_metadata(result),
         rate_hz=rate_hz,
         scene=scene,
+        view=view,
+        meshes=meshes,
     )
 
 
+def _plan_view(task: ScenarioTask, result: ScenarioResult) -> PlanView | None:
+    """The drawn path of the task's viewer files, when it writes any."""
+    if not (task.write_mcap or task.write_rrd) or result.grid is None:
+        return None
+    return plan_view(result.plan, result.grid.terrain.grid, task.rate_hz)
+
+
 def _viewer_file(
-    task: ScenarioTask, result: ScenarioResult, kind: ViewerKind, state: WorkerState
+    task: ScenarioTask,
+    result: ScenarioResult,
+    kind: ViewerKind,
+    state: WorkerState,
+    view: PlanView | None,
 ) -> bool:
     """Write (or remove a stale) MCAP or rrd file; True when one was written."""
     wanted = task.write_mcap if kind is ViewerKind.MCAP else task.write_rrd
@@ -253,6 +286,10 @@ def _viewer_file(
         # No terrain (the scenario failed before loading it) means nothing to show.
         viewer_path(task.out_dir, task.scenario.scenario_id, kind).unlink(missing_ok=True)
         return False
-    scene = state.scene(grid) if kind is ViewerKind.MCAP else None
-    write_result_viewer(task.out_dir, result, kind, rate_hz=task.rate_hz, scene=scene)
+    mcap = kind is ViewerKind.MCAP
+    scene = state.scene(grid) if mcap else None
+    meshes = None if mcap else state.meshes(grid)
+    write_result_viewer(
+        task.out_dir, result, kind, rate_hz=task.rate_hz, scene=scene, view=view, meshes=meshes
+    )
     return True

@@ -13,8 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from agpipe.outputs.timeline import PathLine, TimedPath, Track
-from agpipe.types import FloatArray, GridSpec, Terrain
+from agpipe.outputs.timeline import (
+    DEFAULT_RATE_HZ,
+    PathDrawing,
+    PathLine,
+    TimedPath,
+    Track,
+    plan_drawing,
+)
+from agpipe.types import FloatArray, GridSpec, Plan, Terrain
 
 __all__ = [
     "DRIVE_RGBA",
@@ -23,13 +30,17 @@ __all__ = [
     "LANDING_RGBA",
     "ROBOT_RGBA",
     "TAKEOFF_RGBA",
+    "DrawnSamples",
     "MapFrame",
     "PathArrays",
+    "PlanView",
     "Rgba",
     "TerrainSurface",
+    "checked_view",
     "elevation_colors",
     "headings_rad",
     "mode_runs",
+    "plan_view",
     "slope_colors",
     "surface_mesh",
     "terrain_surface",
@@ -301,3 +312,68 @@ def yaw_quaternions(yaw_rad: FloatArray) -> FloatArray:
     half = 0.5 * yaw_rad
     zeros = np.zeros_like(half)
     return np.column_stack([zeros, zeros, np.sin(half), np.cos(half)])
+
+
+@dataclass(frozen=True, eq=False)
+class DrawnSamples:
+    """A path's samples as both viewer files draw them, computed once for the two: ``path`` in
+    the map frame, ``quats`` the ``(N, 4)`` heading quaternions (:func:`headings_rad`) and
+    ``lon_lat`` the WGS 84 longitudes and latitudes (degrees; None without a CRS or samples)."""
+
+    path: PathArrays
+    quats: FloatArray
+    lon_lat: tuple[FloatArray, FloatArray] | None
+
+    @classmethod
+    def of(cls, frame: MapFrame, samples: TimedPath) -> DrawnSamples:
+        """``samples`` (CRS metres) in ``frame``; lon/lat by
+        :func:`agpipe.terrain.crs.track_to_lonlat` (within 1e-9 degrees of PROJ's per point)."""
+        path = PathArrays.build(frame, samples)
+        quats = yaw_quaternions(headings_rad(path.x, path.y))
+        lon_lat = None
+        if frame.crs is not None and len(path) > 0:
+            from agpipe.terrain.crs import track_to_lonlat
+
+            lon_lat = track_to_lonlat(
+                frame.crs, path.x + frame.origin_x_m, path.y + frame.origin_y_m
+            )
+        return cls(path, quats, lon_lat)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanView:
+    """A plan's path as both viewer files draw it, computed once when a plan gets both: its
+    drawing (timeline at ``rate_hz``, corners, switch points; :func:`plan_drawing`) and the
+    samples in the map ``frame`` (:class:`~agpipe.outputs._scene.DrawnSamples`)."""
+
+    rate_hz: float
+    frame: MapFrame
+    drawing: PathDrawing
+    drawn: DrawnSamples
+
+
+def plan_view(plan: Plan, grid: GridSpec, rate_hz: float = DEFAULT_RATE_HZ) -> PlanView | None:
+    """The :class:`PlanView` of ``plan`` on a DEM of ``grid`` (markers two cells wide), or None
+    for a plan without waypoints."""
+    wp = plan.waypoints
+    if wp is None or len(wp) == 0:
+        return None
+    frame = MapFrame.of_grid(grid)
+    drawing = plan_drawing(wp, plan.switch_points, 2.0 * grid.cell_size_m, rate_hz=rate_hz)
+    return PlanView(rate_hz, frame, drawing, DrawnSamples.of(frame, drawing.samples))
+
+
+def checked_view(
+    view: PlanView | None, plan: Plan, terrain: Terrain, rate_hz: float
+) -> PlanView | None:
+    """``view`` if it was drawn on ``terrain``'s frame at ``rate_hz`` (ValueError otherwise),
+    or, without one, :func:`plan_view` of ``plan``."""
+    if view is None:
+        return plan_view(plan, terrain.grid, rate_hz)
+    frame = MapFrame.of_grid(terrain.grid)
+    if view.rate_hz != rate_hz or view.frame != frame:
+        raise ValueError(
+            f"the plan view was drawn at {view.rate_hz!r} Hz in {view.frame}, "
+            f"not at {rate_hz!r} Hz in {frame}"
+        )
+    return view

@@ -19,15 +19,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rasterio.warp
 from foxglove import messages as fm
 
 from agpipe.outputs import _fox_messages as msg
 from agpipe.outputs import _scene, _wire
 from agpipe.outputs._files import run_metadata
 from agpipe.outputs._mcap import ChunkCompression, McapTarget, open_mcap_atomic
-from agpipe.outputs._scene import MapFrame, PathArrays, TerrainSurface
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, plan_drawing
+from agpipe.outputs._scene import (
+    DrawnSamples,
+    MapFrame,
+    PathArrays,
+    PlanView,
+    TerrainSurface,
+    checked_view,
+)
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing
 from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import FloatArray, Plan, Terrain
 
@@ -222,15 +228,6 @@ def add_number_channel(
 _MODE_MESSAGES = (b'{"mode": "drive", "fly": 0}', b'{"mode": "fly", "fly": 1}')
 
 
-def _lon_lat(path: PathArrays, frame: MapFrame) -> tuple[FloatArray, FloatArray] | None:
-    if frame.crs is None or len(path) == 0:
-        return None
-    lon, lat = rasterio.warp.transform(
-        frame.crs, "EPSG:4326", path.x + frame.origin_x_m, path.y + frame.origin_y_m
-    )
-    return np.asarray(lon, np.float64), np.asarray(lat, np.float64)
-
-
 def add_path_channels(
     target: McapTarget,
     prefix: str,
@@ -238,6 +235,7 @@ def add_path_channels(
     *,
     frame: MapFrame,
     start_ns: int = PLAN_EPOCH_NS,
+    drawn: DrawnSamples | None = None,
 ) -> dict[str, int]:
     """Add one path's channels under ``prefix`` (``""`` or e.g. ``"/plan"``) to ``target``.
 
@@ -253,9 +251,12 @@ def add_path_channels(
     when ``frame.crs`` is set. Returns the number of messages written per topic.
 
     The per-sample messages are built as arrays (:mod:`agpipe.outputs._wire`) and written in
-    one :meth:`McapTarget.log_rows`: no Python call per sample.
+    one :meth:`McapTarget.log_rows`: no Python call per sample. ``drawn`` is
+    ``DrawnSamples.of(frame, drawing.samples)`` when the caller has it already.
     """
-    path = PathArrays.build(frame, drawing.samples)
+    if drawn is None:
+        drawn = DrawnSamples.of(frame, drawing.samples)
+    path = drawn.path
     line, marker_size_m, switch_points = drawing.line, drawing.marker_size_m, drawing.switch_points
     shape = path if line is None else PathArrays.of_line(frame, line)
     base = child_frame_id(prefix)
@@ -294,7 +295,7 @@ def add_path_channels(
     log_ns = start_ns + np.rint(path.t_s * 1e9).astype(np.int64)
     when = _wire.stamps(log_ns)
     points = path.points()
-    quats = _scene.yaw_quaternions(_scene.headings_rad(path.x, path.y))
+    quats = drawn.quats
     series: list[tuple[str, Any, _wire.Layout]] = [
         (
             "robot/pose",
@@ -312,7 +313,7 @@ def add_path_channels(
     ]
     if drawing.power_w is not None:
         series.append(("power", POWER_SCHEMA, _wire.json_number_layout("power_w", drawing.power_w)))
-    lonlat = _lon_lat(path, frame)
+    lonlat = drawn.lon_lat
     if lonlat is not None:
         rgba = np.where(path.fly[:, None], _scene.FLY_RGBA, _scene.DRIVE_RGBA)
         fixes = _wire.location_fixes(when, base, lonlat[1], lonlat[0], path.z, rgba)
@@ -337,6 +338,7 @@ def write_plan_mcap(
     start_ns: int = PLAN_EPOCH_NS,
     rate_hz: float = DEFAULT_RATE_HZ,
     compression: ChunkCompression | None = None,
+    view: PlanView | None = None,
 ) -> Path:
     """Write ``plan`` over ``terrain`` as a Foxglove MCAP at ``path`` (atomically) and return it.
 
@@ -351,7 +353,8 @@ def write_plan_mcap(
     summary, parameters (``plan.metadata`` as JSON), versions, the time and frame conventions,
     the terrain resampling, and ``metadata`` (whose keys must not collide with those).
     ``compression``: of the file's chunks (None: chosen by the timeline's size,
-    :func:`agpipe.outputs._mcap.chunk_compression`).
+    :func:`agpipe.outputs._mcap.chunk_compression`). ``view``: the plan's drawn path at
+    ``rate_hz`` (:func:`~agpipe.outputs._scene.plan_view`) when the caller has it already.
     """
     if scene is None:
         scene = build_terrain_scene(terrain, layers)
@@ -378,10 +381,15 @@ def write_plan_mcap(
     )
     with open_mcap_atomic(path, compression=compression) as target:
         add_terrain_channels(target, scene, start_ns=start_ns)
-        if wp is not None and has_path:
-            drawing = plan_drawing(
-                wp, plan.switch_points, 2.0 * terrain.grid.cell_size_m, rate_hz=rate_hz
+        view = checked_view(view, plan, terrain, rate_hz)
+        if view is not None:
+            add_path_channels(
+                target,
+                topic_prefix,
+                view.drawing,
+                frame=view.frame,
+                start_ns=start_ns,
+                drawn=view.drawn,
             )
-            add_path_channels(target, topic_prefix, drawing, frame=scene.frame, start_ns=start_ns)
         target.write_metadata("agpipe", record)
     return path

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +41,15 @@ from rerun.error_utils import catch_and_log_exceptions
 
 from agpipe.outputs import _scene
 from agpipe.outputs._files import atomic_path, run_metadata
-from agpipe.outputs._scene import MapFrame, PathArrays, Rgba
-from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing, plan_drawing
+from agpipe.outputs._scene import (
+    DrawnSamples,
+    MapFrame,
+    PathArrays,
+    PlanView,
+    Rgba,
+    checked_view,
+)
+from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing
 from agpipe.terrain.layers import TerrainLayers
 from agpipe.types import Plan, Terrain
 
@@ -49,6 +57,8 @@ __all__ = [
     "APPLICATION_ID",
     "PLAN_PLOTS",
     "TIMELINE",
+    "TerrainMeshes",
+    "build_terrain_meshes",
     "entity_path",
     "log_path_entities",
     "log_terrain_entities",
@@ -167,21 +177,38 @@ def open_rrd_atomic(
             bp_stream.disconnect()
 
 
-def log_terrain_entities(
-    rec: rr.RecordingStream,
+@dataclass(frozen=True, eq=False)
+class TerrainMeshes:
+    """The terrain meshes of one DEM as the ``.rrd`` files draw them, built once and reusable
+    across the files of one DEM (:func:`build_terrain_meshes`): ``positions`` ``(V, 3)``
+    float32 map-frame vertices (m), ``triangles`` ``(T, 3)`` vertex indices, and per entity
+    (``world/terrain``, ``world/terrain_slope``) ``(V, 3)`` uint8 vertex colours."""
+
+    source_transform: tuple[float, float, float, float, float, float]
+    source_shape: tuple[int, int]
+    positions: npt.NDArray[np.float32]
+    triangles: npt.NDArray[np.uint32]
+    colors: Mapping[str, npt.NDArray[np.uint8]]
+
+    def matches(self, terrain: Terrain) -> bool:
+        """True when these meshes were built from a DEM on the same grid as ``terrain``."""
+        return (
+            self.source_transform == terrain.grid.transform
+            and self.source_shape == terrain.grid.shape
+        )
+
+
+def build_terrain_meshes(
     terrain: Terrain,
     *,
     frame: MapFrame,
     layers: TerrainLayers | None = None,
     max_side: int = 256,
-) -> list[str]:
-    """Log ``world`` view coordinates and the terrain mesh (block-averaged to at most
-    ``max_side`` vertices a side) at ``world/terrain``, and with ``layers`` the same mesh
-    coloured by slope at ``world/terrain_slope``; all static. Returns the mesh entities."""
+) -> TerrainMeshes:
+    """The terrain mesh (block-averaged to at most ``max_side`` vertices a side) coloured by
+    elevation, and with ``layers`` the same mesh coloured by slope."""
     surface = _scene.terrain_surface(terrain, frame, max_side)
     vertices, triangles, colors = _scene.surface_mesh(surface)
-    positions = vertices.astype(np.float32)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     meshes = {"world/terrain": colors}
     if layers is not None:
         slope = Terrain(elevation_m=layers.slope_deg, grid=terrain.grid)
@@ -189,17 +216,44 @@ def log_terrain_entities(
         meshes["world/terrain_slope"] = _scene.slope_colors(slope_surface.elevation_m).reshape(
             -1, 4
         )
-    for entity, rgba in meshes.items():
+    return TerrainMeshes(
+        source_transform=terrain.grid.transform,
+        source_shape=terrain.grid.shape,
+        positions=vertices.astype(np.float32),
+        triangles=triangles,
+        colors={k: (rgba * 255).round().astype(np.uint8) for k, rgba in meshes.items()},
+    )
+
+
+def log_terrain_entities(
+    rec: rr.RecordingStream,
+    terrain: Terrain,
+    *,
+    frame: MapFrame,
+    layers: TerrainLayers | None = None,
+    max_side: int = 256,
+    meshes: TerrainMeshes | None = None,
+) -> list[str]:
+    """Log ``world`` view coordinates and the terrain mesh (block-averaged to at most
+    ``max_side`` vertices a side) at ``world/terrain``, and with ``layers`` the same mesh
+    coloured by slope at ``world/terrain_slope``; all static. ``meshes``: those meshes built
+    already (:func:`build_terrain_meshes`). Returns the mesh entities."""
+    if meshes is None:
+        meshes = build_terrain_meshes(terrain, frame=frame, layers=layers, max_side=max_side)
+    elif not meshes.matches(terrain):
+        raise ValueError(f"the terrain meshes were built for another grid than {terrain.source!r}")
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    for entity, rgba in meshes.colors.items():
         rec.log(
             entity,
             rr.Mesh3D(
-                vertex_positions=positions,
-                triangle_indices=triangles,
-                vertex_colors=(rgba * 255).round().astype(np.uint8),
+                vertex_positions=meshes.positions,
+                triangle_indices=meshes.triangles,
+                vertex_colors=rgba,
             ),
             static=True,
         )
-    return list(meshes)
+    return list(meshes.colors)
 
 
 def _rgb(rgba: Rgba) -> list[int]:
@@ -219,6 +273,7 @@ def log_path_entities(
     drawing: PathDrawing,
     *,
     frame: MapFrame,
+    drawn: DrawnSamples | None = None,
 ) -> dict[str, int]:
     """Log one path under ``prefix`` (``""`` or e.g. ``"plan"``); see the module docstring.
 
@@ -227,8 +282,11 @@ def log_path_entities(
     ``soc`` in [0, 1], ``energy_j`` cumulative joules; ``drawing.power_w`` watts (optional),
     ``drawing.line`` the path drawn (default: the samples), ``drawing.marker_size_m`` the
     diameter of switch points and the robot (m). Returns the number of rows logged per entity.
+    ``drawn`` is ``DrawnSamples.of(frame, drawing.samples)`` when the caller has it already.
     """
-    path = PathArrays.build(frame, drawing.samples)
+    if drawn is None:
+        drawn = DrawnSamples.of(frame, drawing.samples)
+    path = drawn.path
     line, marker_size_m, switch_points = drawing.line, drawing.marker_size_m, drawing.switch_points
     points = path.points().astype(np.float32)
     shape = path if line is None else PathArrays.of_line(frame, line)
@@ -282,7 +340,7 @@ def log_path_entities(
             radii=np.full(len(path), 0.5 * marker_size_m, dtype=np.float32),
         ),
     )
-    counts_map = _log_map(rec, prefix, frame, path, shape, times, path.fly)
+    counts_map = _log_map(rec, prefix, frame, drawn, shape, times)
     soc_entity = entity_path("plots", "soc", prefix)
     energy_entity = entity_path("plots", "energy_j", prefix)
     rec.send_columns(soc_entity, indexes=times, columns=rr.Scalars.columns(scalars=path.soc))
@@ -319,44 +377,42 @@ def _log_map(
     rec: rr.RecordingStream,
     prefix: str,
     frame: MapFrame,
-    path: PathArrays,
+    drawn: DrawnSamples,
     shape: PathArrays,
     times: list[rr.TimeColumn],
-    fly: npt.NDArray[np.bool_],
 ) -> dict[str, int]:
     """``map/P/path`` (static line, WGS 84) and ``map/P/robot`` (per sample) for the map
     view; nothing without a CRS."""
-    if frame.crs is None or len(path) == 0:
+    if frame.crs is None or drawn.lon_lat is None:
         return {}
-    import rasterio.warp
+    from agpipe.terrain.crs import transform_points
 
-    def lat_lon(p: PathArrays) -> npt.NDArray[np.float64]:
-        lon, lat = rasterio.warp.transform(
-            frame.crs, "EPSG:4326", p.x + frame.origin_x_m, p.y + frame.origin_y_m
-        )
-        return np.column_stack([lat, lon]).astype(np.float64)
-
+    lon, lat = transform_points(
+        frame.crs, "EPSG:4326", shape.x + frame.origin_x_m, shape.y + frame.origin_y_m
+    )
     line_entity = entity_path("map", "path", prefix)
     robot_entity = entity_path("map", "robot", prefix)
     rgb = _rgb(_scene.FLY_RGBA if prefix.strip("/") != "real" else _scene.TAKEOFF_RGBA)
     rec.log(
         line_entity,
         rr.GeoLineStrings(
-            lat_lon=[lat_lon(shape)], colors=[rgb], radii=rr.components.Radius.ui_points(2.0)
+            lat_lon=[np.column_stack([lat, lon])],
+            colors=[rgb],
+            radii=rr.components.Radius.ui_points(2.0),
         ),
         static=True,
     )
-    colors = _mode_colors(fly)
+    n = len(drawn.path)
     rec.send_columns(
         robot_entity,
         indexes=times,
         columns=rr.GeoPoints.columns(
-            positions=lat_lon(path),
-            colors=colors,
-            radii=np.full(len(path), -6.0, dtype=np.float32),  # negative: UI points
+            positions=np.column_stack([drawn.lon_lat[1], drawn.lon_lat[0]]),
+            colors=_mode_colors(drawn.path.fly),
+            radii=np.full(n, -6.0, dtype=np.float32),  # negative: UI points
         ),
     )
-    return {line_entity: 1, robot_entity: len(path)}
+    return {line_entity: 1, robot_entity: n}
 
 
 def write_plan_rrd(
@@ -368,6 +424,8 @@ def write_plan_rrd(
     layers: TerrainLayers | None = None,
     metadata: Mapping[str, str] = {},
     rate_hz: float = DEFAULT_RATE_HZ,
+    view: PlanView | None = None,
+    meshes: TerrainMeshes | None = None,
 ) -> Path:
     """Write ``plan`` over ``terrain`` as a Rerun recording at ``path`` (atomically), with
     :func:`plan_blueprint` as its default blueprint, and return ``path``. The robot, SOC,
@@ -375,10 +433,12 @@ def write_plan_rrd(
 
     With ``layers``, a second terrain mesh coloured by slope is logged (hidden at first). The
     recording property ``agpipe`` holds the same run metadata as the MCAP ``agpipe``
-    record (plus ``metadata``, whose keys must not collide with it).
+    record (plus ``metadata``, whose keys must not collide with it). ``view``: the plan's
+    drawn path at ``rate_hz`` (:func:`~agpipe.outputs._scene.plan_view`) when the caller has it;
+    ``meshes``: the terrain meshes of ``terrain`` and ``layers``, reused across the plans of one
+    DEM (:func:`build_terrain_meshes`).
     """
     frame = MapFrame.of_grid(terrain.grid)
-    wp = plan.waypoints
     facts = {
         "map_frame": "map = terrain CRS - (map_origin_x_m, map_origin_y_m); z unchanged",
         "map_origin_x_m": repr(frame.origin_x_m),
@@ -395,10 +455,8 @@ def write_plan_rrd(
             # A one-element list: a bare empty string would be dropped as an empty batch.
             values.with_component_from_data(key, [value])
         rec.send_property("agpipe", values)
-        log_terrain_entities(rec, terrain, frame=frame, layers=layers)
-        if wp is not None and len(wp) > 0:
-            drawing = plan_drawing(
-                wp, plan.switch_points, 2.0 * terrain.grid.cell_size_m, rate_hz=rate_hz
-            )
-            log_path_entities(rec, "", drawing, frame=frame)
+        log_terrain_entities(rec, terrain, frame=frame, layers=layers, meshes=meshes)
+        view = checked_view(view, plan, terrain, rate_hz)
+        if view is not None:
+            log_path_entities(rec, "", view.drawing, frame=frame, drawn=view.drawn)
     return path

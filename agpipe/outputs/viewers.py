@@ -15,14 +15,16 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from agpipe.outputs._scene import PlanView, plan_view
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.types import Plan
 
 if TYPE_CHECKING:
     from agpipe.outputs.foxglove import TerrainScene
+    from agpipe.outputs.rerun import TerrainMeshes
     from agpipe.planning.graph import PlanningGrid
 
-__all__ = ["ViewerKind", "write_plan_viewer"]
+__all__ = ["PlanView", "ViewerKind", "plan_view", "write_plan_viewer"]
 
 
 class ViewerKind(StrEnum):
@@ -42,12 +44,16 @@ def write_plan_viewer(
     metadata: Mapping[str, str],
     rate_hz: float = DEFAULT_RATE_HZ,
     scene: TerrainScene | None = None,
+    view: PlanView | None = None,
+    meshes: TerrainMeshes | None = None,
 ) -> Path:
     """Write ``plan`` over the terrain and layers of ``grid`` as the viewer file ``kind`` at
     ``path`` (atomically) and return it: :func:`agpipe.outputs.foxglove.write_plan_mcap` or
     :func:`agpipe.outputs.rerun.write_plan_rrd`, whose docstrings say what each holds.
     ``metadata`` goes into the file's ``agpipe`` record; ``scene`` (the Foxglove terrain
-    messages of ``grid``, reused across the plans of one DEM) is used by the MCAP writer only."""
+    messages of ``grid``, reused across the plans of one DEM) is used by the MCAP writer only,
+    ``meshes`` (its Rerun terrain meshes, likewise) by the .rrd writer only; ``view``
+    (:func:`plan_view`, at ``rate_hz``) is the drawn path when both files are written."""
     writer: Callable[..., Path]
     if kind is ViewerKind.MCAP:
         from agpipe.outputs.foxglove import write_plan_mcap
@@ -56,7 +62,7 @@ def write_plan_viewer(
     else:
         from agpipe.outputs.rerun import write_plan_rrd
 
-        writer = write_plan_rrd
+        writer = partial(write_plan_rrd, meshes=meshes)
     return writer(
         path,
         scenario_id=scenario_id,
@@ -65,4 +71,5 @@ def write_plan_viewer(
         layers=grid.layers,
         metadata=metadata,
         rate_hz=rate_hz,
+        view=view,
     )
