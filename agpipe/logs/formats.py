@@ -213,7 +213,8 @@ def discover_logs(paths: list[Path], tables: bool = False) -> Discovered:
             candidates = []
             _walk(path, candidates, tables)
             if not candidates:
-                raise LogError(f"{path}: no robot logs found in this folder; expected {_EXPECTED}")
+                expected = f"{_EXPECTED}, or .csv/.parquet tables" if tables else _EXPECTED
+                raise LogError(f"{path}: no robot logs found in this folder; expected {expected}")
         for candidate in candidates:
             key = candidate.resolve()
             if key in seen:

@@ -268,7 +268,7 @@ def ingest_paths(
     chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
     rejected: list[IngestFailure] = []
     if logs is None:
-        found = discover_logs(list(paths))
+        found = discover_logs(list(paths), tables=chosen is not None and chosen.table is not None)
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
     logs = without_facts_tables(logs, chosen)

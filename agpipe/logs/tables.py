@@ -43,6 +43,7 @@ _MISSING = frozenset({"", "na", "nan", "null", "none", "-"})
 _LISTED = 5  # lines listed in a warning
 _MAX_SPAN_NS = 7 * 86_400 * 10**9  # one run over a week long: the time unit is likely wrong
 _MIN_SPAN_NS = 10**9  # hundreds of rows within a second: likewise
+_INT64_NS = 9.2e18  # int64 nanoseconds end in 2262
 
 
 def _lines(lines: Sequence[int]) -> str:
@@ -215,7 +216,14 @@ class TableSource:
                 f"(line {_lines(missing)})"
             )
         per_unit = TIME_UNITS[spec.unit]
-        finite = np.isfinite(values)
+        finite = np.isfinite(values) & (np.abs(values) * per_unit < _INT64_NS)
+        beyond = np.isfinite(values) & ~finite
+        if beyond.any():
+            lines = [self._cells.lines[i] for i in np.flatnonzero(beyond)]
+            self._warnings.append(
+                f"{name}: {len(lines)} rows whose {spec.column} is beyond the year 2262 in ns "
+                f"dropped (line {_lines(lines)})"
+            )
         offsets = np.zeros(values.shape, dtype=np.int64)
         offsets[finite] = np.round(values[finite] * per_unit).astype(np.int64)
         if finite.any():

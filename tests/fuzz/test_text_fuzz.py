@@ -1,4 +1,5 @@
-"""Random bytes and text as scenario CSV, robot TOML, profile file and pipeline TOML: every
+"""Random bytes and text as scenario CSV, robot TOML, profile file, pipeline TOML, telemetry
+CSV (through a table profile) and per-run facts CSV (through a column map): every
 outcome is a result or an error of agpipe's tree, never another exception; and the robot file
 written with tomli-w reads back to the same robot.
 
@@ -21,8 +22,11 @@ from hypothesis import strategies as st
 from agpipe.batch.scenarios import read_scenarios
 from agpipe.config import RobotParams, load_robot, robot_to_dict, save_robot
 from agpipe.errors import AgpipeError
-from agpipe.logs.profile_file import load_profile
+from agpipe.logs.formats import LogFormat, LogPath
+from agpipe.logs.ingest import ingest_log
+from agpipe.logs.profile_file import load_profile, profile_from_dict
 from agpipe.pipeline.spec import load_pipeline
+from agpipe.run_facts import parse_runs_map, read_run_facts
 
 EXAMPLES = int(os.environ.get("AGPIPE_FUZZ_EXAMPLES", "60"))
 FUZZ = settings(
@@ -36,6 +40,20 @@ REPO = Path(__file__).resolve().parents[2]
 # Text near the formats: their own keys, quotes, brackets and line breaks, plus anything.
 CSV_PIECES = st.sampled_from(
     ["scenario_id", "dem", "start_x", "goal_y", ",", '"', "\n", "\r\n", "1e308", "nan", "-0", "a"]
+)
+TABLE_PIECES = st.sampled_from(
+    ["time", "volts", "amps", "x", "y", ",", '"', "\n", "\r\n", "1e308", "1e19", "nan", "NA", "-1"]
+)
+FACTS_PIECES = st.sampled_from(
+    ["flight", "payload", "date", "local_time", ",", '"', "\n", "2019-04-07", "9:36", "25:99", "-5"]
+)
+TABLE_PROFILE = profile_from_dict(
+    {
+        "base": "table",
+        "battery": {"voltage_v": "volts", "current_a": "amps"},
+        "pose": {"x_m": "x", "y_m": "y"},
+    },
+    "fuzz.toml",
 )
 TOML_PIECES = st.sampled_from(
     ["[robot]", "[battery]", "[planner]", "kind", "=", '"', "'''", "\n", "[[x]]", "1", "inf", "{"]
@@ -69,9 +87,7 @@ def _robot_toml(draw: st.DrawFn) -> bytes:
     return tomli_w.dumps(out).encode()
 
 
-def _check(
-    load: Callable[[Path], object], content: bytes, name: str, suffix: str = ""
-) -> None:
+def _check(load: Callable[[Path], object], content: bytes, name: str, suffix: str = "") -> None:
     with tempfile.TemporaryDirectory(prefix="agpipe-fuzz-") as tmp:
         path = Path(tmp) / f"{name}{suffix}"
         path.write_bytes(content)
@@ -85,6 +101,24 @@ def _check(
 @given(content=st.one_of(CONTENT, _nearly(CSV_PIECES).map(str.encode)))
 def test_scenario_csv_never_escapes(content: bytes) -> None:
     _check(lambda p: read_scenarios(p, p.parent / "out"), content, "scenarios.csv")
+
+
+@FUZZ
+@given(content=st.one_of(CONTENT, _nearly(TABLE_PIECES).map(str.encode)))
+def test_telemetry_csv_never_escapes(content: bytes) -> None:
+    def ingest(path: Path) -> object:
+        return ingest_log(LogPath(path, LogFormat.CSV), path.parent / "out", TABLE_PROFILE)
+
+    _check(ingest, content, "run.csv")
+
+
+@FUZZ
+@given(content=st.one_of(CONTENT, _nearly(FACTS_PIECES).map(str.encode)))
+def test_runs_facts_csv_never_escapes(content: bytes) -> None:
+    runs_map = parse_runs_map(
+        "run_id=flight,payload_kg=payload:g,start_date=date,start_time=local_time"
+    )
+    _check(lambda p: read_run_facts(p, runs_map, AgpipeError), content, "parameters.csv")
 
 
 @FUZZ

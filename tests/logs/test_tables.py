@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from agpipe.cli.main import app
-from agpipe.logs import read_run, read_runs
+from agpipe.logs import ingest_paths, read_run, read_runs
 
 runner = CliRunner()
 
@@ -333,3 +333,25 @@ def test_csv_without_table_profile_is_an_error(tmp_path: Path) -> None:
     code, output = ingest(str(path), "--out", str(tmp_path / "o"))
     assert code == 2
     assert "a telemetry table is read through a table profile" in output
+
+
+def test_ingest_paths_finds_tables_with_a_table_profile(tmp_path: Path) -> None:
+    flights = tmp_path / "flights"
+    write_flight(flights / "day1", "f1")
+    write_facts(flights / "day1", "f1")
+    result = ingest_paths([flights], tmp_path / "out", write_profile(tmp_path))
+    result.raise_for_failures()
+    assert [r.run_id for r in result.runs] == ["f1"] and result.runs[0].time_is_utc
+
+
+def test_times_beyond_int64_nanoseconds_are_dropped_with_a_warning(tmp_path: Path) -> None:
+    path = write_flight(tmp_path / "flights", "f1")
+    write_facts(tmp_path / "flights", "f1")
+    lines = path.read_text().splitlines()
+    lines[3] = "1e12" + lines[3][lines[3].index(",") :]  # line 4: 31,700 years after the start
+    path.write_text("\n".join(lines) + "\n")
+    code, output = ingest(
+        str(path), "--profile", str(write_profile(tmp_path)), "--out", str(tmp_path / "o")
+    )
+    assert code == 0, output
+    assert "f1.csv: 1 rows whose t is beyond the year 2262 in ns dropped (line 4)" in output
