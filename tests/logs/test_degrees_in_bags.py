@@ -159,3 +159,19 @@ def test_utm_distances_match_the_ellipsoid() -> None:
     for j, want in zip((1, 2), expected, strict=True):
         utm = math.hypot(east[j] - east[0], north[j] - north[0])
         assert utm == pytest.approx(want, rel=6e-4)
+
+
+def test_lonlat_declared_in_a_bag_profile(fleet: Path, tmp_path: Path) -> None:
+    bag = tmp_path / "14.bag"
+    write_raw_bag(fleet / "14.csv", bag)
+    profile = tmp_path / "gx5.toml"
+    profile.write_text('base = "ros"\n[pose]\ntopic = "/nav/odom"\nposition = "lonlat"\n')
+    out = tmp_path / "out"
+    args = ["ingest", str(bag), "--out", str(out), "--profile", str(profile), "--workers", "1"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "positions were lon/lat degrees (declared lon/lat degrees by the profile)" in (
+        result.output
+    )
+    assert "warning" not in result.output  # the velocities agree with the declaration
+    assert (read_run(out, "14")["pose"]["frame"] == "EPSG:32617").all()
