@@ -37,6 +37,7 @@ class CalibrationOutput:
     report_path: Path | None
     result: CalibrationResult
     failures: tuple[str, ...]
+    warnings: tuple[str, ...] = ()  # e.g. runs the runs CSV has no row for
 
 
 def calibrate_paths(
@@ -77,19 +78,20 @@ def calibrate_paths(
         terrain = load_dem(dem, cell_size_m=cell_size_m, resolution_m=resolution_m)
     if runs_map is None and runs_csv is not None:
         runs_map = _profile_runs_map(profile)
-    masses = read_runs_csv(runs_csv, prior_robot, runs_map) if runs_csv is not None else {}
+    masses = read_runs_csv(runs_csv, prior_robot, runs_map) if runs_csv is not None else None
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
-        runs, failures = collect_runs(
-            paths, Path(work) / "fit", profile, on_log=on_log, pool=pool
-        )
+        runs, failures = collect_runs(paths, Path(work) / "fit", profile, on_log=on_log, pool=pool)
         held: list[RunStreams] = []
         if holdout:
             held, more = collect_runs(
                 holdout, Path(work) / "holdout", profile, on_log=on_log, pool=pool
             )
             failures += more
-        runs, held = _with_masses(runs, masses), _with_masses(held, masses)
+        (runs, unmatched), (held, more_unmatched) = (
+            _with_masses(runs, masses),
+            _with_masses(held, masses),
+        )
         stage(f"fitting {len(runs)} runs")
         result = calibrate_runs(
             runs,
@@ -105,7 +107,14 @@ def calibrate_paths(
         stage("writing the report")
         report_path = write_report(result, report, str(written))
         write_calibration_json(result, report)
-    return CalibrationOutput(written, report_path, result, tuple(failures))
+    warnings: list[str] = []
+    if unmatched or more_unmatched:
+        names = [*unmatched, *more_unmatched]
+        listed = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+        warnings.append(
+            f"{runs_csv}: no row for {len(names)} runs, which keep the prior's mass: {listed}"
+        )
+    return CalibrationOutput(written, report_path, result, tuple(failures), tuple(warnings))
 
 
 def _profile_runs_map(profile: str) -> RunsMap | None:
@@ -116,16 +125,21 @@ def _profile_runs_map(profile: str) -> RunsMap | None:
     return chosen.table.runs
 
 
-def _with_masses(runs: list[RunStreams], masses: dict[str, float]) -> list[RunStreams]:
-    """Each run with its mass from the runs CSV (matched by run id, log file name or stem)."""
-    if not masses:
-        return runs
-    out = []
+def _with_masses(
+    runs: list[RunStreams], masses: dict[str, float] | None
+) -> tuple[list[RunStreams], list[str]]:
+    """Each run with its mass from the runs CSV (matched by run id, log file name or stem), and
+    the ids of the runs it has no row for (``masses`` None: no runs CSV)."""
+    if masses is None:
+        return runs, []
+    out, unmatched = [], []
     for run in runs:
         name = Path(run.source).name if run.source else ""
         for key in (run.run_id, name, Path(name).stem if name else ""):
             if key and key in masses:
                 run = dataclasses.replace(run, mass_kg=masses[key])
                 break
+        else:
+            unmatched.append(run.run_id)
         out.append(run)
-    return out
+    return out, unmatched

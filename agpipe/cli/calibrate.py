@@ -195,7 +195,7 @@ def calibrate(
             runs_map=parse_runs_map(runs_map) if runs_map is not None else None,
             pool=ingest_pool(workers, scheduler),
         )
-    for failure in output.failures:
+    for failure in (*output.failures, *output.warnings):
         typer.echo(f"warning: {failure}", err=True)
     result = output.result
     typer.echo(result.screen_summary, err=True)

@@ -68,3 +68,17 @@ def test_hover_thrust_proxy_predicts_hover_power_as_thrust_to_the_1_5() -> None:
     assert proxy.b == pytest.approx(1.5, abs=1e-9) and proxy.loo_error < 1e-9
     assert proxy.predict(0.5) == pytest.approx(200.0 * 1.25**1.5)
     assert load_robot(PAPER_ROBOT).kind.value == "hybrid"
+
+
+def test_runs_without_a_row_in_the_runs_csv_are_named() -> None:
+    from agpipe.calibration.paths import _with_masses
+    from agpipe.calibration.records import RunStreams
+
+    def run(run_id: str, source: str) -> RunStreams:
+        return RunStreams(run_id, source, "", "csv", False, 0, None, None, None, None, None)
+
+    runs = [run("1", "/fleet/flights/1.csv"), run("x", "/logs/a.bag"), run("y", "")]
+    matched, unmatched = _with_masses(runs, {"1": 2.7, "a.bag": 3.0})
+    assert [r.mass_kg for r in matched[:2]] == [2.7, 3.0] and math.isnan(matched[2].mass_kg)
+    assert unmatched == ["y"]
+    assert _with_masses(runs, None) == (runs, [])
