@@ -83,8 +83,9 @@ class ChunkCompression(StrEnum):
 def chunk_compression(timeline_bytes: int) -> ChunkCompression:
     """The compression of a timeline of ``timeline_bytes`` uncompressed bytes: zstd (level 1)
     up to :data:`LZ4_ABOVE_BYTES`, where it costs a few ms a file, lz4 above (measured on
-    these records: zstd about 15% more CPU than lz4 for 20-25% smaller files; no compression
-    no faster than lz4, for three times the size)."""
+    these records, ``benchmarks/bench_viewer_files.py``: zstd 15-35% more CPU than lz4 for
+    files 20-25% smaller; no compression 20% less CPU than lz4 for files three times as large,
+    so never chosen)."""
     return ChunkCompression.ZSTD if timeline_bytes <= LZ4_ABOVE_BYTES else ChunkCompression.LZ4
 
 
