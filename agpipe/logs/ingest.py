@@ -295,8 +295,10 @@ def _record(
     tables: dict[str, StreamTable],
     simulated: bool,
 ) -> RunRecord:
-    # wind is expected only of profiles that read it (tables); the others as always
-    expected = {s for s in STREAMS if s != "wind"} | {s.stream for s in profile.slots}
+    # wind is expected only of table profiles that map it (few bags have an anemometer)
+    expected = {s for s in STREAMS if s != "wind"}
+    if profile.table is not None:
+        expected |= {s.stream for s in profile.slots}
     missing = tuple(
         s
         for s in STREAMS

@@ -262,6 +262,15 @@ def _ros_profile() -> Profile:
             texts={"mode": _f("data")},
             by_name=True,
         ),
+        # Anemometers have no standard message (the CMU M100's anemometer/Anemometer: speed,
+        # angle): any type on these topic names, read by field name, log time.
+        SlotSpec(
+            "wind",
+            "wind",
+            (),
+            ("/anemometer", "/wind"),
+            {"speed_mps": _f("speed"), "direction_deg": _f("angle", "direction")},
+        ),
     )
     return Profile("ros", Family.ROS, False, slots)
 

@@ -125,7 +125,10 @@ def test_lonlat_odometry_ingests_to_metric_positions_with_a_note(
         assert line.endswith("converted to UTM metres, EPSG:32617")
         notes = json.loads(runs.loc[flight, "notes"])
         assert any(n.startswith("pose: positions were lon/lat degrees") for n in notes)
-        assert any("/anemometer (anemometer/msg/Anemometer)" in n for n in notes)  # not used
+        wind = read_run(out, flight)["wind"]  # the custom anemometer message, by field name
+        np.testing.assert_allclose(wind["speed_mps"], [r["wind_speed"] for r in rows[flight]])
+        np.testing.assert_allclose(wind["direction_deg"], [r["wind_angle"] for r in rows[flight]])
+        assert json.loads(runs.loc[flight, "topics"])["wind"] == ["/anemometer"]
         pose = read_run(out, flight)["pose"]
         assert (pose["frame"] == "EPSG:32617").all()
         # against rasterio's transform of the raw values, row by row
