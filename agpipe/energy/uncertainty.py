@@ -55,8 +55,12 @@ QUADRATURE_NODES = 401
 """Nodes of the fixed trapezoid grid over the integrated mode's normal score, -8.5..8.5."""
 
 _SCORE_LIMIT = 8.5
-_BISECTIONS = 60
-_W_GRID = 129  # fly shares at which a per-sample quantile is solved exactly, then interpolated
+# Bisections of the log energy between bounds at most a factor ~2e^(2 sigma t) apart: 32 leave
+# a relative error under 1e-9.
+_BISECTIONS = 32
+# Fly shares at which a per-sample quantile is solved, then interpolated (relative error about
+# 1e-4 between them for sigmas up to 0.3; 129 shares: 6e-6 at four times the cost).
+_W_GRID = 33
 
 
 @dataclass(frozen=True)
@@ -199,8 +203,10 @@ def _exceedance(a: FloatArray, b: FloatArray, s: FloatArray, unc: EnergyUncertai
     (energies >= 0, ``s`` > 0)."""
     fly = (unc.fly_log_bias, unc.fly_log_sigma, unc.dof)
     drive = (unc.drive_log_bias, unc.drive_log_sigma, unc.dof)
-    # Integrate over the mode with spread (the other's survival function is then smooth in it).
-    if unc.drive_log_sigma > 0.0 or unc.fly_log_sigma == 0.0:
+    # Integrate over the mode with the smaller spread: the wider mode's survival function is
+    # then smooth on the grid of the narrower one's scores (a narrow inner mode would make it
+    # a near-step the trapezoid rule cannot resolve).
+    if unc.drive_log_sigma <= unc.fly_log_sigma:
         inner, outer, x, y = fly, drive, a, b
     else:
         inner, outer, x, y = drive, fly, b, a

@@ -95,7 +95,7 @@ def test_per_sample_quantiles_match_the_exact_ones_and_end_exactly() -> None:
     f, d = np.cumsum(steps_f), np.cumsum(steps_d)
     got = energy_quantiles(f, d, T5, 0.95)
     exact = np.array([energy_quantile(a, b, T5, 0.95) for a, b in zip(f, d, strict=True)])
-    assert np.allclose(got, exact, rtol=1e-4, atol=1e-9)
+    assert np.allclose(got, exact, rtol=3e-4, atol=1e-9)
     assert got[-1] == pytest.approx(exact[-1], rel=1e-9)
     assert np.all(np.diff(got) >= -1e-9)  # energy never falls along a path
 
