@@ -24,13 +24,13 @@ import numpy as np
 import pyastar2d
 from bench_search import WALL, best_of  # benchmarks/ (the script's folder)
 from cost_search import COST_ENTER, COST_MEAN_LENGTH, cost_search
+from generic import generic_edge_table
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
 
 from agpipe.planning.graph import Workspace
 from agpipe.planning.reference import table_to_csr
-from agpipe.planning.search.edges import generic_edge_table
 
 
 def _run(cost: np.ndarray, goal: tuple[int, ...], mode: int, heuristic: bool) -> Any:

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 import pyastar2d
+from generic import generic_edge_table, generic_flight_params, generic_ground_params
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
@@ -55,14 +56,12 @@ from skimage.graph import MCP_Geometric
 from agpipe.config import RobotParams
 from agpipe.planning.graph import (
     Workspace,
-    generic_flight_params,
-    generic_ground_params,
     prepare,
 )
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search import ground, layered, params
-from agpipe.planning.search.edges import generic_edge_table, least_edge
+from agpipe.planning.search.edges import least_edge
 from agpipe.terrain.dem import load_dem
 
 REPO = Path(__file__).resolve().parents[1]

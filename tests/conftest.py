@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+# The benchmark helpers (benchmarks/cost_search.py, generic.py) are imported as the scripts
+# import them, from the benchmarks/ folder: numba's cache of a module's kernels is keyed by its
+# file and does not load under another module name.
+if str(REPO / "benchmarks") not in sys.path:
+    sys.path.insert(0, str(REPO / "benchmarks"))
 # AGPIPE_SHARED_DATA: the folder elsewhere (a worktree whose parent has no shared/ beside it)
 SHARED_DATA = Path(os.environ.get("AGPIPE_SHARED_DATA") or REPO.parent / "shared" / "data")
 

@@ -31,8 +31,6 @@ __all__ = [
     "drive_heuristic_scale",
     "flight_levels",
     "flight_params",
-    "generic_flight_params",
-    "generic_ground_params",
     "ground_params",
     "prepare",
 ]
@@ -240,34 +238,6 @@ def ground_params(
     gp[params.G_THRESHOLD] = robot.planner.takeoff_threshold if takeoff_decision else 0
     gp[params.G_CELL] = cell_size_m
     return gp
-
-
-def generic_ground_params(hkind: int, h_scale: float, cell: float = 1.0) -> FloatArray:
-    """Parameter vector of :func:`agpipe.planning.search.ground.ground_search_ws` for a generic
-    cost table (no robot: no take-off counter, no turn limit), with heuristic ``hkind`` of
-    ``h_scale`` per unit of grid distance: the benchmarks' and tests' comparisons with other
-    libraries, on tables from :func:`agpipe.planning.search.edges.generic_edge_table`."""
-    gp = np.zeros(params.G_SIZE, dtype=np.float64)
-    gp[params.G_COS_TURN] = -1.0
-    gp[params.G_H_SCALE] = h_scale
-    gp[params.G_HKIND] = hkind
-    gp[params.G_CELL] = cell
-    return gp
-
-
-def generic_flight_params(h_scale: float) -> FloatArray:
-    """Parameter vector of :func:`agpipe.planning.search.layered.layered_search_ws` for generic
-    voxel costs (levels 1 m apart, edge cost the mean of the two voxels' ``flight_node_cost``
-    times the 3D length, no energy terms, no SOC rule), with an admissible heuristic of
-    ``h_scale`` per metre: the benchmarks' and tests' comparisons with scikit-image's 3D MCP."""
-    fp = np.zeros(params.F_SIZE, dtype=np.float64)
-    fp[params.F_DZ] = 1.0
-    fp[params.F_NODE_W] = 1.0
-    fp[params.F_H_SCALE] = h_scale
-    fp[params.F_HMODE] = params.HMODE_ADMISSIBLE
-    fp[params.F_SOC_REF_J] = np.inf
-    fp[params.F_H2D_TAKEOFF] = np.inf
-    return fp
 
 
 def flight_params(

@@ -14,13 +14,13 @@ from cost_search import (
     cost_search,
     grid_search_ws,
 )
+from generic import generic_edge_table
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
 
 from agpipe.planning.graph import Workspace
 from agpipe.planning.reference import table_to_csr
-from agpipe.planning.search.edges import generic_edge_table
 from agpipe.planning.search.ground import reconstruct_path
 from tests.planning.terrains import smooth_costs
 

@@ -5,15 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from generic import generic_edge_table, generic_flight_params, generic_ground_params
 from numba import njit
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
 
-from agpipe.planning.graph import Workspace, generic_flight_params, generic_ground_params
+from agpipe.planning.graph import Workspace
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search import ground, layered, params
-from agpipe.planning.search.edges import generic_edge_table, least_edge
+from agpipe.planning.search.edges import least_edge
 from agpipe.planning.search.ground import drive_search_ws
 from agpipe.planning.search.heap import HEAP_START, heap_grow, heap_pop_min, heap_sift_up
 from agpipe.planning.search.neighbours import DC8, DR8, REVERSE8, offsets8

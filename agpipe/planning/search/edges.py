@@ -32,7 +32,6 @@ __all__ = [
     "DR8",
     "EdgeParams",
     "drive_edge_table",
-    "generic_edge_table",
     "least_edge",
     "mindex_ok",
     "mindex_pass",
@@ -165,42 +164,6 @@ def drive_edge_table(
         f64(elev, dtype=np.float64), f64(gx, dtype=np.float64), f64(gy, dtype=np.float64),
         float(cell_size_m), q,
     )  # fmt: skip
-
-
-def _shifted(a: FloatArray, dr: int, dc: int, fill: float) -> FloatArray:
-    """``out[r, c] = a[r + dr, c + dc]`` with ``fill`` off the grid."""
-    out = np.full_like(a, fill)
-    rows, cols = a.shape
-    r0, r1 = max(0, -dr), min(rows, rows - dr)
-    c0, c1 = max(0, -dc), min(cols, cols - dc)
-    out[r0:r1, c0:c1] = a[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-    return out
-
-
-def generic_edge_table(
-    valid: np.ndarray,
-    node_cost: FloatArray | None = None,
-    *,
-    mean_cost_times_length: bool = True,
-    cell_size: float = 1.0,
-) -> FloatArray:
-    """A table for cost fields of other libraries' semantics (benchmarks and tests).
-
-    ``mean_cost_times_length``: ``0.5*(c[u] + c[v]) * length`` (scikit-image MCP_Geometric);
-    otherwise ``c[v]`` (the entered cell's cost, pyastar2d). ``valid`` False cells have no edge.
-    """
-    rows, cols = valid.shape
-    cost = np.ones(valid.shape) if node_cost is None else node_cost
-    cost = np.where(valid, cost, np.nan)
-    table = np.empty((rows, cols, 8), dtype=np.float64)
-    for k in range(8):
-        dr, dc = int(DR8[k]), int(DC8[k])
-        cv = _shifted(cost, dr, dc, np.nan)
-        if mean_cost_times_length:
-            table[:, :, k] = 0.5 * (cost + cv) * cell_size * float(np.hypot(dr, dc))
-        else:
-            table[:, :, k] = cv + 0.0 * cost
-    return table.reshape(-1)
 
 
 @njit(cache=True)

@@ -341,13 +341,24 @@ def layered_search_ws(
                     hv = _flight_h(
                         h2v, zv, elev[vi], base[vi], zu, ng, h2d0, z_goal, trap, h_zero, fp
                     )
-                    if bucket:
+                    if bucket:  # bucket_relax written out on the hot path (a call costs more)
+                        g[v] = ng
+                        parent[v] = u
+                        stamp[v] = seen
                         b = bucket_index(ng, source_cost, inv_width)
                         if b >= heads.shape[0]:
                             heads = bucket_heads(heads, b)
-                        free, used, top = bucket_relax(
-                            g, parent, stamp, heads, entry, link, free, used, top, seen, v, u, ng, b
-                        )
+                        slot = free
+                        if slot >= 0:
+                            free = link[slot]
+                        else:
+                            slot = used
+                            used += 1
+                        entry[slot] = v
+                        link[slot] = heads[b]
+                        heads[b] = slot
+                        if b > top:
+                            top = b
                     else:
                         size = heap_relax(
                             g, parent, stamp, keys, nodes, pos, size, seen, sv != seen,
