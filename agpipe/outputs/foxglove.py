@@ -269,7 +269,10 @@ def add_path_channels(
         encoding = None if isinstance(schema, dict) else "protobuf"
         return target.channel(topic(name), schema=schema, message_encoding=encoding)
 
-    shape_quats = _scene.yaw_quaternions(_scene.headings_rad(shape.x, shape.y))
+    if line is None:
+        shape_quats = drawn.quats
+    else:
+        shape_quats = _scene.yaw_quaternions(_scene.headings_rad(shape.x, shape.y))
     statics = (
         ("path", fm.SceneUpdate, msg.path_scene(shape, frame.frame_id, stamp0).encode()),
         (
