@@ -63,7 +63,6 @@ from agpipe.types import Terrain
 __all__ = ["CalibrationResult", "RunCalibration", "calibrate_runs", "prepare_run"]
 
 
-
 @dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """The calibrated robot (with its ``[calibration]`` table), the prior, every fit, the

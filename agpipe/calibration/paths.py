@@ -75,9 +75,7 @@ def calibrate_paths(
     masses = read_runs_csv(runs_csv, prior_robot) if runs_csv is not None else {}
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
-        runs, failures = collect_runs(
-            paths, Path(work) / "fit", profile, on_log=on_log, pool=pool
-        )
+        runs, failures = collect_runs(paths, Path(work) / "fit", profile, on_log=on_log, pool=pool)
         held: list[RunStreams] = []
         if holdout:
             held, more = collect_runs(

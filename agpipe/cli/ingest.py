@@ -36,8 +36,8 @@ def ingest(
         str,
         typer.Option(
             "--profile",
-            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, or a profile TOML "
-            "file (see docs/ingest.md).",
+            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, ardupilot, or a "
+            "profile TOML file (see docs/ingest.md).",
         ),
     ] = "auto",
     fly_height_m: Annotated[

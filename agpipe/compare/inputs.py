@@ -198,9 +198,9 @@ def load_run_streams(
 def _ingest_without_imu(path: Path, out_dir: Path, profile: str) -> Any:
     """Ingest the one log at ``path`` with ``profile`` (``auto``: detected), leaving out the IMU
     stream, which a comparison does not use (it is most of a bag's messages)."""
-    from agpipe.logs.formats import LogFormat, discover_logs
+    from agpipe.logs.formats import discover_logs
     from agpipe.logs.ingest import ingest_log, resolve_profile
-    from agpipe.logs.profiles import BUILTIN_PROFILES, detect_profile, with_slots
+    from agpipe.logs.profiles import detect_profile, with_slots
     from agpipe.logs.sources import open_log
 
     found = discover_logs([path])
@@ -209,12 +209,12 @@ def _ingest_without_imu(path: Path, out_dir: Path, profile: str) -> Any:
     log = found.logs[0]
     chosen = resolve_profile(profile)
     if chosen is None:
-        if log.format is LogFormat.ULOG:
-            chosen = BUILTIN_PROFILES["ulog"]
+        if not log.format.is_bag:
+            chosen = detect_profile(log.format, ())
         else:
             source = open_log(log)
             try:
-                chosen = detect_profile(False, source.topics())
+                chosen = detect_profile(log.format, source.topics())
             finally:
                 source.close()
     return ingest_log(

@@ -1,4 +1,5 @@
-"""Robot log ingest: ROS1, ROS2 (sqlite3, mcap), MCAP and PX4 ULog into canonical Parquet."""
+"""Robot log ingest: ROS1, ROS2 (sqlite3, mcap), MCAP, PX4 ULog, ArduPilot DataFlash and MAVLink
+telemetry logs into canonical Parquet."""
 
 from agpipe.logs.formats import Discovered, LogFormat, LogPath, detect_format, discover_logs
 from agpipe.logs.ingest import IngestFailure, RunRecord, ingest_log, resolve_profile

@@ -1,7 +1,8 @@
 """Which files are robot logs, what format each one is, and the content hash of a log.
 
 A log is one ROS1 ``.bag`` file, one ROS2 bag folder (``metadata.yaml`` beside its sqlite3 or
-mcap storage files), one bare ``.mcap`` file or one PX4 ``.ulg`` file. Folders given on the
+mcap storage files), one bare ``.mcap`` file, one PX4 ``.ulg`` file, one ArduPilot DataFlash
+``.bin`` file or one MAVLink telemetry log (``.tlog``). Folders given on the
 command line are searched recursively; a ROS2 bag folder is one log and is not searched further.
 """
 
@@ -30,8 +31,13 @@ __all__ = [
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _ULOG_MAGIC = b"ULog\x01\x12\x35"
-_SUFFIXES = (".bag", ".mcap", ".ulg")
-_EXPECTED = "a ROS1 .bag, a ROS2 bag folder (metadata.yaml), a .mcap or a PX4 .ulg"
+_DATAFLASH_MAGIC = b"\xa3\x95\x80"  # the header of the first FMT record
+_MAVLINK_STX = (0xFE, 0xFD)  # MAVLink 1 and 2 start bytes, after a tlog's 8-byte time stamp
+_SUFFIXES = (".bag", ".mcap", ".ulg", ".bin", ".tlog")
+_EXPECTED = (
+    "a ROS1 .bag, a ROS2 bag folder (metadata.yaml), a .mcap, a PX4 .ulg, an ArduPilot "
+    "DataFlash .bin or a MAVLink .tlog"
+)
 
 
 class LogFormat(StrEnum):
@@ -42,11 +48,13 @@ class LogFormat(StrEnum):
     ROS2_MCAP = "ros2-mcap"
     MCAP = "mcap"
     ULOG = "ulog"
+    DATAFLASH = "dataflash"
+    TLOG = "tlog"
 
     @property
     def is_bag(self) -> bool:
-        """True for the formats read with rosbags (everything but ULog)."""
-        return self is not LogFormat.ULOG
+        """True for the formats read with rosbags (not ULog, DataFlash or tlog)."""
+        return self not in (LogFormat.ULOG, LogFormat.DATAFLASH, LogFormat.TLOG)
 
 
 class LogPath(NamedTuple):
@@ -96,7 +104,18 @@ def detect_format(path: Path) -> LogFormat:
         ".bag": (_ROS1_MAGIC, LogFormat.ROS1, "ROS1 bag"),
         ".mcap": (_MCAP_MAGIC, LogFormat.MCAP, "MCAP file"),
         ".ulg": (_ULOG_MAGIC, LogFormat.ULOG, "PX4 ULog"),
+        ".bin": (_DATAFLASH_MAGIC, LogFormat.DATAFLASH, "ArduPilot DataFlash log"),
     }
+    if suffix == ".tlog":
+        head = _magic(path, 9)
+        if not head:
+            raise LogError(f"{path}: the file is empty, not a MAVLink telemetry log")
+        if len(head) < 9 or head[8] not in _MAVLINK_STX:
+            raise LogError(
+                f"{path}: not a MAVLink telemetry log (no MAVLink start byte after its first "
+                f"8-byte time stamp: {head[:9]!r})"
+            )
+        return LogFormat.TLOG
     if suffix not in checks:
         kind = suffix or "(no suffix)"
         raise LogError(f"{path}: unknown log format {kind!r}; expected {_EXPECTED}")

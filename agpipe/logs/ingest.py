@@ -177,15 +177,14 @@ class StagedRun:
 def _read(
     log: LogPath, profile: Profile | None, inference: ModeInference
 ) -> tuple[Profile, Any, Any, dict[str, StreamTable], bool]:
-    ulog = log.format is LogFormat.ULOG
-    if profile is not None and profile.ulog != ulog:
-        kind = "ULog files" if profile.ulog else "bags and MCAP files"
-        raise LogError(f"{log.path}: profile {profile.name} reads {kind}, not {log.format} logs")
+    if profile is not None and log.format not in profile.reads:
+        kind = ", ".join(str(f) for f in profile.reads)
+        raise LogError(f"{log.path}: profile {profile.name} reads {kind} logs, not {log.format}")
     try:
-        source = open_log(log, _interest(profile) if ulog else None)
+        source = open_log(log, _interest(profile) if log.format is LogFormat.ULOG else None)
         try:
             topics = source.topics()
-            chosen_profile = profile or detect_profile(ulog, topics)
+            chosen_profile = profile or detect_profile(log.format, topics)
             selection = select_topics(chosen_profile, topics)
             if not selection.chosen:
                 raise _none_found(log, chosen_profile, topics)

@@ -43,8 +43,6 @@ MODE_ALIASES: Mapping[str, str] = {
 }
 """Mode topic labels (lower case) understood without a profile's ``modes`` table."""
 
-_ARMED = 2  # PX4 vehicle_status ARMING_STATE_ARMED
-
 
 @dataclass(frozen=True)
 class ModeInference:
@@ -95,21 +93,23 @@ def mode_from_labels(
     return _changes(t_ns[keep], modes, "mode topic"), unknown
 
 
-def mode_from_landed(t_ns: Int64Array, landed: FloatArray) -> ModeTrace:
-    """Change rows from the PX4 land detector: landed -> drive, airborne -> fly."""
+def mode_from_landed(t_ns: Int64Array, landed: FloatArray, where: str) -> ModeTrace:
+    """Change rows from a land detector (``landed`` 1 or 0, NaN where a message says nothing
+    about it): landed -> drive, airborne -> fly. ``where`` names the field, for the note."""
     finite = np.isfinite(landed)
     modes = [_DRIVE if v > 0.5 else _FLY for v in landed[finite]]
-    return _changes(t_ns[finite], modes, "inferred from vehicle_land_detected.landed")
+    return _changes(t_ns[finite], modes, f"inferred from the land detector ({where})")
 
 
-def mode_from_armed(t_ns: Int64Array, arming_state: FloatArray) -> ModeTrace:
-    """Change rows from the PX4 arming state: armed -> fly, otherwise drive.
+def mode_from_armed(t_ns: Int64Array, armed: FloatArray, where: str) -> ModeTrace:
+    """Change rows from the arming state (``armed`` 1 or 0, NaN: not said): armed -> fly,
+    otherwise drive. ``where`` names the field, for the note.
 
     Time spent armed on the ground counts as flying; the land detector is better when logged.
     """
-    finite = np.isfinite(arming_state)
-    modes = [_FLY if v == _ARMED else _DRIVE for v in arming_state[finite]]
-    return _changes(t_ns[finite], modes, "inferred from vehicle_status.arming_state (armed = fly)")
+    finite = np.isfinite(armed)
+    modes = [_FLY if v > 0.5 else _DRIVE for v in armed[finite]]
+    return _changes(t_ns[finite], modes, f"inferred from the arming state ({where}; armed = fly)")
 
 
 def mode_from_height(t_ns: Int64Array, z_up_m: FloatArray, params: ModeInference) -> ModeTrace:

@@ -3,7 +3,7 @@
 ::
 
     name = "field-rover"            # optional; default: the file name
-    base = "ros"                    # ros | px4-ros2 | ulog (default ros)
+    base = "ros"                    # ros | px4-ros2 | ulog | ardupilot (default ros)
     time = "auto"                   # auto | header | log
     max_stamp_skew_s = 3600.0       # auto: header stamps further from log time are ignored
     only = false                    # true: read only the slots given below
@@ -157,13 +157,13 @@ def _options(
     return replace(base, **changes)
 
 
-def _slot(source: str, base: SlotSpec, table: Any, ulog: bool) -> SlotSpec:
+def _slot(source: str, base: SlotSpec, table: Any, by_name: bool) -> SlotSpec:
     where = f"{source}: [{base.name}]"
     if not isinstance(table, dict):
         raise ConfigError(f"{where} must be a table")
     inputs = (*base.values, *base.texts)
     options = _STREAM_OPTIONS[base.stream]
-    keys = ("topic",) if ulog else _SLOT_KEYS
+    keys = ("topic",) if by_name else _SLOT_KEYS
     valid = (*keys, *inputs, *options)
     for key in table:
         if key not in valid:
@@ -225,7 +225,7 @@ def profile_from_dict(document: ProfileDocument, source: str = "<profile>") -> P
     if not isinstance(only, bool):
         raise ConfigError(f"{source}: only = {only!r}: expected true or false")
     slots = [
-        _slot(source, s, data[s.name], base.ulog) if s.name in data else s
+        _slot(source, s, data[s.name], base.by_message_name) if s.name in data else s
         for s in base.slots
         if not only or s.name in data
     ]

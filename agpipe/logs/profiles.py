@@ -7,7 +7,10 @@ of each input value and the conventions the values follow. Three profiles are bu
 - ``ros``: ``sensor_msgs/msg/BatteryState``, ``nav_msgs/msg/Odometry``, ``sensor_msgs/msg/Imu``,
   ``sensor_msgs/msg/NavSatFix`` and a ``std_msgs/msg/String`` mode topic (drive/fly/transition);
 - ``px4-ros2``: ``px4_msgs`` under ``/fmu/out`` (NED local frame, FRD body, log-time stamps);
-- ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog.
+- ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog;
+- ``ardupilot``: ArduPilot DataFlash (``.bin``) and MAVLink telemetry (``.tlog``) messages, by
+  name (``BAT``/``CURR``, ``EKF1``/``NKF1``/``XKF1``, ``ATT``, ``IMU``, ``GPS``, ``EV``;
+  ``SYS_STATUS``, ``LOCAL_POSITION_NED``, ``ATTITUDE``, ``GPS_RAW_INT``...), read with pymavlink.
 
 User profiles (TOML, see :mod:`agpipe.logs.profile_file` and ``docs/ingest.md``) start from one of
 these and override topics, types, field paths and conventions.
@@ -21,6 +24,7 @@ from enum import StrEnum
 from typing import NamedTuple
 
 from agpipe.errors import ConfigError
+from agpipe.logs.formats import LogFormat
 from agpipe.logs.topics import (
     ACCELERATION,
     ANGULAR_RATE,
@@ -55,6 +59,7 @@ class Family(StrEnum):
 
     ROS = "ros"
     PX4 = "px4"
+    ARDUPILOT = "ardupilot"
 
 
 @dataclass(frozen=True)
@@ -120,7 +125,7 @@ class SlotSpec:
 
 @dataclass(frozen=True)
 class Profile:
-    """A named set of slots. ``ulog`` profiles read ``.ulg`` files, the others bags.
+    """A named set of slots for the log formats in ``reads``.
 
     ``time`` is the time-stamp policy: ``auto`` (header stamps where set and within
     ``max_stamp_skew_s`` of the log time, else log time), ``header`` (header stamps only; a
@@ -129,15 +134,24 @@ class Profile:
 
     name: str
     family: Family
-    ulog: bool
+    reads: tuple[LogFormat, ...]
     slots: tuple[SlotSpec, ...]
     time: str = "auto"
     max_stamp_skew_s: float = 3600.0
     source: str = ""
 
+    @property
+    def by_message_name(self) -> bool:
+        """True for profiles of logs whose topics are message names, not typed topics (ULog,
+        DataFlash, tlog): a slot is matched by name only and has no type or stamp to set."""
+        return not any(f.is_bag for f in self.reads)
+
     def slot(self, name: str) -> SlotSpec | None:
         """The slot called ``name``, if the profile has it."""
         return next((s for s in self.slots if s.name == name), None)
+
+
+_BAG_FORMATS = tuple(f for f in LogFormat if f.is_bag)
 
 
 def _f(*paths: str | tuple[str, float]) -> tuple[FieldSource, ...]:
@@ -235,7 +249,7 @@ def _ros_profile() -> Profile:
             by_name=True,
         ),
     )
-    return Profile("ros", Family.ROS, False, slots)
+    return Profile("ros", Family.ROS, _BAG_FORMATS, slots)
 
 
 def _px4_profile(ulog: bool) -> Profile:
@@ -321,16 +335,94 @@ def _px4_profile(ulog: bool) -> Profile:
             {"arming_state": _f("arming_state"), "nav_state": _f("nav_state")},
         ),
     )
-    return Profile("ulog" if ulog else "px4-ros2", Family.PX4, ulog, slots)
+    reads = (LogFormat.ULOG,) if ulog else _BAG_FORMATS
+    return Profile("ulog" if ulog else "px4-ros2", Family.PX4, reads, slots)
+
+
+def _ardupilot_profile() -> Profile:
+    """DataFlash and MAVLink message names, DataFlash fields first. Units come from the log
+    (FMTU, the MAVLink definitions, or the documented units of old firmware), so no scales."""
+    axes = tuple(zip(POSITION, ("PN", "PE", "PD"), "xyz", strict=True))
+    speeds = tuple(zip(VELOCITY, ("VN", "VE", "VD"), ("vx", "vy", "vz"), strict=True))
+    euler = {"roll_rad": _f("Roll", "roll"), "pitch_rad": _f("Pitch", "pitch")}
+    euler["yaw_rad"] = _f("Yaw", "yaw")
+    named = SlotOptions(current_sign="discharge_positive", soc_scale="percent")
+    slots = (
+        SlotSpec(
+            "battery",
+            "battery",
+            (),
+            ("BAT", "BATT", "CURR", "SYS_STATUS", "BATTERY_STATUS"),
+            {
+                "voltage_v": _f("Volt", "voltage_battery", "voltages"),
+                "current_a": _f("Curr", "current_battery"),
+                "soc": _f("RemPct", "battery_remaining"),
+                "temperature_c": _f("Temp", "temperature"),
+            },
+            options=named,
+        ),
+        SlotSpec(
+            "pose",
+            "pose",
+            (),
+            ("XKF1", "NKF1", "EKF1", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),
+            {
+                **{name: _f(df, mav) for name, df, mav in axes[:2]},
+                "z_m": _f("PD", "z", ("relative_alt", -1.0)),  # relative_alt is up, not down
+                **{name: _f(df, mav) for name, df, mav in speeds},
+                **euler,
+            },
+            options=SlotOptions(frame="ned"),
+        ),
+        SlotSpec(
+            "attitude", "pose", (), ("ATT", "ATTITUDE"), euler, options=SlotOptions(frame="ned")
+        ),
+        SlotSpec(
+            "imu",
+            "imu",
+            (),
+            ("IMU", "HIGHRES_IMU", "SCALED_IMU", "RAW_IMU"),
+            {
+                **{
+                    n: _f(f"Gyr{a.upper()}", f"{a}gyro")
+                    for n, a in zip(ANGULAR_RATE, "xyz", strict=True)
+                },
+                **{
+                    n: _f(f"Acc{a.upper()}", f"{a}acc")
+                    for n, a in zip(ACCELERATION, "xyz", strict=True)
+                },
+            },
+            options=SlotOptions(frame="frd"),
+        ),
+        SlotSpec(
+            "gnss",
+            "gnss",
+            (),
+            ("GPS", "GPS_RAW_INT", "GLOBAL_POSITION_INT"),
+            {
+                "lat_deg": _f("Lat", "lat"),
+                "lon_deg": _f("Lng", "lon"),
+                "alt_m": _f("Alt", "alt"),
+                "fix_type": _f("Status", "fix_type"),  # both use MAVLink's GPS_FIX_TYPE codes
+            },
+        ),
+        # the readers derive landed and armed (1/0, NaN: not said) from the log's own codes
+        SlotSpec(
+            "land_detected", "mode", (), ("EV", "EXTENDED_SYS_STATE"), {"landed": _f("landed")}
+        ),
+        SlotSpec("vehicle_status", "mode", (), ("HEARTBEAT",), {"armed": _f("armed")}),
+    )
+    return Profile("ardupilot", Family.ARDUPILOT, (LogFormat.DATAFLASH, LogFormat.TLOG), slots)
 
 
 BUILTIN_PROFILES: Mapping[str, Profile] = {
-    p.name: p for p in (_ros_profile(), _px4_profile(False), _px4_profile(True))
+    p.name: p
+    for p in (_ros_profile(), _px4_profile(False), _px4_profile(True), _ardupilot_profile())
 }
 
 
 def builtin_profile(name: str) -> Profile:
-    """The built-in profile ``name`` (``ros``, ``px4-ros2`` or ``ulog``)."""
+    """The built-in profile ``name`` (``ros``, ``px4-ros2``, ``ulog`` or ``ardupilot``)."""
     try:
         return BUILTIN_PROFILES[name]
     except KeyError:
@@ -387,13 +479,14 @@ def select_topics(profile: Profile, topics: Sequence[TopicInfo]) -> Selection:
     return Selection(chosen, notes, unused)
 
 
-def detect_profile(ulog: bool, topics: Sequence[TopicInfo]) -> Profile:
-    """The built-in profile that fits a log: ``ulog`` for ULog, else ``ros`` or ``px4-ros2``.
+def detect_profile(fmt: LogFormat, topics: Sequence[TopicInfo]) -> Profile:
+    """The built-in profile that fits a log of format ``fmt``: ``ulog`` for ULog, ``ardupilot``
+    for DataFlash and tlog, else ``ros`` or ``px4-ros2``.
 
     For bags, the profile whose slots match more topics wins (``ros`` on a tie).
     """
-    if ulog:
-        return BUILTIN_PROFILES["ulog"]
+    if not fmt.is_bag:
+        return next(p for p in BUILTIN_PROFILES.values() if fmt in p.reads)
     ros, px4 = BUILTIN_PROFILES["ros"], BUILTIN_PROFILES["px4-ros2"]
     n_ros = len(select_topics(ros, topics).chosen)
     n_px4 = len(select_topics(px4, topics).chosen)

@@ -5,7 +5,9 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from typing import Protocol
 
-from agpipe.logs.formats import LogPath
+from agpipe.logs.dataflash import DataFlashSource
+from agpipe.logs.formats import LogFormat, LogPath
+from agpipe.logs.mavlink import TlogSource
 from agpipe.logs.rosbag import BagSource
 from agpipe.logs.topics import ReadResult, TopicInfo, TopicRequest
 from agpipe.logs.ulog import ULogSource
@@ -39,12 +41,18 @@ class LogSource(Protocol):
 
 
 def open_log(log: LogPath, interest: Collection[str] | None = None) -> LogSource:
-    """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog).
+    """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog,
+    pymavlink for ArduPilot DataFlash and MAVLink tlogs).
 
     ``interest`` names the ULog messages worth parsing (``None``: all); bags list every topic
-    from their index, so it does not apply to them. Raises :class:`~agpipe.errors.LogError`
+    from their index, and DataFlash and tlog readers decode only what :meth:`LogSource.read`
+    asks for, so it does not apply to them. Raises :class:`~agpipe.errors.LogError`
     naming the file when it cannot be read at all.
     """
     if log.format.is_bag:
         return BagSource(log)
+    if log.format is LogFormat.DATAFLASH:
+        return DataFlashSource(log)
+    if log.format is LogFormat.TLOG:
+        return TlogSource(log)
     return ULogSource(log, interest)

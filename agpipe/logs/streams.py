@@ -49,6 +49,7 @@ __all__ = ["StreamTable", "build_streams"]
 
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
+_PX4_ARMED = 2  # vehicle_status ARMING_STATE_ARMED
 
 
 class StreamTable(NamedTuple):
@@ -122,17 +123,27 @@ def _battery(b: _Timed, profile: Profile) -> StreamTable:
     return StreamTable("battery", columns, (b.raw.topic,), b.note, notes, b.warnings)
 
 
+def _orientation(t: _Timed) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """Roll, pitch, yaw of a topic in its own frames: from its quaternion, else from its Euler
+    angles (ArduPilot logs Euler angles), ``None`` when it has neither."""
+    if all(t.has(f"q{a}") for a in "wxyz"):
+        return quat_to_euler(*(t.value(f"q{a}") for a in "wxyz"))
+    if all(t.has(name) for name in ATTITUDE):
+        r, p, y = (t.value(name) for name in ATTITUDE)
+        return r, p, y
+    return None
+
+
 def _attitude(
     own: _Timed, other: _Timed | None, ned: bool, other_ned: bool
 ) -> tuple[tuple[FloatArray, FloatArray, FloatArray], str]:
-    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion, else from the
-    attitude topic ``other`` interpolated, else from its yaw alone."""
+    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion or Euler angles,
+    else from the attitude topic ``other`` interpolated, else from its yaw alone."""
     nan = np.full(own.t_ns.shape, np.nan)
-    if all(own.has(f"q{a}") for a in "wxyz"):
-        rpy = quat_to_euler(*(own.value(f"q{a}") for a in "wxyz"))
+    if (rpy := _orientation(own)) is not None:
         return (ned_to_enu_attitude(*rpy) if ned else rpy), "orientation from the same messages"
-    if other is not None and all(other.has(f"q{a}") for a in "wxyz"):
-        r, p, y = quat_to_euler(*(other.value(f"q{a}") for a in "wxyz"))
+    if other is not None and (rpy := _orientation(other)) is not None:
+        r, p, y = rpy
         if other_ned:
             r, p, y = ned_to_enu_attitude(r, p, y)
         out = (
@@ -246,6 +257,11 @@ def _gnss(g: _Timed) -> StreamTable:
     )
 
 
+def _says(t: _Timed, name: str) -> bool:
+    """True when topic ``t`` has a finite ``name`` value in some message."""
+    return len(t.rows) > 0 and t.has(name) and bool(np.isfinite(t.value(name)).any())
+
+
 def _mode(
     timed: Mapping[str, _Timed],
     pose: StreamTable | None,
@@ -263,10 +279,19 @@ def _mode(
             listed = ", ".join(f"{k!r} x{n}" for k, n in sorted(unknown.items()))
             warnings.append(f"mode ({m.raw.topic}): labels not understood, rows dropped: {listed}")
         source = m
-    elif (m := timed.get("land_detected")) is not None and len(m.rows):
-        trace, source = mode_from_landed(m.t_ns, m.value("landed")), m
+    elif (m := timed.get("land_detected")) is not None and _says(m, "landed"):
+        trace, source = mode_from_landed(m.t_ns, m.value("landed"), m.raw.resolved["landed"]), m
     elif (m := timed.get("vehicle_status")) is not None and len(m.rows):
-        trace, source = mode_from_armed(m.t_ns, m.value("arming_state")), m
+        if m.has("arming_state"):
+            armed = np.where(np.isfinite(s := m.value("arming_state")), s == _PX4_ARMED, np.nan)
+        else:
+            armed = m.value("armed")
+        trace, source = (
+            mode_from_armed(
+                m.t_ns, armed, m.raw.resolved.get("arming_state") or m.raw.resolved["armed"]
+            ),
+            m,
+        )
     elif pose is not None and len(pose):
         trace = mode_from_height(pose.columns["t_ns"], pose.columns["z_m"], inference)
     if trace is None or not len(trace.modes):

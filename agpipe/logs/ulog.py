@@ -38,7 +38,8 @@ _FACT_TOPICS = ("hover_thrust_estimate", "vehicle_land_detected")
 VEHICLE_NOTE = "vehicle: "
 """Prefix of the ingest note that carries a ULog's vehicle facts as JSON (see vehicle())."""
 # MAVLink MAV_TYPE -> (agpipe robot kind, rotor count); VTOLs fly only, like a multirotor.
-_MAV_TYPES: dict[int, tuple[str, int]] = {
+# Shared with the tlog reader (HEARTBEAT.type).
+MAV_TYPE_KINDS: dict[int, tuple[str, int]] = {
     2: ("multirotor", 4),  # quadrotor
     3: ("multirotor", 2),  # coaxial
     13: ("multirotor", 6),  # hexarotor
@@ -127,7 +128,7 @@ class ULogSource:
         if "MAV_TYPE" in params:
             mav = int(params["MAV_TYPE"])
             facts["mav_type"] = mav
-            kind, rotors = _MAV_TYPES.get(mav, ("", 0))
+            kind, rotors = MAV_TYPE_KINDS.get(mav, ("", 0))
             if kind:
                 facts["kind"] = kind
             if rotors:

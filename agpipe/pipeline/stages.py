@@ -76,7 +76,7 @@ class StageKind:
 
 @dataclass(frozen=True)
 class IngestParams:
-    """``profile``: auto, ros, px4-ros2, ulog or a profile TOML path."""
+    """``profile``: auto, ros, px4-ros2, ulog, ardupilot or a profile TOML path."""
 
     profile: str = "auto"
 

@@ -1,5 +1,6 @@
-"""The three real px4-ulog-rs flights (three airframes, one documented prior each) and all real
-logs in one folder with the default prior (skipped when ../shared/data is absent)."""
+"""The four real flights (three px4-ulog-rs airframes and the ArduCopter DataFlash log, one
+documented prior each) and all real logs in one folder with the default prior (skipped when
+../shared/data is absent)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ FLIGHTS = {
     "px4_quad_8s_flight_86s.ulg": "px4_quad_8s_prior.toml",
     "px4_x500_4s_mission_89s.ulg": "px4_x500_prior.toml",
     "px4_quad_6s_esc_39s.ulg": "px4_quad_6s_prior.toml",
+    "arducopter_4s_flight_243s.bin": "arducopter_4s_prior.toml",
 }
 SCHEMA = json.loads((REPO / "schemas" / "calibration.json").read_text())
 

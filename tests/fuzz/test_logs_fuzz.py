@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from agpipe.errors import AgpipeError
 from agpipe.logs import discover_logs, ingest_log, read_runs
 from tests.logs.conftest import write_run
+from tests.logs.mavlink_logs import write_tlog
 from tests.logs.synthetic import ground_truth
 
 EXAMPLES = int(os.environ.get("AGPIPE_FUZZ_EXAMPLES", "5"))
@@ -27,17 +28,24 @@ FUZZ = settings(
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
     derandomize=EXAMPLES <= 50,  # make test: the same examples every run
 )
-SHARED_ULOG = Path(__file__).resolve().parents[2].parent / "shared/data/logs/px4_quad_flight_9s.ulg"
+SHARED_LOGS = Path(__file__).resolve().parents[2].parent / "shared/data/logs"
+SHARED_ULOG = SHARED_LOGS / "px4_quad_flight_9s.ulg"
+SHARED_DATAFLASH = SHARED_LOGS / "arducopter_4s_flight_243s.bin"
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A 1 s synthetic run in each bag format, and the smallest real ULog when present."""
+    """A 1 s synthetic run in each bag format, a 10 s MAVLink tlog, and the smallest real ULog
+    and the real ArduCopter DataFlash log when present."""
     folder = tmp_path_factory.mktemp("fuzz-logs")
     truth = ground_truth(seconds=1.0)
     made = {f: write_run(folder, f, truth) for f in ("ros1", "ros2-sqlite3", "ros2-mcap", "mcap")}
+    write_tlog(folder / "flight.tlog", seconds=10.0)
+    made["tlog"] = folder / "flight.tlog"
     if SHARED_ULOG.exists():
         made["ulog"] = SHARED_ULOG
+    if SHARED_DATAFLASH.exists():
+        made["dataflash"] = SHARED_DATAFLASH
     return made
 
 
@@ -83,7 +91,7 @@ CUTS = st.floats(min_value=0.0, max_value=0.999, allow_nan=False)
 FLIPS = st.lists(
     st.tuples(st.floats(0.0, 1.0, allow_nan=False), st.integers(0, 255)), min_size=1, max_size=8
 )
-FORMATS = ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap", "ulog"]
+FORMATS = ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap", "ulog", "dataflash", "tlog"]
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
@@ -91,7 +99,7 @@ FORMATS = ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap", "ulog"]
 @given(cut=CUTS)
 def test_cut_logs_never_escape_the_error_tree(logs: dict[str, Path], fmt: str, cut: float) -> None:
     if fmt not in logs:
-        pytest.skip("../shared/data/logs is absent: no real ULog to damage")
+        pytest.skip(f"../shared/data/logs is absent: no real {fmt} log to damage")
     _ingest_damaged(logs[fmt], cut)
 
 
@@ -102,5 +110,5 @@ def test_flipped_bytes_never_escape_the_error_tree(
     logs: dict[str, Path], fmt: str, flips: list[tuple[float, int]]
 ) -> None:
     if fmt not in logs:
-        pytest.skip("../shared/data/logs is absent: no real ULog to damage")
+        pytest.skip(f"../shared/data/logs is absent: no real {fmt} log to damage")
     _ingest_damaged(logs[fmt], flips)

@@ -178,9 +178,10 @@ def test_modes_from_labels_land_detector_arming_and_height() -> None:
     assert trace.modes == ("drive", "fly", "transition", "fly") and unknown == {"hover": 1}
     trace, unknown = mode_from_labels(t[:1], ["hover"], {"hover": "fly"})
     assert trace.modes == ("fly",) and not unknown
-    landed = mode_from_landed(t, np.array([1.0, 1.0, 0.0, 0.0, 1.0]))
+    landed = mode_from_landed(t, np.array([1.0, 1.0, 0.0, 0.0, 1.0]), "EV")
     assert landed.modes == ("drive", "fly", "drive") and list(landed.t_ns) == [1, 3, 5]
-    armed = mode_from_armed(t, np.array([1.0, 2.0, 2.0, 1.0, np.nan]))
+    assert landed.note == "inferred from the land detector (EV)"
+    armed = mode_from_armed(t, np.array([0.0, 1.0, 1.0, 0.0, np.nan]), "armed")
     assert armed.modes == ("drive", "fly", "drive")
     z = np.array([100.0, 100.5, 103.0, 103.0, 100.2])
     assert mode_from_height(t, z, ModeInference()).modes == ("drive", "fly", "drive")
@@ -191,5 +192,5 @@ def test_modes_from_labels_land_detector_arming_and_height() -> None:
 @pytest.mark.parametrize("landed", [np.array([np.nan]), np.array([])])
 def test_modes_without_data(landed: np.ndarray) -> None:
     t = np.arange(landed.size, dtype=np.int64) + 1
-    assert mode_from_landed(t, landed).modes == ()
+    assert mode_from_landed(t, landed, "landed").modes == ()
     assert mode_from_height(t, landed, ModeInference()).modes == ()

@@ -65,10 +65,10 @@ def test_most_messages_wins_without_a_preferred_name() -> None:
 def test_detection() -> None:
     px4 = [TopicInfo("/fmu/out/battery_status", "px4_msgs/msg/BatteryStatus", 10)]
     ros = [TopicInfo("/odom", ODOM, 10), TopicInfo("/fix", "sensor_msgs/msg/NavSatFix", 1)]
-    assert detect_profile(False, px4).name == "px4-ros2"
-    assert detect_profile(False, ros).name == "ros"
-    assert detect_profile(False, []).name == "ros"
-    assert detect_profile(True, ros).name == "ulog"
+    assert detect_profile(LogFormat.ROS1, px4).name == "px4-ros2"
+    assert detect_profile(LogFormat.ROS1, ros).name == "ros"
+    assert detect_profile(LogFormat.ROS1, []).name == "ros"
+    assert detect_profile(LogFormat.ULOG, ros).name == "ulog"
 
 
 def test_resolve_profile(tmp_path: Path) -> None:
@@ -158,7 +158,7 @@ def test_field_paths_and_scales(tmp_path: Path) -> None:
 def test_profile_for_the_wrong_kind_of_log(tmp_path: Path, truth: Truth) -> None:
     store = ros2_store()
     log = write_log(tmp_path / "r", "ros2-sqlite3", ros_messages(truth, store), store)
-    with pytest.raises(LogError, match=r"profile ulog reads ULog files, not ros2-sqlite3 logs"):
+    with pytest.raises(LogError, match=r"profile ulog reads ulog logs, not ros2-sqlite3"):
         ingest_log(LogPath(log, LogFormat.ROS2_SQLITE3), tmp_path / "out", builtin_profile("ulog"))
 
 
