@@ -44,8 +44,9 @@ def ingest(
         float,
         typer.Option(
             "--fly-height",
-            help="Mode inference without a mode topic or land detector: height above the start "
-            "(m) above which the robot counts as flying.",
+            help="Mode inference without a mode topic or land detector: height above the "
+            "take-off point (m) above which the robot counts as flying (with the vertical speed "
+            "and the IMU; see docs/ingest.md, Mode).",
             min=0.0,
         ),
     ] = ModeInference.fly_height_m,

@@ -29,9 +29,11 @@ from agpipe.logs.modes import (
     ModeInference,
     ModeTrace,
     mode_from_armed,
-    mode_from_height,
     mode_from_labels,
     mode_from_landed,
+    mode_from_motion,
+    off_the_ground,
+    still_rotors,
 )
 from agpipe.logs.profiles import STREAMS, Profile
 from agpipe.logs.topics import (
@@ -262,9 +264,29 @@ def _says(t: _Timed, name: str) -> bool:
     return len(t.rows) > 0 and t.has(name) and bool(np.isfinite(t.value(name)).any())
 
 
+def _from_motion(
+    pose: StreamTable, imu: StreamTable | None, params: ModeInference
+) -> tuple[ModeTrace, int | None]:
+    """The motion rule's trace, and the first pose time at which the IMU said the rotors were
+    still (``None``: never, or no usable IMU)."""
+    t = pose.columns["t_ns"]
+    if imu is not None and len(imu):
+        accel = np.sqrt(
+            sum(np.asarray(imu.columns[k], dtype=np.float64) ** 2 for k in ACCELERATION)
+        )
+        still, imu_note = still_rotors(t, imu.columns["t_ns"], accel, params)
+    else:
+        still, imu_note = np.zeros(t.shape, dtype=bool), "no IMU"
+    trace = mode_from_motion(
+        t, pose.columns["z_m"], pose.columns["vz_mps"], still, params, imu_note
+    )
+    return trace, (int(t[still][0]) if still.any() else None)
+
+
 def _mode(
     timed: Mapping[str, _Timed],
     pose: StreamTable | None,
+    imu: StreamTable | None,
     profile: Profile,
     inference: ModeInference,
 ) -> StreamTable | None:
@@ -293,9 +315,17 @@ def _mode(
             m,
         )
     elif pose is not None and len(pose):
-        trace = mode_from_height(pose.columns["t_ns"], pose.columns["z_m"], inference)
+        trace = _from_motion(pose, imu, inference)[0]
     if trace is None or not len(trace.modes):
         return None
+    notes = [f"mode: {trace.note}"]
+    if source is not None and source.raw.slot != "mode" and pose is not None and len(pose):
+        trace, dropped = off_the_ground(trace, *_from_motion(pose, imu, inference))
+        if dropped:
+            notes.append(
+                f"mode: {len(dropped)} flight(s) of {source.raw.topic} taken as ground time: "
+                f"the motion never had the robot airborne in them ({', '.join(dropped)})"
+            )
     inferred = source is None or source.raw.slot != "mode"
     columns = {
         "t_ns": trace.t_ns,
@@ -309,9 +339,7 @@ def _mode(
         assert pose is not None
         topics, time_note = pose.topics, f"pose times ({pose.time_source})"
     warnings += source.warnings if source is not None else []
-    return StreamTable(
-        "mode", columns, topics, time_note, [f"mode: {trace.note}"], warnings, inferred
-    )
+    return StreamTable("mode", columns, topics, time_note, notes, warnings, inferred)
 
 
 def build_streams(
@@ -321,7 +349,7 @@ def build_streams(
 
     A stream whose slot has no topic, or whose topic has no message, is left out; the mode is
     inferred (``inferred`` True) when the log has no mode topic but a land detector, arming
-    state or pose.
+    state or pose (with the IMU, see :func:`~agpipe.logs.modes.mode_from_motion`).
     """
     stream_of = {s.name: s.stream for s in profile.slots}
     timed = {slot: _timed(r, profile, stream_of[slot]) for slot, r in raw.items()}
@@ -335,7 +363,7 @@ def build_streams(
         tables["imu"] = _imu(m, attitude, profile)
     if (g := timed.get("gnss")) is not None and len(g.rows):
         tables["gnss"] = _gnss(g)
-    mode = _mode(timed, tables.get("pose"), profile, inference)
+    mode = _mode(timed, tables.get("pose"), tables.get("imu"), profile, inference)
     if mode is not None:
         tables["mode"] = mode
     return {s: tables[s] for s in STREAMS if s in tables}

@@ -126,7 +126,7 @@ def test_all_real_logs_with_the_default_prior_report_the_mismatch(
     result = CliRunner().invoke(app, [*args, "--report", str(tmp_path / "rep"), "-q"])
     assert result.exit_code == 1, result.output
     assert "warning: prior mismatch: hover power" in result.output
-    assert "runs for energy: 3 used, 4 excluded" in result.output
+    assert "runs for energy: 4 used, 4 excluded" in result.output
     robot = load_robot(tmp_path / "r.toml")
     assert any("hover power" in c for c in robot.calibration["contradictions"])
     assert robot.energy.motor_efficiency == 0.58  # never written above 1

@@ -190,9 +190,10 @@ SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs"
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"shared real logs not found at {SHARED}")
 def test_real_logs_against_a_plan_elsewhere_are_mismatches(tmp_path: Path) -> None:
-    """The Husky bag (real GNSS in Canada) and a PX4 flight whose GPS never got a fix (its
-    local position, rigidly fitted, and a clock since boot) against the sample plan in
-    California: both mismatches, with the distance and the clock said as they are."""
+    """The Husky bag (real GNSS in Canada), a PX4 flight whose GPS never got a fix (its local
+    position, rigidly fitted, and a clock since boot) and the ArduCopter DataFlash flight
+    against the sample plan in California: all mismatches, with the distance and the clock
+    said as they are."""
     from agpipe.compare import compare_pair
     from agpipe.outputs.parquet import write_results
 
@@ -211,3 +212,8 @@ def test_real_logs_against_a_plan_elsewhere_are_mismatches(tmp_path: Path) -> No
     assert quad.status == "mismatch" and quad.run.source.value == "local-odometry"
     assert any("GNSS not used" in n for n in quad.run.notes)
     assert quad.run.time.clock == "sim-time"
+    # an ArduPilot DataFlash flight (GPS fix in Australia, UTC from the GPS week) is read alike
+    ardu = compare_pair(tmp_path / "plan", "drive_valley", SHARED / "arducopter_4s_flight_243s.bin")
+    assert ardu.status == "mismatch" and ardu.comparison is None
+    assert ardu.overlap.reason.startswith("mismatch in space")
+    assert ardu.run.source.value == "gnss" and ardu.run.time.clock == "utc"

@@ -22,9 +22,9 @@ from agpipe.logs.conventions import (
 from agpipe.logs.modes import (
     ModeInference,
     mode_from_armed,
-    mode_from_height,
     mode_from_labels,
     mode_from_landed,
+    mode_from_motion,
 )
 
 any_floats = arrays(
@@ -183,9 +183,13 @@ def test_modes_from_labels_land_detector_arming_and_height() -> None:
     assert landed.note == "inferred from the land detector (EV)"
     armed = mode_from_armed(t, np.array([0.0, 1.0, 1.0, 0.0, np.nan]), "armed")
     assert armed.modes == ("drive", "fly", "drive")
-    z = np.array([100.0, 100.5, 103.0, 103.0, 100.2])
-    assert mode_from_height(t, z, ModeInference()).modes == ("drive", "fly", "drive")
-    ground = mode_from_height(t, z, ModeInference(fly_height_m=5.0))
+    dense = np.arange(200, dtype=np.int64) * 100_000_000  # 20 s at 10 Hz
+    z = 100.0 + np.interp(dense / 1e9, [0, 5, 7, 13, 15, 20], [0, 0, 3, 3, 0, 0])
+    nan, quiet = np.full(dense.size, np.nan), np.zeros(dense.size, dtype=bool)
+    flight = mode_from_motion(dense, z, nan, quiet, ModeInference())
+    assert flight.modes == ("drive", "fly", "drive")
+    assert list(flight.t_ns / 1e9) == pytest.approx([0.0, 5.0, 15.0], abs=0.11)
+    ground = mode_from_motion(dense, z, nan, quiet, ModeInference(fly_height_m=5.0))
     assert ground.modes == ("drive",) and "drive throughout" in ground.note
 
 
@@ -193,4 +197,5 @@ def test_modes_from_labels_land_detector_arming_and_height() -> None:
 def test_modes_without_data(landed: np.ndarray) -> None:
     t = np.arange(landed.size, dtype=np.int64) + 1
     assert mode_from_landed(t, landed, "landed").modes == ()
-    assert mode_from_height(t, landed, ModeInference()).modes == ()
+    none = np.zeros(landed.size, dtype=bool)
+    assert mode_from_motion(t, landed, landed, none, ModeInference()).modes == ()

@@ -119,10 +119,13 @@ def test_mode_is_inferred_from_height_without_a_mode_topic(tmp_path: Path, truth
     assert list(mode["mode"]) == ["drive", "fly", "drive"]
     assert mode["inferred"].all() and run.mode_inferred
     assert run.streams_missing == ("mode",)
-    # climbs through 1 m at 1.2 s and descends through it at 3.4 s (z ramps 0-5 m in 0.5 s)
+    # lifts off at 1 s (z ramps 0-5 m in 0.5 s) and touches down at 3.5 s; the generated
+    # twist has no vertical speed, so the flight reaches back to where the height passes 0.1 m
+    # and ends where it is back under 0.5 m. The generated IMU has no noise at all: not used.
     takeoff_s, landing_s = (mode["t_ns"].iloc[1:] - truth.pose_t[0]) / 1e9
-    assert takeoff_s == pytest.approx(1.12, abs=0.03)
-    assert landing_s == pytest.approx(3.42, abs=0.03)
+    assert takeoff_s == pytest.approx(1.0, abs=0.05)
+    assert landing_s == pytest.approx(3.45, abs=0.05)
+    assert any("no noise at all" in n for n in run.notes)
 
 
 def test_px4_over_ros2_is_detected_and_converted_to_enu(tmp_path: Path) -> None:

@@ -93,7 +93,8 @@ def test_px4_quad_flight(ulog_runs: tuple[Path, dict[str, RunRecord]]) -> None:
     assert battery["current_a"].max() == pytest.approx(12.19, abs=0.01)
     assert run.time_is_utc and pd.Timestamp(run.start_ns).year == 2023
     mode = read_run(out, run.run_id)["mode"]
-    assert mode["mode"].iloc[0] == "drive" and "fly" in set(mode["mode"])
+    # its land detector's two short "flights" never left the ground (tests/logs/test_airborne.py)
+    assert list(mode["mode"]) == ["drive"]
 
 
 def test_px4_sitl_current_not_measured(ulog_runs: tuple[Path, dict[str, RunRecord]]) -> None:
