@@ -22,7 +22,8 @@ from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.report.markdown import write_report
 from agpipe.calibration.report.results_json import write_calibration_json
 from agpipe.config import load_robot, save_robot
-from agpipe.logs import IngestFailure, LogPath, RunRecord
+from agpipe.logs import IngestFailure, LogPath, RunRecord, resolve_profile
+from agpipe.run_facts import RunsMap
 from agpipe.terrain import load_dem
 
 __all__ = ["CalibrationOutput", "calibrate_paths"]
@@ -36,6 +37,7 @@ class CalibrationOutput:
     report_path: Path | None
     result: CalibrationResult
     failures: tuple[str, ...]
+    warnings: tuple[str, ...] = ()  # e.g. runs the runs CSV has no row for
 
 
 def calibrate_paths(
@@ -53,13 +55,15 @@ def calibrate_paths(
     on_stage: Callable[[str], None] | None = None,
     holdout: Sequence[Path] = (),
     runs_csv: Path | None = None,
+    runs_map: RunsMap | None = None,
     pool: Callable[[], Any] | None = None,
 ) -> CalibrationOutput:
     """Calibrate from ``paths`` (logs, folders of logs, or ingest output folders) and write the
     robot TOML ``out`` and, with ``report``, the report folder.
 
     ``holdout`` logs are screened and predicted with the fit, never fitted on; ``runs_csv``
-    gives per-run facts (``run_id``, ``mass_kg`` or ``payload_kg``).
+    gives per-run facts (``run_id``, ``mass_kg`` or ``payload_kg``), read through ``runs_map``
+    (default: a table profile's ``[runs]`` map when ``profile`` is one, else agpipe's columns).
 
     Raises :class:`~agpipe.errors.ConfigError` for a bad prior,
     :class:`~agpipe.errors.DemError` for a bad DEM and
@@ -72,7 +76,9 @@ def calibrate_paths(
     if dem is not None:
         stage(f"loading {dem.name}")
         terrain = load_dem(dem, cell_size_m=cell_size_m, resolution_m=resolution_m)
-    masses = read_runs_csv(runs_csv, prior_robot) if runs_csv is not None else {}
+    if runs_map is None and runs_csv is not None:
+        runs_map = _profile_runs_map(profile)
+    masses = read_runs_csv(runs_csv, prior_robot, runs_map) if runs_csv is not None else None
     with tempfile.TemporaryDirectory(prefix="agpipe-calibrate-") as work:
         stage("reading logs")
         runs, failures = collect_runs(paths, Path(work) / "fit", profile, on_log=on_log, pool=pool)
@@ -82,7 +88,10 @@ def calibrate_paths(
                 holdout, Path(work) / "holdout", profile, on_log=on_log, pool=pool
             )
             failures += more
-        runs, held = _with_masses(runs, masses), _with_masses(held, masses)
+        (runs, unmatched), (held, more_unmatched) = (
+            _with_masses(runs, masses),
+            _with_masses(held, masses),
+        )
         stage(f"fitting {len(runs)} runs")
         result = calibrate_runs(
             runs,
@@ -98,19 +107,39 @@ def calibrate_paths(
         stage("writing the report")
         report_path = write_report(result, report, str(written))
         write_calibration_json(result, report)
-    return CalibrationOutput(written, report_path, result, tuple(failures))
+    warnings: list[str] = []
+    if unmatched or more_unmatched:
+        names = [*unmatched, *more_unmatched]
+        listed = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+        warnings.append(
+            f"{runs_csv}: no row for {len(names)} runs, which keep the prior's mass: {listed}"
+        )
+    return CalibrationOutput(written, report_path, result, tuple(failures), tuple(warnings))
 
 
-def _with_masses(runs: list[RunStreams], masses: dict[str, float]) -> list[RunStreams]:
-    """Each run with its mass from the runs CSV (matched by run id, log file name or stem)."""
-    if not masses:
-        return runs
-    out = []
+def _profile_runs_map(profile: str) -> RunsMap | None:
+    """The ``[runs]`` map of a table profile file, if ``profile`` names one."""
+    chosen = resolve_profile(profile)
+    if chosen is None or chosen.table is None or chosen.table.runs is None:
+        return None
+    return chosen.table.runs
+
+
+def _with_masses(
+    runs: list[RunStreams], masses: dict[str, float] | None
+) -> tuple[list[RunStreams], list[str]]:
+    """Each run with its mass from the runs CSV (matched by run id, log file name or stem), and
+    the ids of the runs it has no row for (``masses`` None: no runs CSV)."""
+    if masses is None:
+        return runs, []
+    out, unmatched = [], []
     for run in runs:
         name = Path(run.source).name if run.source else ""
         for key in (run.run_id, name, Path(name).stem if name else ""):
             if key and key in masses:
                 run = dataclasses.replace(run, mass_kg=masses[key])
                 break
+        else:
+            unmatched.append(run.run_id)
         out.append(run)
-    return out
+    return out, unmatched

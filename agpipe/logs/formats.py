@@ -2,8 +2,10 @@
 
 A log is one ROS1 ``.bag`` file, one ROS2 bag folder (``metadata.yaml`` beside its sqlite3 or
 mcap storage files), one bare ``.mcap`` file, one PX4 ``.ulg`` file, one ArduPilot DataFlash
-``.bin`` file or one MAVLink telemetry log (``.tlog``). Folders given on the
-command line are searched recursively; a ROS2 bag folder is one log and is not searched further.
+``.bin`` file or one MAVLink telemetry log (``.tlog``); with a table profile, also
+one ``.csv`` or ``.parquet`` telemetry table (a CSV has no magic bytes, so CSV files count as
+logs only when the profile reads tables). Folders given on the command line are searched
+recursively; a ROS2 bag folder is one log and is not searched further.
 """
 
 from __future__ import annotations
@@ -11,10 +13,9 @@ from __future__ import annotations
 import hashlib
 from enum import StrEnum
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from ruamel.yaml import YAML
-from ruamel.yaml.error import YAMLError
+import yaml
 
 from agpipe.errors import LogError
 
@@ -33,7 +34,10 @@ _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _ULOG_MAGIC = b"ULog\x01\x12\x35"
 _DATAFLASH_MAGIC = b"\xa3\x95\x80"  # the header of the first FMT record
 _MAVLINK_STX = (0xFE, 0xFD)  # MAVLink 1 and 2 start bytes, after a tlog's 8-byte time stamp
+_PARQUET_MAGIC = b"PAR1"
 _SUFFIXES = (".bag", ".mcap", ".ulg", ".bin", ".tlog")
+_TABLE_SUFFIXES = (".csv", ".parquet")
+_INGEST_INDEX = "runs.parquet"  # an agpipe ingest output folder: its tables are not telemetry
 _EXPECTED = (
     "a ROS1 .bag, a ROS2 bag folder (metadata.yaml), a .mcap, a PX4 .ulg, an ArduPilot "
     "DataFlash .bin or a MAVLink .tlog"
@@ -50,11 +54,20 @@ class LogFormat(StrEnum):
     ULOG = "ulog"
     DATAFLASH = "dataflash"
     TLOG = "tlog"
+    CSV = "csv"
+    PARQUET = "parquet"
 
     @property
     def is_bag(self) -> bool:
-        """True for the formats read with rosbags (not ULog, DataFlash or tlog)."""
-        return self not in (LogFormat.ULOG, LogFormat.DATAFLASH, LogFormat.TLOG)
+        """True for the formats read with rosbags."""
+        return self not in (
+            LogFormat.ULOG, LogFormat.DATAFLASH, LogFormat.TLOG, LogFormat.CSV, LogFormat.PARQUET
+        )  # fmt: skip
+
+    @property
+    def is_table(self) -> bool:
+        """True for telemetry tables (CSV, Parquet), read through a table profile."""
+        return self in (LogFormat.CSV, LogFormat.PARQUET)
 
 
 class LogPath(NamedTuple):
@@ -72,13 +85,35 @@ def _magic(path: Path, size: int) -> bytes:
         raise LogError(f"could not read {path}: {err.strerror or err}") from err
 
 
-def _ros2_storage(folder: Path) -> LogFormat:
+_METADATA: dict[tuple[str, int, int], dict[str, Any]] = {}
+
+
+def read_ros2_metadata(folder: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of a ROS2 bag folder's ``metadata.yaml``,
+    parsed once per file version (path, size, mtime) with PyYAML's C loader: format detection
+    and the reader both need it, and rosbags' pure-Python YAML parse costs a tenth of a
+    second a bag. A problem is one LogError line naming the file."""
     meta = folder / "metadata.yaml"
     try:
-        data = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
-        storage = data["rosbag2_bagfile_information"]["storage_identifier"]
-    except (OSError, YAMLError, KeyError, TypeError) as err:
-        raise LogError(f"{meta}: not a readable ROS2 bag metadata file ({err})") from err
+        st = meta.stat()
+        key = (str(meta.resolve()), st.st_size, st.st_mtime_ns)
+        if key not in _METADATA:
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+            data = yaml.load(meta.read_bytes(), Loader=loader)
+            info = data["rosbag2_bagfile_information"]
+            if not isinstance(info, dict):
+                raise TypeError("rosbag2_bagfile_information is not a mapping")
+            if len(_METADATA) > 64:
+                _METADATA.clear()
+            _METADATA[key] = info
+    except (OSError, yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as err:
+        text = " ".join(str(err).split())  # YAML errors span lines: one line for the terminal
+        raise LogError(f"{meta}: not a readable ROS2 bag metadata file ({text})") from err
+    return _METADATA[key]
+
+
+def _ros2_storage(folder: Path) -> LogFormat:
+    storage = read_ros2_metadata(folder).get("storage_identifier")
     if storage == "sqlite3":
         return LogFormat.ROS2_SQLITE3
     if storage == "mcap":
@@ -88,9 +123,26 @@ def _ros2_storage(folder: Path) -> LogFormat:
     )
 
 
-def detect_format(path: Path) -> LogFormat:
+def _table_format(path: Path, tables: bool) -> LogFormat:
+    if not tables:
+        raise LogError(
+            f"{path}: a telemetry table is read through a table profile (--profile FILE with "
+            'base = "table", see docs/ingest.md)'
+        )
+    head = _magic(path, len(_PARQUET_MAGIC))
+    if not head:
+        raise LogError(f"{path}: the file is empty, not a telemetry table")
+    if path.suffix.lower() == ".csv":
+        return LogFormat.CSV
+    if head != _PARQUET_MAGIC:
+        raise LogError(f"{path}: not a Parquet file (its first bytes are {head!r})")
+    return LogFormat.PARQUET
+
+
+def detect_format(path: Path, tables: bool = False) -> LogFormat:
     """The format of the log at ``path``, checked against the file's magic bytes.
 
+    ``tables``: the profile reads telemetry tables, so ``.csv`` and ``.parquet`` files are logs.
     Raises :class:`LogError` naming the file when it is not one of the supported formats.
     """
     if path.is_dir():
@@ -100,6 +152,8 @@ def detect_format(path: Path) -> LogFormat:
     if not path.exists():
         raise LogError(f"{path}: no such file or folder")
     suffix = path.suffix.lower()
+    if suffix in _TABLE_SUFFIXES:
+        return _table_format(path, tables)
     checks = {
         ".bag": (_ROS1_MAGIC, LogFormat.ROS1, "ROS1 bag"),
         ".mcap": (_MCAP_MAGIC, LogFormat.MCAP, "MCAP file"),
@@ -128,9 +182,11 @@ def detect_format(path: Path) -> LogFormat:
     return fmt
 
 
-def _walk(folder: Path, found: list[Path]) -> None:
+def _walk(folder: Path, found: list[Path], tables: bool) -> None:
     if (folder / "metadata.yaml").exists():
         found.append(folder)
+        return
+    if tables and (folder / _INGEST_INDEX).is_file():
         return
     try:
         entries = sorted(folder.iterdir())
@@ -140,8 +196,10 @@ def _walk(folder: Path, found: list[Path]) -> None:
         if entry.name.startswith("."):
             continue
         if entry.is_dir():
-            _walk(entry, found)
-        elif entry.suffix.lower() in _SUFFIXES:
+            _walk(entry, found, tables)
+        elif entry.suffix.lower() in _SUFFIXES or (
+            tables and entry.suffix.lower() in _TABLE_SUFFIXES
+        ):
             found.append(entry)
 
 
@@ -152,8 +210,10 @@ class Discovered(NamedTuple):
     rejected: list[tuple[Path, LogError]]
 
 
-def discover_logs(paths: list[Path]) -> Discovered:
-    """Every log named by ``paths`` (files, ROS2 bag folders, or folders searched recursively).
+def discover_logs(paths: list[Path], tables: bool = False) -> Discovered:
+    """Every log named by ``paths`` (files, ROS2 bag folders, or folders searched recursively);
+    with ``tables`` (a table profile) also ``.csv`` and ``.parquet`` telemetry files, outside
+    folders that ``agpipe ingest`` wrote.
 
     A file or bag folder named explicitly must be a supported log, else :class:`LogError`.
     Inside searched folders only files with a log suffix and folders with ``metadata.yaml`` are
@@ -172,16 +232,17 @@ def discover_logs(paths: list[Path]) -> Discovered:
         candidates = [path]
         if not explicit:
             candidates = []
-            _walk(path, candidates)
+            _walk(path, candidates, tables)
             if not candidates:
-                raise LogError(f"{path}: no robot logs found in this folder; expected {_EXPECTED}")
+                expected = f"{_EXPECTED}, or .csv/.parquet tables" if tables else _EXPECTED
+                raise LogError(f"{path}: no robot logs found in this folder; expected {expected}")
         for candidate in candidates:
             key = candidate.resolve()
             if key in seen:
                 continue
             seen.add(key)
             try:
-                found.logs.append(LogPath(candidate, detect_format(candidate)))
+                found.logs.append(LogPath(candidate, detect_format(candidate, tables)))
             except LogError as err:
                 if explicit:
                     raise

@@ -10,7 +10,10 @@ of each input value and the conventions the values follow. Three profiles are bu
 - ``ulog``: the same PX4 messages as logged in a ``.ulg`` file, read with pyulog;
 - ``ardupilot``: ArduPilot DataFlash (``.bin``) and MAVLink telemetry (``.tlog``) messages, by
   name (``BAT``/``CURR``, ``EKF1``/``NKF1``/``XKF1``, ``ATT``, ``IMU``, ``GPS``, ``EV``;
-  ``SYS_STATUS``, ``LOCAL_POSITION_NED``, ``ATTITUDE``, ``GPS_RAW_INT``...), read with pymavlink.
+  ``SYS_STATUS``, ``LOCAL_POSITION_NED``, ``ATTITUDE``, ``GPS_RAW_INT``...), read with pymavlink;
+- ``table``: CSV or Parquet telemetry, one row per sample, one column per value (canonical
+  column names by default; a profile file maps a data set's own names, see
+  :mod:`agpipe.logs.tables`).
 
 User profiles (TOML, see :mod:`agpipe.logs.profile_file` and ``docs/ingest.md``) start from one of
 these and override topics, types, field paths and conventions.
@@ -21,13 +24,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from agpipe.errors import ConfigError
 from agpipe.logs.formats import LogFormat
+from agpipe.logs.table_spec import TableSpec
 from agpipe.logs.topics import (
     ACCELERATION,
     ANGULAR_RATE,
+    ATTITUDE,
     POSITION,
     VELOCITY,
     FieldSource,
@@ -38,6 +43,7 @@ from agpipe.types import Mode
 
 __all__ = [
     "BUILTIN_PROFILES",
+    "POSITION_UNITS",
     "STREAMS",
     "Family",
     "Profile",
@@ -50,8 +56,13 @@ __all__ = [
     "with_slots",
 ]
 
-STREAMS = ("battery", "pose", "imu", "gnss", "mode")
+STREAMS = ("battery", "pose", "imu", "gnss", "wind", "mode")
 """The canonical streams, in the order tables are written and reported."""
+
+POSITION_UNITS = ("auto", "metres", "lonlat")
+"""How a pose slot's x_m, y_m, z_m are to be read: ``auto`` (metres unless the values are
+degrees, see :mod:`agpipe.logs.geodetic`), ``metres``, or ``lonlat`` (longitude and latitude
+in degrees, altitude in metres)."""
 
 
 class Family(StrEnum):
@@ -60,6 +71,7 @@ class Family(StrEnum):
     ROS = "ros"
     PX4 = "px4"
     ARDUPILOT = "ardupilot"
+    TABLE = "table"
 
 
 @dataclass(frozen=True)
@@ -72,7 +84,9 @@ class SlotOptions:
     measured" in current and SOC (PX4: -1), or ``None``. ``frame``: ``enu`` or ``ned`` for
     positions and velocities, ``flu`` or ``frd`` for IMU axes. ``velocity_frame``: ``body``
     (ROS Odometry twist, in the child frame) or ``world`` (in the pose frame). ``modes``: extra
-    labels of a mode topic, label -> drive | fly | transition.
+    labels of a mode topic, label -> drive | fly | transition. ``position``: the unit of a pose
+    slot's positions, one of :data:`POSITION_UNITS`. ``direction``: what a wind direction
+    (degrees) is, as written to the notes (the values are kept as logged).
     """
 
     current_sign: str = "auto"
@@ -81,6 +95,8 @@ class SlotOptions:
     frame: str = "enu"
     velocity_frame: str = "world"
     modes: Mapping[str, str] = field(default_factory=dict)
+    position: str = "auto"
+    direction: str = "unknown"
 
 
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
@@ -88,6 +104,9 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "soc_scale": ("auto", "fraction", "percent"),
     "frame": ("enu", "ned", "flu", "frd"),  # enu/ned for pose, flu/frd for imu
     "velocity_frame": ("body", "world"),
+    "position": POSITION_UNITS,
+    # wind: where the direction points (from/to, clockwise from north or from the body's x axis)
+    "direction": ("unknown", "from_north", "to_north", "from_body", "to_body"),
 }
 
 MODE_LABELS = tuple(m.value for m in Mode)  # what a mode topic label maps to
@@ -125,7 +144,8 @@ class SlotSpec:
 
 @dataclass(frozen=True)
 class Profile:
-    """A named set of slots for the log formats in ``reads``.
+    """A named set of slots for the log formats in ``reads``; ``table`` profiles (with a
+    :class:`~agpipe.logs.table_spec.TableSpec`) read CSV and Parquet telemetry.
 
     ``time`` is the time-stamp policy: ``auto`` (header stamps where set and within
     ``max_stamp_skew_s`` of the log time, else log time), ``header`` (header stamps only; a
@@ -139,6 +159,12 @@ class Profile:
     time: str = "auto"
     max_stamp_skew_s: float = 3600.0
     source: str = ""
+    table: TableSpec | None = None
+
+    @property
+    def ulog(self) -> bool:
+        """True for the profile of PX4 ULog files."""
+        return self.reads == (LogFormat.ULOG,)
 
     @property
     def by_message_name(self) -> bool:
@@ -152,6 +178,7 @@ class Profile:
 
 
 _BAG_FORMATS = tuple(f for f in LogFormat if f.is_bag)
+_TABLE_FORMATS = (LogFormat.CSV, LogFormat.PARQUET)
 
 
 def _f(*paths: str | tuple[str, float]) -> tuple[FieldSource, ...]:
@@ -339,6 +366,37 @@ def _px4_profile(ulog: bool) -> Profile:
     return Profile("ulog" if ulog else "px4-ros2", Family.PX4, reads, slots)
 
 
+def _table_profile() -> Profile:
+    """Telemetry tables with agpipe's own column names (a profile file maps others)."""
+
+    def own(*names: str) -> dict[str, tuple[FieldSource, ...]]:
+        return {n: _f(n) for n in names}
+
+    quat = ("qx", "qy", "qz", "qw")
+
+    def slot(name: str, values: dict[str, tuple[FieldSource, ...]], **kw: Any) -> SlotSpec:
+        return SlotSpec(name, name, (f"table/{name}",), (), values, **kw)
+
+    slots = (
+        slot("battery", own("voltage_v", "current_a", "soc", "temperature_c")),
+        slot(
+            "pose",
+            own(*POSITION, *quat, *ATTITUDE, *VELOCITY),
+            texts={"frame_id": _f("frame")},
+        ),
+        slot(
+            "imu",
+            own(*ANGULAR_RATE, *ACCELERATION, *quat, *ATTITUDE),
+            texts={"frame_id": _f("frame")},
+            options=SlotOptions(frame="flu"),
+        ),
+        slot("gnss", own("lat_deg", "lon_deg", "alt_m", "status")),
+        slot("wind", own("speed_mps", "direction_deg")),
+        slot("mode", {}, texts={"mode": _f("mode")}),
+    )
+    return Profile("table", Family.TABLE, _TABLE_FORMATS, slots, time="log", table=TableSpec())
+
+
 def _ardupilot_profile() -> Profile:
     """DataFlash and MAVLink message names, DataFlash fields first. Units come from the log
     (FMTU, the MAVLink definitions, or the documented units of old firmware), so no scales."""
@@ -417,12 +475,19 @@ def _ardupilot_profile() -> Profile:
 
 BUILTIN_PROFILES: Mapping[str, Profile] = {
     p.name: p
-    for p in (_ros_profile(), _px4_profile(False), _px4_profile(True), _ardupilot_profile())
+    for p in (
+        _ros_profile(),
+        _px4_profile(False),
+        _px4_profile(True),
+        _ardupilot_profile(),
+        _table_profile(),
+    )
 }
 
 
 def builtin_profile(name: str) -> Profile:
-    """The built-in profile ``name`` (``ros``, ``px4-ros2``, ``ulog`` or ``ardupilot``)."""
+    """The built-in profile ``name`` (``ros``, ``px4-ros2``, ``ulog``, ``ardupilot`` or
+    ``table``)."""
     try:
         return BUILTIN_PROFILES[name]
     except KeyError:
