@@ -57,6 +57,9 @@ class BatchOptions:
     summary_interval_s: float = 1.0
     rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
     max_worker_deaths: int = 3
+    # Compile the planners' kernels in this process before the pool starts (a local pool:
+    # its workers then load the cache instead of each compiling; agpipe.warmup).
+    warm_up: bool = False
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,8 @@ def run_batch(
         interrupted = False
         try:
             if pending:
+                if options.warm_up:
+                    _warm_up(pending, observer)
                 pool = pool_factory()
                 where = pool.description
                 if observer:
@@ -170,6 +175,16 @@ def run_batch(
             store.prune(keep)
     outcomes = tuple(entries.outcomes[i] for i in sorted(entries.outcomes))
     return BatchReport(outcomes, len(rows), interrupted, restarts, time.perf_counter() - t0)
+
+
+def _warm_up(pending: list[tuple[int, ScenarioTask]], observer: BatchObserver | None) -> None:
+    """Compile the kernels of every planner the pending rows use, saying so if it compiles."""
+    from agpipe.warmup import ensure_compiled
+
+    say = getattr(observer, "note", None)
+    took = ensure_compiled(sorted({task.scenario.planner for _, task in pending}), say)
+    if took is not None and say is not None:
+        say(f"compiled in {took:.1f} s; later runs load them from the cache")
 
 
 def _prepare(

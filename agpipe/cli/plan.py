@@ -133,6 +133,7 @@ def plan(
         resolution=resolution,
         smooth=smooth,
     )
+    _warm_up(planner)
     result = replace(plan_scenario(scenario), input_hash=scenario.input_hash())
     write_results(out, [result])
     if (mcap or rrd) and result.grid is not None:
@@ -150,6 +151,19 @@ def plan(
         return
     typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
     raise typer.Exit(1)
+
+
+def _warm_up(planner: str) -> None:
+    """Compile the planner's kernels first when they are not cached, saying so, so that
+    "planned in" is planning time (agpipe.warmup)."""
+    from agpipe.warmup import ensure_compiled
+
+    def say(text: str) -> None:
+        typer.echo(text, err=True)
+
+    took = ensure_compiled([planner], say)
+    if took is not None:
+        say(f"compiled in {took:.1f} s; later runs load them from the cache")
 
 
 def _write_viewers(

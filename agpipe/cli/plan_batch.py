@@ -62,6 +62,10 @@ class ProgressDisplay:
     def __exit__(self, *exc: object) -> None:
         self.progress.stop()
 
+    def note(self, text: str) -> None:
+        """One line of its own (the kernels' compile, agpipe.warmup)."""
+        self.console.print(text, markup=False, highlight=False)
+
     def started(self, total: int, to_plan: int, where: str) -> None:
         self.console.print(f"planning {to_plan} of {total} scenarios on {where}")
         self.progress.update(self._task, total=total)
@@ -168,7 +172,11 @@ def plan_batch(
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
 
     options = BatchOptions(
-        resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
+        resume=resume,
+        write_mcap=not no_mcap,
+        write_rrd=rerun,
+        rate_hz=check_rate(rate),
+        warm_up=scheduler is None,  # a Dask cluster's workers have their own caches
     )
     console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:

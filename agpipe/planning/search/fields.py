@@ -34,13 +34,8 @@ from agpipe.planning.search.ground import drive_search_ws
 from agpipe.planning.search.layered import layered_search_ws
 from agpipe.planning.search.params import (
     F_ALLOW_DRIVE,
-    F_DOWN,
-    F_DZ,
     F_HMODE,
-    F_LEAST_EDGE,
     F_NODE_W,
-    F_PER_M,
-    F_STEP,
     G_CELL,
     G_COS_TURN,
     G_HKIND,
@@ -92,7 +87,19 @@ def ground_field(
     return dist, link, expansions
 
 
-@njit(cache=True)
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` as a read-only view: the planners pass the grid's read-only arrays, and numba
+    compiles one specialisation per writability, so the field passes the same kind."""
+    if not a.flags.writeable:
+        return a
+    view = a.view()
+    view.setflags(write=False)
+    return view
+
+
+_NO_TABLE = _read_only(np.empty(0))  # the flight field has no drive edges
+
+
 def flight_field(
     base: np.ndarray,
     rows: int,
@@ -114,9 +121,12 @@ def flight_field(
     ``fp`` is the robot's flight parameter vector (:func:`agpipe.planning.graph.flight_params`;
     its clearance, level spacing and flight coefficients are read). ``dist`` starts at
     ``source_cost_j`` at the source (the take-off and climb before it, or the descent and
-    landing after it), so a look-up is already the energy of the whole flight. It runs on the
-    bucket queue (every flight edge costs at least ``per_m * min(cell, dz)``). Flight node
+    landing after it), so a look-up is already the energy of the whole flight. Flight node
     ``j`` here is ``cell*levels + level`` (the layered graph's node ``N + j``).
+
+    A Python function around the kernel, called with the same argument types as the planners'
+    own layered searches, so the kernel is compiled once (a jitted caller passed literal
+    constants and a writable table: a second specialisation, a third of the cold compile).
     """
     n = rows * cols
     total = n * (levels + 1)
@@ -131,26 +141,21 @@ def flight_field(
     gp[G_CELL] = cell_m
     gp[G_HKIND] = H_ZERO
     gp[G_COS_TURN] = -1.0
-    flight = fp.copy()
+    flight = np.array(fp, dtype=np.float64)  # a copy
     flight[F_HMODE] = HMODE_ADMISSIBLE
     flight[F_ALLOW_DRIVE] = 0.0
     flight[F_NODE_W] = 0.0
-    if flight[F_STEP] >= 0.0 and flight[F_DOWN] >= 0.0:
-        # Every flight edge is at least min(cell, dz) long and pays per_m per metre.
-        flight[F_LEAST_EDGE] = flight[F_PER_M] * min(cell_m, flight[F_DZ])
+    ground = _read_only(np.ascontiguousarray(base, dtype=np.float64))
     _, _, expansions = layered_search_ws(
-        np.empty(0), base, base, no_edges, no_edges, np.zeros(1), rows, cols, levels,
-        n + source, -1, gp, flight, reverse, marks, n_targets, source_cost_j, max_expansions,
-        (g, parent, stamp, pos), 1,
+        _NO_TABLE, ground, ground, no_edges, no_edges, np.zeros(1), int(rows), int(cols),
+        int(levels), int(n + source), -1, gp, flight, bool(reverse), marks, int(n_targets),
+        float(source_cost_j), int(max_expansions), (g, parent, stamp, pos), 1,
     )  # fmt: skip
-    dist = np.full(n * levels, np.inf)
-    link = np.full(n * levels, -1, dtype=np.int64)
-    for j in range(n * levels):
-        if stamp[n + j] >= 2:
-            dist[j] = g[n + j]
-            if parent[n + j] >= 0:
-                link[j] = parent[n + j] - n
-    return dist, link, expansions
+    settled = stamp[n:] >= 2
+    dist = np.where(settled, g[n:], np.inf)
+    links = parent[n:].astype(np.int64)
+    link = np.where(settled & (links >= 0), links - n, -1)
+    return dist, link, int(expansions)
 
 
 def follow_links(link: np.ndarray, node: int, source: int) -> np.ndarray:

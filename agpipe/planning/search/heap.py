@@ -53,8 +53,9 @@ def heap_grow(keys: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarr
     size = keys.shape[0]
     nk = np.empty(2 * size, dtype=keys.dtype)
     nn = np.empty(2 * size, dtype=nodes.dtype)
-    nk[:size] = keys
-    nn[:size] = nodes
+    for i in range(size):  # a loop, not a slice assignment: that compiles numba's shape-error
+        nk[i] = keys[i]  # message formatting (str, unicode concat), seconds of a cold start
+        nn[i] = nodes[i]
     return nk, nn
 
 
