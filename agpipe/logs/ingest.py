@@ -194,18 +194,16 @@ def _read(
     log: LogPath, profile: Profile | None, inference: ModeInference
 ) -> tuple[Profile, Any, Any, dict[str, StreamTable], bool]:
     ulog = log.format is LogFormat.ULOG
-    table = log.format.is_table
-    if profile is not None and (profile.ulog != ulog or (profile.table is not None) != table):
-        raise LogError(
-            f"{log.path}: profile {profile.name} reads {profile.reads}, not {log.format} logs"
-        )
-    if table and profile is None:
+    if profile is not None and log.format not in profile.reads:
+        kind = ", ".join(str(f) for f in profile.reads)
+        raise LogError(f"{log.path}: profile {profile.name} reads {kind} logs, not {log.format}")
+    if log.format.is_table and profile is None:
         raise LogError(f"{log.path}: a telemetry table needs a table profile (base = table)")
     try:
         source = open_log(log, _interest(profile) if ulog else None, profile)
         try:
             topics = source.topics()
-            chosen_profile = profile or detect_profile(ulog, topics)
+            chosen_profile = profile or detect_profile(log.format, topics)
             selection = select_topics(chosen_profile, topics)
             if not selection.chosen:
                 raise _none_found(log, chosen_profile, topics)

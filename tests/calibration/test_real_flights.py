@@ -1,5 +1,6 @@
-"""The three real px4-ulog-rs flights (three airframes, one documented prior each) and all real
-logs in one folder with the default prior (skipped when ../shared/data is absent)."""
+"""The four real flights (three px4-ulog-rs airframes and the ArduCopter DataFlash log, one
+documented prior each) and all real logs in one folder with the default prior (skipped when
+../shared/data is absent)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ FLIGHTS = {
     "px4_quad_8s_flight_86s.ulg": "px4_quad_8s_prior.toml",
     "px4_x500_4s_mission_89s.ulg": "px4_x500_prior.toml",
     "px4_quad_6s_esc_39s.ulg": "px4_quad_6s_prior.toml",
+    "arducopter_4s_flight_243s.bin": "arducopter_4s_prior.toml",
 }
 SCHEMA = json.loads((REPO / "schemas" / "calibration.json").read_text())
 
@@ -124,7 +126,7 @@ def test_all_real_logs_with_the_default_prior_report_the_mismatch(
     result = CliRunner().invoke(app, [*args, "--report", str(tmp_path / "rep"), "-q"])
     assert result.exit_code == 1, result.output
     assert "warning: prior mismatch: hover power" in result.output
-    assert "runs for energy: 3 used, 4 excluded" in result.output
+    assert "runs for energy: 4 used, 4 excluded" in result.output
     robot = load_robot(tmp_path / "r.toml")
     assert any("hover power" in c for c in robot.calibration["contradictions"])
     assert robot.energy.motor_efficiency == 0.58  # never written above 1
