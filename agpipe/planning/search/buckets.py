@@ -72,8 +72,9 @@ def bucket_room(
     size = 2 * entry.shape[0] + pushes
     ne = np.empty(size, dtype=np.int32)
     nl = np.empty(size, dtype=np.int32)
-    ne[:used] = entry[:used]
-    nl[:used] = link[:used]
+    for i in range(used):  # a loop: a slice assignment compiles numba's shape-error message
+        ne[i] = entry[i]
+        nl[i] = link[i]
     return ne, nl
 
 
@@ -84,7 +85,8 @@ def bucket_heads(heads: np.ndarray, b: int) -> np.ndarray:
     while size <= b:
         size *= 2
     out = np.full(size, -1, dtype=np.int32)
-    out[: heads.shape[0]] = heads
+    for i in range(heads.shape[0]):
+        out[i] = heads[i]
     return out
 
 

@@ -34,8 +34,13 @@ from agpipe.planning.search.ground import drive_search_ws
 from agpipe.planning.search.layered import layered_search_ws
 from agpipe.planning.search.params import (
     F_ALLOW_DRIVE,
+    F_DOWN,
+    F_DZ,
     F_HMODE,
+    F_LEAST_EDGE,
     F_NODE_W,
+    F_PER_M,
+    F_STEP,
     G_CELL,
     G_COS_TURN,
     G_HKIND,
@@ -121,7 +126,8 @@ def flight_field(
     ``fp`` is the robot's flight parameter vector (:func:`agpipe.planning.graph.flight_params`;
     its clearance, level spacing and flight coefficients are read). ``dist`` starts at
     ``source_cost_j`` at the source (the take-off and climb before it, or the descent and
-    landing after it), so a look-up is already the energy of the whole flight. Flight node
+    landing after it), so a look-up is already the energy of the whole flight. It runs on the
+    bucket queue (every flight edge costs at least ``per_m * min(cell, dz)``). Flight node
     ``j`` here is ``cell*levels + level`` (the layered graph's node ``N + j``).
 
     A Python function around the kernel, called with the same argument types as the planners'
@@ -145,6 +151,10 @@ def flight_field(
     flight[F_HMODE] = HMODE_ADMISSIBLE
     flight[F_ALLOW_DRIVE] = 0.0
     flight[F_NODE_W] = 0.0
+    if flight[F_STEP] >= 0.0 and flight[F_DOWN] >= 0.0:
+        # Every flight edge is at least min(cell, dz) long and pays per_m per metre: the field
+        # runs on the bucket queue.
+        flight[F_LEAST_EDGE] = flight[F_PER_M] * min(cell_m, flight[F_DZ])
     ground = _read_only(np.ascontiguousarray(base, dtype=np.float64))
     _, _, expansions = layered_search_ws(
         _NO_TABLE, ground, ground, no_edges, no_edges, np.zeros(1), int(rows), int(cols),
