@@ -28,6 +28,7 @@ from agpipe.csvfile import read_csv_table
 from agpipe.errors import AgpipeError, ConfigError
 
 __all__ = [
+    "MAP_KEYS",
     "MASS_UNITS",
     "ColumnUnit",
     "RunFacts",
@@ -40,9 +41,10 @@ __all__ = [
 MASS_UNITS: Mapping[str, float] = {"kg": 1.0, "g": 1e-3, "lb": 0.45359237, "oz": 0.028349523125}
 """Mass units of a facts table's mass and payload columns, in kilograms."""
 
-_COLUMN_KEYS = ("run_id", "start", "start_date", "start_time")
 _MASS_KEYS = ("mass_kg", "payload_kg")
-MAP_KEYS = (*_COLUMN_KEYS[:1], *_MASS_KEYS, *_COLUMN_KEYS[1:], "time_zone")
+_START_KEYS = ("start", "start_date", "start_time")
+MAP_KEYS = ("run_id", *_MASS_KEYS, *_START_KEYS, "time_zone")
+"""The keys of a runs map (``--runs-map`` and a profile's ``[runs]``, which also has ``file``)."""
 _CLOCK = re.compile(r"^(\d{1,2}):(\d{2})(?::(\d{2})(\.\d+)?)?$")
 
 
@@ -84,7 +86,7 @@ class RunsMap:
             value = getattr(self, key)
             if value is not None:
                 parts.append(f"{key}={value.column}:{value.unit}")
-        for key in _COLUMN_KEYS[1:]:
+        for key in _START_KEYS:
             if getattr(self, key):
                 parts.append(f"{key}={getattr(self, key)}")
         if self.has_start:
