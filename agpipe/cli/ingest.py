@@ -43,16 +43,18 @@ def ingest(
         str,
         typer.Option(
             "--profile",
-            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, table, or a profile "
-            "TOML file (see docs/ingest.md; a table profile maps CSV/Parquet columns).",
+            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, ardupilot, table, "
+            "or a profile TOML file (see docs/ingest.md; a table profile maps CSV/Parquet "
+            "columns).",
         ),
     ] = "auto",
     fly_height_m: Annotated[
         float,
         typer.Option(
             "--fly-height",
-            help="Mode inference without a mode topic or land detector: height above the start "
-            "(m) above which the robot counts as flying.",
+            help="Mode inference without a mode topic or land detector: height above the "
+            "take-off point (m) above which the robot counts as flying (with the vertical speed "
+            "and the IMU; see docs/ingest.md, Mode).",
             min=0.0,
         ),
     ] = ModeInference.fly_height_m,
