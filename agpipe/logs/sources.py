@@ -6,7 +6,9 @@ from collections.abc import Collection, Sequence
 from typing import Protocol
 
 from agpipe.errors import LogError
-from agpipe.logs.formats import LogPath
+from agpipe.logs.dataflash import DataFlashSource
+from agpipe.logs.formats import LogFormat, LogPath
+from agpipe.logs.mavlink import TlogSource
 from agpipe.logs.profiles import Profile
 from agpipe.logs.rosbag import BagSource
 from agpipe.logs.tables import TableSource
@@ -45,10 +47,12 @@ def open_log(
     log: LogPath, interest: Collection[str] | None = None, profile: Profile | None = None
 ) -> LogSource:
     """Open ``log`` with the reader of its format (rosbags for bags and MCAP, pyulog for ULog,
+    pymavlink for ArduPilot DataFlash and MAVLink tlogs,
     :class:`~agpipe.logs.tables.TableSource` for CSV and Parquet telemetry).
 
     ``interest`` names the ULog messages worth parsing (``None``: all); bags list every topic
-    from their index, so it does not apply to them. A table is read through ``profile`` (a
+    from their index, and DataFlash and tlog readers decode only what :meth:`LogSource.read`
+    asks for, so it does not apply to them. A table is read through ``profile`` (a
     table profile: its columns and time). Raises :class:`~agpipe.errors.LogError` naming the
     file when it cannot be read at all.
     """
@@ -58,4 +62,8 @@ def open_log(
         if profile is None or profile.table is None:
             raise LogError(f"{log.path}: a telemetry table needs a table profile (base = table)")
         return TableSource(log, profile)
+    if log.format is LogFormat.DATAFLASH:
+        return DataFlashSource(log)
+    if log.format is LogFormat.TLOG:
+        return TlogSource(log)
     return ULogSource(log, interest)
