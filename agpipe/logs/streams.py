@@ -30,9 +30,11 @@ from agpipe.logs.modes import (
     ModeInference,
     ModeTrace,
     mode_from_armed,
-    mode_from_height,
     mode_from_labels,
     mode_from_landed,
+    mode_from_motion,
+    off_the_ground,
+    still_rotors,
 )
 from agpipe.logs.profiles import STREAMS, Profile
 from agpipe.logs.topics import (
@@ -52,6 +54,7 @@ _MAX_PLAUSIBLE_V = 250.0  # a 60S pack is 250 V full; beyond it a voltage is mV,
 _MAX_PLAUSIBLE_A = 2000.0
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
+_PX4_ARMED = 2  # vehicle_status ARMING_STATE_ARMED
 
 
 class StreamTable(NamedTuple):
@@ -144,22 +147,28 @@ def _implausible_units(topic: str, voltage: FloatArray, current: FloatArray) -> 
     return out
 
 
+def _orientation(t: _Timed) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """Roll, pitch, yaw of a topic in its own frames: from its quaternion, else from its Euler
+    angles (ArduPilot logs Euler angles), ``None`` when it has neither."""
+    if all(t.has(f"q{a}") for a in "wxyz"):
+        return quat_to_euler(*(t.value(f"q{a}") for a in "wxyz"))
+    if all(t.has(name) for name in ATTITUDE):
+        r, p, y = (t.value(name) for name in ATTITUDE)
+        return r, p, y
+    return None
+
+
 def _attitude(
     own: _Timed, other: _Timed | None, ned: bool, other_ned: bool
 ) -> tuple[tuple[FloatArray, FloatArray, FloatArray], str]:
-    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion, else from the
-    attitude topic ``other`` interpolated, else from its yaw alone."""
+    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion or Euler angles,
+    else from the attitude topic ``other`` interpolated, else from its yaw alone."""
     nan = np.full(own.t_ns.shape, np.nan)
-    if all(own.has(f"q{a}") for a in "wxyz"):
-        rpy = quat_to_euler(*(own.value(f"q{a}") for a in "wxyz"))
-        return (ned_to_enu_attitude(*rpy) if ned else rpy), "orientation from the same messages"
-    if all(own.has(name) for name in ATTITUDE):
-        euler = (own.value("roll_rad"), own.value("pitch_rad"), own.value("yaw_rad"))
-        return (
-            ned_to_enu_attitude(*euler) if ned else euler
-        ), "roll, pitch, yaw from the same rows"
-    if other is not None and all(other.has(f"q{a}") for a in "wxyz"):
-        r, p, y = quat_to_euler(*(other.value(f"q{a}") for a in "wxyz"))
+    if (rpy := _orientation(own)) is not None:
+        what = "orientation" if own.has("qw") else "roll, pitch, yaw"
+        return (ned_to_enu_attitude(*rpy) if ned else rpy), f"{what} from the same messages"
+    if other is not None and (rpy := _orientation(other)) is not None:
+        r, p, y = rpy
         if other_ned:
             r, p, y = ned_to_enu_attitude(r, p, y)
         out = (
@@ -304,9 +313,34 @@ def _wind(w: _Timed, profile: Profile) -> StreamTable:
     return StreamTable("wind", columns, (w.raw.topic,), w.note, notes, w.warnings)
 
 
+def _says(t: _Timed, name: str) -> bool:
+    """True when topic ``t`` has a finite ``name`` value in some message."""
+    return len(t.rows) > 0 and t.has(name) and bool(np.isfinite(t.value(name)).any())
+
+
+def _from_motion(
+    pose: StreamTable, imu: StreamTable | None, params: ModeInference
+) -> tuple[ModeTrace, int | None]:
+    """The motion rule's trace, and the first pose time at which the IMU said the rotors were
+    still (``None``: never, or no usable IMU)."""
+    t = pose.columns["t_ns"]
+    if imu is not None and len(imu):
+        accel = np.sqrt(
+            sum(np.asarray(imu.columns[k], dtype=np.float64) ** 2 for k in ACCELERATION)
+        )
+        still, imu_note = still_rotors(t, imu.columns["t_ns"], accel, params)
+    else:
+        still, imu_note = np.zeros(t.shape, dtype=bool), "no IMU"
+    trace = mode_from_motion(
+        t, pose.columns["z_m"], pose.columns["vz_mps"], still, params, imu_note
+    )
+    return trace, (int(t[still][0]) if still.any() else None)
+
+
 def _mode(
     timed: Mapping[str, _Timed],
     pose: StreamTable | None,
+    imu: StreamTable | None,
     profile: Profile,
     inference: ModeInference,
 ) -> StreamTable | None:
@@ -321,14 +355,31 @@ def _mode(
             listed = ", ".join(f"{k!r} x{n}" for k, n in sorted(unknown.items()))
             warnings.append(f"mode ({m.raw.topic}): labels not understood, rows dropped: {listed}")
         source = m
-    elif (m := timed.get("land_detected")) is not None and len(m.rows):
-        trace, source = mode_from_landed(m.t_ns, m.value("landed")), m
+    elif (m := timed.get("land_detected")) is not None and _says(m, "landed"):
+        trace, source = mode_from_landed(m.t_ns, m.value("landed"), m.raw.resolved["landed"]), m
     elif (m := timed.get("vehicle_status")) is not None and len(m.rows):
-        trace, source = mode_from_armed(m.t_ns, m.value("arming_state")), m
+        if m.has("arming_state"):
+            armed = np.where(np.isfinite(s := m.value("arming_state")), s == _PX4_ARMED, np.nan)
+        else:
+            armed = m.value("armed")
+        trace, source = (
+            mode_from_armed(
+                m.t_ns, armed, m.raw.resolved.get("arming_state") or m.raw.resolved["armed"]
+            ),
+            m,
+        )
     elif pose is not None and len(pose):
-        trace = mode_from_height(pose.columns["t_ns"], pose.columns["z_m"], inference)
+        trace = _from_motion(pose, imu, inference)[0]
     if trace is None or not len(trace.modes):
         return None
+    notes = [f"mode: {trace.note}"]
+    if source is not None and source.raw.slot != "mode" and pose is not None and len(pose):
+        trace, dropped = off_the_ground(trace, *_from_motion(pose, imu, inference))
+        if dropped:
+            notes.append(
+                f"mode: {len(dropped)} flight(s) of {source.raw.topic} taken as ground time: "
+                f"the motion never had the robot airborne in them ({', '.join(dropped)})"
+            )
     inferred = source is None or source.raw.slot != "mode"
     columns = {
         "t_ns": trace.t_ns,
@@ -342,9 +393,7 @@ def _mode(
         assert pose is not None
         topics, time_note = pose.topics, f"pose times ({pose.time_source})"
     warnings += source.warnings if source is not None else []
-    return StreamTable(
-        "mode", columns, topics, time_note, [f"mode: {trace.note}"], warnings, inferred
-    )
+    return StreamTable("mode", columns, topics, time_note, notes, warnings, inferred)
 
 
 def build_streams(
@@ -354,7 +403,7 @@ def build_streams(
 
     A stream whose slot has no topic, or whose topic has no message, is left out; the mode is
     inferred (``inferred`` True) when the log has no mode topic but a land detector, arming
-    state or pose.
+    state or pose (with the IMU, see :func:`~agpipe.logs.modes.mode_from_motion`).
     """
     stream_of = {s.name: s.stream for s in profile.slots}
     timed = {slot: _timed(r, profile, stream_of[slot]) for slot, r in raw.items()}
@@ -370,7 +419,7 @@ def build_streams(
         tables["gnss"] = _gnss(g)
     if (w := timed.get("wind")) is not None and len(w.rows):
         tables["wind"] = _wind(w, profile)
-    mode = _mode(timed, tables.get("pose"), profile, inference)
+    mode = _mode(timed, tables.get("pose"), tables.get("imu"), profile, inference)
     if mode is not None:
         tables["mode"] = mode
     return {s: tables[s] for s in STREAMS if s in tables}

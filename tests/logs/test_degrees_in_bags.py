@@ -125,7 +125,10 @@ def test_lonlat_odometry_ingests_to_metric_positions_with_a_note(
         assert line.endswith("converted to UTM metres, EPSG:32617")
         notes = json.loads(runs.loc[flight, "notes"])
         assert any(n.startswith("pose: positions were lon/lat degrees") for n in notes)
-        assert any("/anemometer (anemometer/msg/Anemometer)" in n for n in notes)  # not used
+        wind = read_run(out, flight)["wind"]  # the custom anemometer message, by field name
+        np.testing.assert_allclose(wind["speed_mps"], [r["wind_speed"] for r in rows[flight]])
+        np.testing.assert_allclose(wind["direction_deg"], [r["wind_angle"] for r in rows[flight]])
+        assert json.loads(runs.loc[flight, "topics"])["wind"] == ["/anemometer"]
         pose = read_run(out, flight)["pose"]
         assert (pose["frame"] == "EPSG:32617").all()
         # against rasterio's transform of the raw values, row by row
@@ -159,3 +162,19 @@ def test_utm_distances_match_the_ellipsoid() -> None:
     for j, want in zip((1, 2), expected, strict=True):
         utm = math.hypot(east[j] - east[0], north[j] - north[0])
         assert utm == pytest.approx(want, rel=6e-4)
+
+
+def test_lonlat_declared_in_a_bag_profile(fleet: Path, tmp_path: Path) -> None:
+    bag = tmp_path / "14.bag"
+    write_raw_bag(fleet / "14.csv", bag)
+    profile = tmp_path / "gx5.toml"
+    profile.write_text('base = "ros"\n[pose]\ntopic = "/nav/odom"\nposition = "lonlat"\n')
+    out = tmp_path / "out"
+    args = ["ingest", str(bag), "--out", str(out), "--profile", str(profile), "--workers", "1"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "positions were lon/lat degrees (declared lon/lat degrees by the profile)" in (
+        result.output
+    )
+    assert "warning" not in result.output  # the velocities agree with the declaration
+    assert (read_run(out, "14")["pose"]["frame"] == "EPSG:32617").all()
