@@ -112,7 +112,8 @@ def _print(
     unc = result.uncertainty
     if unc is not None:
         print(
-            f"[uncertainty] written: fly_log_sigma {unc.fly_log_sigma:.4f}, drive_log_sigma "
+            f"[uncertainty] written: fly bias {unc.fly_log_bias:+.4f} sigma "
+            f"{unc.fly_log_sigma:.4f}, drive bias {unc.drive_log_bias:+.4f} sigma "
             f"{unc.drive_log_sigma:.4f}, dof {unc.dof:g} ({unc.source})"
         )
     return errors
