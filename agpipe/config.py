@@ -44,8 +44,6 @@ __all__ = [
 
 FORMAT_VERSION = 1
 
-# (low, high, low_inclusive) bounds per key; checked on load and construction.
-_INF = math.inf
 
 
 @dataclass(frozen=True)
@@ -202,52 +200,62 @@ _SECTIONS: dict[str, type[Any]] = {
     "optimiser": OptimiserParams,
 }
 
-_POSITIVE = (0.0, _INF, False)
-_NONNEG = (0.0, _INF, True)
+def _positive(high: float) -> tuple[float, float, bool]:
+    return (0.0, high, False)
+
+
+def _nonneg(high: float) -> tuple[float, float, bool]:
+    return (0.0, high, True)
+
+
 _FRACTION = (0.0, 1.0, True)
 _ANGLE = (0.0, 90.0, False)
+# Physical bounds, generous but finite: a mass of 1e308 kg is a typo, and the energy model's
+# powers of it overflow before any search starts.
+_LENGTH_M = 1e6
+_ENERGY_J = 1e9
 
 _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
     "energy": {
-        "mass_kg": _POSITIVE,
-        "air_density_kgpm3": _POSITIVE,
-        "gravity_mps2": _POSITIVE,
-        "prop_radius_m": _POSITIVE,
+        "mass_kg": _positive(10_000.0),
+        "air_density_kgpm3": _positive(10.0),
+        "gravity_mps2": _positive(100.0),
+        "prop_radius_m": _positive(20.0),
         "n_props": (1, 64, True),
         "motor_efficiency": (0.0, 1.0, False),
-        "friction_coefficient": _NONNEG,
-        "drag_coefficient": _NONNEG,
-        "v_fly_mps": _POSITIVE,
-        "v_drive_mps": _POSITIVE,
-        "area_fly_m2": _NONNEG,
-        "area_drive_m2": _NONNEG,
-        "standby_energy_j": _NONNEG,
-        "transform_energy_j": _NONNEG,
-        "battery_capacity_wh": _POSITIVE,
+        "friction_coefficient": _nonneg(10.0),
+        "drag_coefficient": _nonneg(100.0),
+        "v_fly_mps": _positive(300.0),
+        "v_drive_mps": _positive(100.0),
+        "area_fly_m2": _nonneg(1000.0),
+        "area_drive_m2": _nonneg(1000.0),
+        "standby_energy_j": _nonneg(_ENERGY_J),
+        "transform_energy_j": _nonneg(_ENERGY_J),
+        "battery_capacity_wh": _positive(1e7),
         "drive_regen_fraction": _FRACTION,
-        "transform_time_s": _NONNEG,
+        "transform_time_s": _nonneg(86_400.0),
     },
     "limits": {
         "max_pitch_deg": _ANGLE,
         "max_roll_deg": _ANGLE,
-        "max_step_m": _POSITIVE,
-        "step_span_m": _POSITIVE,
+        "max_step_m": _positive(10_000.0),
+        "step_span_m": _positive(10_000.0),
         "max_turn_deg": (0.0, 180.0, True),
         "landing_max_slope_deg": _ANGLE,
     },
     "planner": {
         "takeoff_threshold": (1, 10_000, True),
-        "distance_weight_j_per_m": _NONNEG,
-        "dz_m": _POSITIVE,
-        "clearance_m": _NONNEG,
-        "ceiling_agl_m": _POSITIVE,
-        "direct_flight_distance_m": _NONNEG,
-        "c_escape_m": _NONNEG,
-        "c_landing_m": _POSITIVE,
-        "epsilon_m": _NONNEG,
+        "distance_weight_j_per_m": _nonneg(_ENERGY_J),
+        "dz_m": _positive(10_000.0),
+        "clearance_m": _nonneg(10_000.0),
+        "ceiling_agl_m": _positive(100_000.0),
+        "direct_flight_distance_m": _nonneg(_LENGTH_M),
+        "c_escape_m": _nonneg(_LENGTH_M),
+        "c_landing_m": _positive(_LENGTH_M),
+        "epsilon_m": _nonneg(10_000.0),
         "soc_ref": (0.0, 1.0, False),
         "max_switches": (0, 10_000, True),
-        "takeoff_exclusion_m": _NONNEG,
+        "takeoff_exclusion_m": _nonneg(_LENGTH_M),
         "max_expansions": (1, 10**12, True),
     },
     "battery": {
@@ -256,13 +264,13 @@ _RANGES: dict[str, dict[str, tuple[float, float, bool]]] = {
         "n_cells": (0, 64, True),
     },
     "optimiser": {
-        "alpha": _NONNEG,
-        "alpha_soc_gain": _NONNEG,
-        "weight_gx": _NONNEG,
-        "weight_gy": _NONNEG,
-        "weight_gz": _NONNEG,
-        "search_radius_m": _POSITIVE,
-        "penalty_j": _POSITIVE,
+        "alpha": _nonneg(1e12),
+        "alpha_soc_gain": _nonneg(1e6),
+        "weight_gx": _nonneg(1e6),
+        "weight_gy": _nonneg(1e6),
+        "weight_gz": _nonneg(1e6),
+        "search_radius_m": _positive(_LENGTH_M),
+        "penalty_j": _positive(1e15),
         "bas_d0": (0.0, 1.0, False),
         "bas_delta0": (0.0, 1.0, False),
         "bas_d_decay": (0.0, 1.0, False),

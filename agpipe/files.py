@@ -31,6 +31,7 @@ __all__ = [
     "atomic_path",
     "clean_stale_staging",
     "ensure_output_dir",
+    "ensure_output_file",
     "exclusive_lock",
     "publish_dir",
     "replace_file",
@@ -155,20 +156,60 @@ def _describe(err: OSError) -> str:
     return err.strerror or str(err)
 
 
+def _stat_problem(path: Path) -> str:
+    """Why ``path`` cannot be looked at ("" when it exists or simply does not): a name too long,
+    a symlink loop, a component that is a file, no permission."""
+    try:
+        os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):  # the caller names the file in the way
+        return ""
+    except OSError as err:
+        return _describe(err)
+    return ""
+
+
 def ensure_output_dir(path: Path, option: str = "--out", *, create: bool = False) -> Path:
     """Prove, before any work starts, that the output folder ``path`` can take files: it is a
     folder, or can be created as one, on a writable, real file system. Raises
-    :class:`~agpipe.errors.OutputError` naming ``option`` and the path when it is an existing
-    file, lies under /proc, /sys or /dev, or is not writable. Nothing is left behind unless
-    ``create`` (then the folder is made, and stale staging folders of dead runs removed)."""
+    :class:`~agpipe.errors.OutputError` naming ``option`` and the path when it is empty, an
+    existing file, lies under /proc, /sys or /dev, has a name too long or a symlink loop, or is
+    not writable (a read-only mount, an immutable folder, no permission). Nothing is left
+    behind unless ``create`` (then the folder is made, and stale staging folders of dead runs
+    removed)."""
+    return _ensure_dir(path, f"{option} {path}", create=create)
+
+
+def ensure_output_file(path: Path, option: str = "--out") -> Path:
+    """As :func:`ensure_output_dir` for a file to write at ``path`` (its folder must take a
+    file; ``path`` must not be an existing folder)."""
     where = f"{option} {path}"
+    if not str(path).strip():
+        raise OutputError(f"{option}: an empty path is not an output")
+    problem = _stat_problem(path)
+    if problem:
+        raise OutputError(f"{where}: {problem}")
+    if path.is_dir():
+        raise OutputError(f"{where}: is an existing folder, not a file")
+    _ensure_dir(path.parent, where, create=False, named=False)
+    return path
+
+
+def _ensure_dir(path: Path, where: str, *, create: bool, named: bool = True) -> Path:
+    """The checks of :func:`ensure_output_dir`; ``where`` names the option and the path the
+    user gave, which is ``path`` itself when ``named``, a file in it otherwise."""
+    if not str(path).strip():
+        raise OutputError(f"{where.split()[0]}: an empty path is not an output")
     resolved = path.absolute()
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, RuntimeError):
         resolved = path.resolve()
     if any(resolved == root or root in resolved.parents for root in _VIRTUAL_ROOTS):
         raise OutputError(f"{where}: is inside a kernel file system; choose a folder on disk")
+    problem = _stat_problem(path)
+    if problem:
+        raise OutputError(f"{where}: {problem}")
     if path.exists() and not path.is_dir():
-        raise OutputError(f"{where}: is an existing file, not a folder")
+        what = "is an existing file" if named else f"{path} is a file"
+        raise OutputError(f"{where}: {what}, not a folder")
     existing = path
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from agpipe import __version__
 from agpipe.config import RobotParams, load_robot
-from agpipe.errors import AgpipeError, PlanningError
+from agpipe.errors import AgpipeError, ConfigError, DemError, PlanningError
 from agpipe.lazy import lazy_module
 from agpipe.planning.graph import PlanningGrid, flight_levels, prepare
 from agpipe.planning.memory import check_plan_fits
@@ -148,7 +148,7 @@ class TerrainCache:
     def key(
         dem: Path, cell_size: float | None, resolution: float | None
     ) -> tuple[str, float | None, float | None]:
-        return (str(Path(dem).resolve()), cell_size, resolution)
+        return (_real_path(dem, DemError, "DEM"), cell_size, resolution)
 
     def terrain(self, dem: Path, cell_size: float | None, resolution: float | None) -> Terrain:
         """The loaded DEM (without derived layers)."""
@@ -161,7 +161,7 @@ class TerrainCache:
             return self.terrains[key]
 
     def robot(self, path: Path | None) -> RobotParams:
-        key = str(Path(path).resolve()) if path else ""
+        key = _real_path(path, ConfigError, "robot file") if path else ""
         with self.lock:
             if key not in self.robots:
                 self.robots[key] = load_robot(path)
@@ -173,6 +173,15 @@ NAME_CHOICES: Mapping[str, tuple[str, ...]] = {
     "optimizer": OPTIMIZER_CHOICES,
 }
 """The names a scenario's ``planner`` and ``optimizer`` may take (CLI options, CSV cells)."""
+
+
+def _real_path(path: Path, error: type[AgpipeError], what: str) -> str:
+    """``path`` resolved; a name too long or a symlink loop is ``error`` naming the file."""
+    try:
+        return str(Path(path).resolve())
+    except (OSError, RuntimeError) as err:  # RuntimeError: a symlink loop (Python < 3.13)
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else "a symlink loop"
+        raise error(f"{what} {path}: {reason}") from err
 
 
 def name_problems(values: Mapping[str, str | None]) -> dict[str, str]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import stat
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 from agpipe.csvfile import read_csv_table
 from agpipe.errors import ScenarioError
 from agpipe.outputs.parquet import safe_scenario_dir
+from agpipe.ranges import CELL_SIZE_M, EVALUATIONS, SEED, Range
 from agpipe.scenario import NAME_CHOICES, Scenario, name_problems
 
 __all__ = [
@@ -119,9 +121,9 @@ def _row(
     for name in ("soc0", "soc_ref"):
         fields[name] = _parse(values, name, problems, _finite_float)
     for name in ("cell_size", "resolution"):
-        fields[name] = _parse(values, name, problems, _positive_float)
-    fields["evaluations"] = _parse(values, "evaluations", problems, _positive_int)
-    fields["seed"] = _parse(values, "seed", problems, _seed)
+        fields[name] = _parse(values, name, problems, _cell_size)
+    fields["evaluations"] = _parse(values, "evaluations", problems, _integer_in(EVALUATIONS))
+    fields["seed"] = _parse(values, "seed", problems, _integer_in(SEED))
     fields["dem"] = _file(values, "dem", base, problems, required=True)
     fields["robot"] = _file(values, "robot", base, problems)
     fields["smooth"] = _parse(values, "smooth", problems, _boolean)
@@ -179,10 +181,10 @@ def _finite_float(text: str) -> float:
     return value
 
 
-def _positive_float(text: str) -> float:
+def _cell_size(text: str) -> float:
     value = _finite_float(text)
-    if value <= 0.0:
-        raise ValueError("expected a number > 0")
+    if not CELL_SIZE_M.contains(value):
+        raise ValueError(f"expected a number in the range {CELL_SIZE_M.text()}")
     return value
 
 
@@ -193,18 +195,14 @@ def _integer(text: str) -> int:
         raise ValueError("expected an integer") from None
 
 
-def _positive_int(text: str) -> int:
-    value = _integer(text)
-    if value < 1:
-        raise ValueError("expected an integer >= 1")
-    return value
+def _integer_in(bounds: Range) -> Callable[[str], int]:
+    def convert(text: str) -> int:
+        value = _integer(text)
+        if not bounds.contains(value):
+            raise ValueError(f"expected an integer in the range {bounds.text()}")
+        return value
 
-
-def _seed(text: str) -> int:
-    value = _integer(text)
-    if value < 0:
-        raise ValueError("expected an integer >= 0")
-    return value
+    return convert
 
 
 def _boolean(text: str) -> bool:
@@ -225,7 +223,14 @@ def _file(
             problems.append(f"{name} is empty")
         return None
     path = Path(os.path.normpath(base / text))
-    if not path.is_file():
+    try:
+        found = stat.S_ISREG(os.stat(path).st_mode)
+    except (FileNotFoundError, NotADirectoryError):
+        found = False
+    except OSError as err:  # a name too long, a symlink loop, no permission
+        problems.append(f"{name}: {path}: {err.strerror or err}")
+        return path
+    if not found:
         problems.append(f"{name}: file not found: {path}")
     return path
 

@@ -7,14 +7,24 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from agpipe.calibration import CalibrationOptions, CalibrationOutput, calibrate_paths
-from agpipe.cli.options import CellSizeOpt, ResolutionOpt, handle_errors
-from agpipe.files import ensure_output_dir
+from agpipe.cli.options import (
+    CellSizeOpt,
+    ResolutionOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    handle_errors,
+    number,
+    one_line,
+    out_path,
+    stderr_console,
+)
+from agpipe.files import ensure_output_dir, ensure_output_file
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 from agpipe.logs.parallel import ingest_pool
+from agpipe.ranges import CELL_SIZE_M, PERCENTILE
 
 __all__ = ["calibrate", "register"]
 
@@ -42,7 +52,7 @@ def calibrate(
         ),
     ],
     out: Annotated[
-        Path, typer.Option("--out", help="Robot TOML to write (atomically).", dir_okay=False)
+        Path, typer.Option("--out", help="Robot TOML to write (atomically).", parser=out_path)
     ],
     prior: Annotated[
         Path | None,
@@ -66,7 +76,7 @@ def calibrate(
     resolution: ResolutionOpt = None,
     report: Annotated[
         Path | None,
-        typer.Option("--report", help="Folder for report.md and the power plots.", file_okay=False),
+        typer.Option("--report", help="Folder for report.md and the power plots.", parser=out_path),
     ] = None,
     profile: Annotated[
         str,
@@ -77,8 +87,8 @@ def calibrate(
         typer.Option(
             "--drive-step",
             help="Planner grid step in metres (default: the DEM's cell size); needed for a "
-            "per-step standby energy and for the turn limit.",
-            min=0.0,
+            f"per-step standby energy and for the turn limit; {CELL_SIZE_M.text()}.",
+            parser=number(CELL_SIZE_M),
         ),
     ] = None,
     imu_mount: Annotated[
@@ -93,9 +103,8 @@ def calibrate(
         float,
         typer.Option(
             "--percentile",
-            help="Percentile of the sustained angles that becomes a limit.",
-            min=0.0,
-            max=100.0,
+            help=f"Percentile of the sustained angles that becomes a limit, {PERCENTILE.text()}.",
+            parser=number(PERCENTILE),
         ),
     ] = CalibrationOptions.limit_percentile,
     holdout: Annotated[
@@ -123,14 +132,8 @@ def calibrate(
         ),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
-    workers: Annotated[
-        int | None,
-        typer.Option("--workers", help="Local processes reading logs (default: all cores).", min=1),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option("--scheduler", help="Read logs on the Dask cluster at tcp://HOST:PORT."),
-    ] = None,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
 ) -> None:
     """Fit the energy model (motor efficiency, drag, rolling friction, standby, switch energy)
     by robust least squares on the measured power of every run, and the M-index limits (pitch,
@@ -145,14 +148,16 @@ def calibrate(
     robot kind), a warning line is printed, it is recorded in the robot file's [calibration]
     table, and the exit status is 1 unless --accept-prior-mismatch is given.
     """
-    ensure_output_dir(out.parent)  # before any log is read
+    ensure_output_file(out)  # before any log is read
+    if report is not None:
+        ensure_output_dir(report, "--report")
     options = CalibrationOptions(
         drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
     )
-    console = Console(stderr=True, quiet=quiet)
+    console = stderr_console(quiet=quiet)
     with Progress(
         SpinnerColumn(),
-        TextColumn("[progress.description]{task.description}"),
+        TextColumn("{task.description}", markup=False),
         TimeElapsedColumn(),
         console=console,
         transient=True,
@@ -182,7 +187,7 @@ def calibrate(
             pool=ingest_pool(workers, scheduler),
         )
     for failure in output.failures:
-        typer.echo(f"warning: {failure}", err=True)
+        typer.echo(f"warning: {one_line(failure)}", err=True)
     result = output.result
     typer.echo(result.screen_summary, err=True)
     for line in result.contradictions:

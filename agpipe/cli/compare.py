@@ -9,14 +9,24 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn
 
-from agpipe.cli.options import PLAN_DIR_OPTION, SCENARIO_OPTION, OutDirOpt, fail, handle_errors
+from agpipe.cli.options import (
+    PLAN_DIR_OPTION,
+    SCENARIO_OPTION,
+    OutDirOpt,
+    fail,
+    handle_errors,
+    number,
+    rate_option,
+    stderr_console,
+)
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.comparison import CompareOptions, RunPair, compare_batch, compare_run
 from agpipe.compare.metrics import CompareMetrics, MetricParams
+from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
+from agpipe.ranges import DISTANCE_M
 
 __all__ = ["compare", "metrics_line", "register"]
 
@@ -108,16 +118,13 @@ def compare(
         float | None,
         typer.Option(
             "--goal-tolerance",
-            help="Metres from the goal that count as arrived (default: one plan cell).",
-            min=0.0,
+            help=f"Metres from the goal that count as arrived (default: one plan cell), "
+            f"{DISTANCE_M.text()}.",
+            parser=number(DISTANCE_M),
         ),
     ] = None,
     rate: Annotated[
-        float,
-        typer.Option(
-            "--rate",
-            help="Playback rate (Hz) of the plan and the run in compare.mcap and compare.rrd.",
-        ),
+        float, rate_option("the plan and the run in compare.mcap and compare.rrd")
     ] = DEFAULT_RATE_HZ,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write compare.mcap.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Do not write compare.rrd.")] = False,
@@ -141,6 +148,7 @@ def compare(
             raise fail("--batch needs --runs (and --runs needs --batch)")
     elif plan is None or scenario is None or run is None:
         raise fail("give --plan DIR --scenario ID --run PATH (or --batch DIR --runs RUNS.csv)")
+    ensure_output_dir(out)  # an unusable --out fails now, not after reading the runs
     options = CompareOptions(
         align=TimeRequest.parse(align),
         align_params=AlignParams(position=position),
@@ -150,7 +158,7 @@ def compare(
         write_rrd=not no_rrd,
         rate_hz=check_rate(rate),
     )
-    console = Console(stderr=True, soft_wrap=True)
+    console = stderr_console()
     if batch is not None and runs is not None:
         progress = Progress(
             TextColumn("compare"),

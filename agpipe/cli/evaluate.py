@@ -6,14 +6,25 @@ import shlex
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from agpipe.cli.options import DemOpt, OutDirOpt, ResolutionOpt, RobotOpt, handle_errors
+from agpipe.cli.options import (
+    DemOpt,
+    OutDirOpt,
+    ResolutionOpt,
+    RobotOpt,
+    handle_errors,
+    number,
+    stderr_console,
+)
 from agpipe.config import load_robot
 from agpipe.evaluate import ExperimentSpec, evaluate, total_runs
+from agpipe.files import ensure_output_dir
 from agpipe.planning.names import OptimizerName
 from agpipe.planning.optimise import OPTIMIZERS
+from agpipe.ranges import EVALUATIONS, REGION_SIZE_M, SEED, SEEDS, SWITCHES, Range
+
+_PAIRS = Range(1, 1000, integer=True)
 
 __all__ = ["evaluate_command", "register"]
 
@@ -48,29 +59,56 @@ def evaluate_command(
     dem: DemOpt,
     out: OutDirOpt,
     seeds: Annotated[
-        int, typer.Option("--seeds", help="Seeds per optimiser and pair.", min=1)
+        int,
+        typer.Option(
+            "--seeds", help=f"Seeds per optimiser and pair, {SEEDS.text()}.", parser=number(SEEDS)
+        ),
     ] = 30,
     evaluations: Annotated[
         int,
-        typer.Option("--evaluations", help="Fitness evaluations per switching point.", min=1),
+        typer.Option(
+            "--evaluations",
+            help=f"Fitness evaluations per switching point, {EVALUATIONS.text()}.",
+            parser=number(EVALUATIONS),
+        ),
     ] = 200,
     resolution: ResolutionOpt = 12.0,
     region_size: Annotated[
-        float, typer.Option("--region-size", help="Side of each region in metres.", min=1.0)
+        float,
+        typer.Option(
+            "--region-size",
+            help=f"Side of each region, {REGION_SIZE_M.text()}.",
+            parser=number(REGION_SIZE_M),
+        ),
     ] = 3600.0,
-    pairs: Annotated[int, typer.Option("--pairs", help="Start/goal pairs per region.", min=1)] = 3,
+    pairs: Annotated[
+        int,
+        typer.Option(
+            "--pairs", help=f"Start/goal pairs per region, {_PAIRS.text()}.", parser=number(_PAIRS)
+        ),
+    ] = 3,
     pair_distance: Annotated[
         str, typer.Option("--pair-distance", help="MIN,MAX start-goal distance in metres.")
     ] = "1500,2500",
     max_switches: Annotated[
-        int, typer.Option("--max-switches", help="Keep pairs whose plan has at most this many.")
+        int,
+        typer.Option(
+            "--max-switches",
+            help=f"Keep pairs whose plan has at most this many, {SWITCHES.text()}.",
+            parser=number(SWITCHES),
+        ),
     ] = 6,
     optimizers: Annotated[
         str,
         typer.Option("--optimizers", help=f"Comma-separated, from {', '.join(OPTIMIZERS)}."),
     ] = ",".join(OPTIMIZERS),
     selection_seed: Annotated[
-        int, typer.Option("--selection-seed", help="Seed of the start/goal draws.")
+        int,
+        typer.Option(
+            "--selection-seed",
+            help=f"Seed of the start/goal draws, {SEED.text()}.",
+            parser=number(SEED),
+        ),
     ] = 0,
     robot: RobotOpt = None,
 ) -> None:
@@ -82,6 +120,7 @@ def evaluate_command(
     DIR/evaluation.md (tables: energy, saving against none, search time, R, Wilcoxon test
     against bas), DIR/runs.csv (one row per plan), DIR/paths.png and DIR/soc.png.
     """
+    ensure_output_dir(out)  # an unusable --out fails now, not after an hour of runs
     spec = ExperimentSpec(
         dem=dem,
         resolution_m=float(resolution) if resolution else 12.0,
@@ -111,7 +150,7 @@ def evaluate_command(
     if robot is not None:
         args.append(f"--robot {shlex.quote(str(robot))}")
     command = "agpipe evaluate " + " ".join(args)
-    console = Console(stderr=True)
+    console = stderr_console()
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),

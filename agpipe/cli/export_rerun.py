@@ -6,11 +6,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from agpipe.batch.export import ExportOutcome, export_rerun
-from agpipe.cli.options import handle_errors
+from agpipe.cli.options import handle_errors, out_path, rate_option, stderr_console
+from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
 __all__ = ["export_rerun_command", "register"]
@@ -20,16 +20,9 @@ __all__ = ["export_rerun_command", "register"]
 def export_rerun_command(
     out: Annotated[
         Path,
-        typer.Argument(
-            help="Output folder of agpipe plan-batch or agpipe plan.", exists=True, file_okay=False
-        ),
+        typer.Argument(help="Output folder of agpipe plan-batch or agpipe plan.", parser=out_path),
     ],
-    rate: Annotated[
-        float,
-        typer.Option(
-            "--rate", help="Playback rate (Hz) of each plan's timeline in the .rrd files."
-        ),
-    ] = DEFAULT_RATE_HZ,
+    rate: Annotated[float, rate_option("each plan's timeline in the .rrd files")] = DEFAULT_RATE_HZ,
 ) -> None:
     """Write DIR/rerun/<scenario_id>.rrd for every ok or infeasible scenario of DIR, from
     DIR/summary.parquet, the waypoints dataset and DIR/switch_points.parquet; each DEM is read
@@ -38,7 +31,9 @@ def export_rerun_command(
     Exit status 0 when every such scenario was written, 1 when some could not be (each is
     named on stderr), 2 when DIR holds no summary.
     """
-    console = Console(stderr=True, soft_wrap=True, highlight=False)
+    ensure_output_dir(out, "DIR")  # before any DEM is read
+    ensure_output_dir(out / "rerun", "DIR")
+    console = stderr_console()
     progress = Progress(
         TextColumn("export-rerun"),
         BarColumn(),

@@ -7,16 +7,24 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.cli.options import (
+    OutDirOpt,
+    SchedulerOpt,
+    fail,
+    handle_errors,
+    number,
+    one_line,
+    stderr_console,
+)
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
 from agpipe.logs.formats import LogPath, discover_logs
 from agpipe.logs.ingest import IngestFailure, RunRecord, resolve_profile
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.parallel import ingest_paths, ingest_pool
+from agpipe.ranges import FLY_HEIGHT_M, WORKERS
 
 __all__ = ["ingest", "register"]
 
@@ -45,8 +53,8 @@ def ingest(
         typer.Option(
             "--fly-height",
             help="Mode inference without a mode topic or land detector: height above the start "
-            "(m) above which the robot counts as flying.",
-            min=0.0,
+            f"(m) above which the robot counts as flying, {FLY_HEIGHT_M.text()}.",
+            parser=number(FLY_HEIGHT_M),
         ),
     ] = ModeInference.fly_height_m,
     workers: Annotated[
@@ -54,18 +62,11 @@ def ingest(
         typer.Option(
             "--workers",
             help="Local worker processes, one log per task (default: all cores; 1 reads the "
-            "logs one after the other in one worker).",
-            min=1,
+            f"logs one after the other in one worker), {WORKERS.text()}.",
+            parser=number(WORKERS),
         ),
     ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            help="Read the logs on an existing Dask cluster at this address (tcp://HOST:PORT); "
-            "its workers must see the logs and OUT at the same paths.",
-        ),
-    ] = None,
+    scheduler: SchedulerOpt = None,
     resume: Annotated[
         bool,
         typer.Option(
@@ -95,11 +96,11 @@ def ingest(
     chosen = resolve_profile(profile)
     found = discover_logs(paths)
     ensure_output_dir(out)  # before any log is read
-    console = Console(stderr=True, quiet=quiet)
+    console = stderr_console(quiet=quiet)
     done: list[RunRecord] = []
 
     with Progress(
-        TextColumn("[progress.description]{task.description}"),
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
@@ -141,11 +142,11 @@ def ingest(
                 f"{counts}{missing}{warned}"
             )
             for warning in run.warnings:
-                typer.echo(f"  warning: {warning}")
+                typer.echo(f"  warning: {one_line(warning)}")
         skipped = f", {len(result.unchanged)} unchanged (resume)" if result.unchanged else ""
         typer.echo(f"{len(done)} runs in {out / 'runs.parquet'}{skipped}")
     for failure in failures:
-        typer.echo(f"error: {failure.reason}", err=True)
+        typer.echo(f"error: {one_line(failure.reason)}", err=True)
     if any(f.internal for f in failures):
         raise typer.Exit(ExitStatus.INTERNAL)
     if failures:

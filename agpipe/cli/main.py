@@ -9,7 +9,8 @@ Modules are found without importing them and imported only when their command ru
 (:class:`~agpipe.errors.ExitStatus`), always with one ``error: ...`` line on stderr: domain
 errors (:class:`~agpipe.errors.AgpipeError`) and usage errors (a bad or missing option, named by
 its flag) exit 2, Ctrl-C exits 130, and anything else is a bug: exit 3, with the traceback saved
-to a file whose path the line gives.
+to a file whose path the line gives. ``agpipe`` with no command is a usage error too: the plain
+help (no boxes) on stderr, then the ``error:`` line, exit 2.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ except ImportError:  # typer before 0.26 uses click itself
     from click import exceptions as _cli_errors  # type: ignore[no-redef]
 
 import agpipe
+from agpipe.cli.options import one_line
 from agpipe.errors import AgpipeError, ExitStatus
 from agpipe.files import save_traceback
 
@@ -75,7 +77,6 @@ app = typer.Typer(
     name="agpipe",
     cls=_LazyGroup,
     help="Energy-aware drive/fly planning and log analysis for air-ground robots.",
-    no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
@@ -97,8 +98,18 @@ def _root(
 
 
 def _error(message: str) -> None:
-    # One line: a message that spans lines (a library's) is joined, so scripts can grep it.
-    typer.echo("error: " + " ".join(message.split()), err=True)
+    typer.echo("error: " + one_line(message), err=True)
+
+
+def _plain_help(ctx: Any) -> str:
+    """The help of ``ctx``'s command as plain text (no boxes, no colours)."""
+    command = ctx.command
+    mode = getattr(command, "rich_markup_mode", None)
+    command.rich_markup_mode = None
+    try:
+        return str(ctx.get_help())
+    finally:
+        command.rich_markup_mode = mode
 
 
 def _usage_hint(err: _cli_errors.UsageError) -> str:
@@ -112,6 +123,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
     command = typer.main.get_command(app)
+    if not args:
+        # No command is a usage error like any other: the plain help, one error line, exit 2.
+        with command.make_context("agpipe", [], resilient_parsing=True) as ctx:
+            typer.echo(_plain_help(ctx), err=True)
+        _error("no command given; choose one of the commands above (see 'agpipe --help')")
+        return ExitStatus.BAD_INPUT
     try:
         # Not standalone: Typer then returns the code of an Exit and raises everything else.
         status = command.main(args=args, prog_name="agpipe", standalone_mode=False)
@@ -119,9 +136,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(done.exit_code)
     except AgpipeError as err:
         _error(str(err))
-        return ExitStatus.BAD_INPUT
-    except _cli_errors.NoArgsIsHelpError as err:
-        typer.echo(err.format_message(), err=True)
         return ExitStatus.BAD_INPUT
     except _cli_errors.UsageError as err:
         _error(err.format_message() + _usage_hint(err))

@@ -5,11 +5,16 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
+from agpipe.addresses import check_scheduler_address
 from agpipe.errors import AgpipeError
+from agpipe.ranges import CELL_SIZE_M, RATE_HZ, SEED, WORKERS, Range
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 __all__ = [
     "PLAN_DIR_OPTION",
@@ -22,14 +27,65 @@ __all__ = [
     "ResolutionOpt",
     "RobotOpt",
     "ScenarioOpt",
+    "SchedulerOpt",
     "SeedOpt",
+    "WorkersOpt",
     "fail",
     "handle_errors",
+    "number",
+    "one_line",
+    "out_path",
     "parse_xy",
+    "rate_option",
+    "stderr_console",
 ]
 
 P = ParamSpec("P")
 R = TypeVar("R")
+
+
+def number(bounds: Range) -> Callable[[str], Any]:
+    """The ``parser`` of a numeric option: the text as a number inside ``bounds``, else a usage
+    error naming the flag and the range (exit 2 before any work). Every numeric option of
+    every command has one (tests/cli/test_options.py checks)."""
+
+    def parse(text: str) -> Any:
+        try:
+            return bounds.parse(text)
+        except ValueError as err:
+            raise typer.BadParameter(str(err)) from None
+
+    parse.bounds = bounds  # type: ignore[attr-defined]
+    return parse
+
+
+def _help(text: str, bounds: Range) -> str:
+    return f"{text} Range: {bounds.text()}."
+
+
+def out_path(text: str) -> Path:
+    """The ``parser`` of every output option (``--out``, ``--report``, export-rerun's DIR): an
+    empty value (an unset shell variable) is refused instead of meaning the current folder."""
+    if not str(text).strip():
+        raise typer.BadParameter("an empty path is not an output (an unset variable?)")
+    return Path(text)
+
+
+def rate_option(what: str) -> Any:
+    """``--rate HZ``: the playback rate of ``what`` (viewer files' timelines)."""
+    return typer.Option(
+        "--rate",
+        help=f"Playback rate (Hz) of {what}. {_help('', RATE_HZ).strip()}",
+        parser=number(RATE_HZ),
+    )
+
+
+def _scheduler(text: str) -> str:
+    try:
+        return check_scheduler_address(text)
+    except AgpipeError as err:
+        raise typer.BadParameter(str(err)) from None
+
 
 RobotOpt = Annotated[
     Path | None,
@@ -37,7 +93,9 @@ RobotOpt = Annotated[
         "--robot", help="Robot parameter TOML (default: the paper's robot).", dir_okay=False
     ),
 ]
-OutDirOpt = Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")]
+OutDirOpt = Annotated[
+    Path, typer.Option("--out", help="Output folder (created if missing).", parser=out_path)
+]
 DemOpt = Annotated[Path, typer.Option("--dem", help="DEM raster (GeoTIFF or any GDAL format).")]
 CrsOpt = Annotated[
     str | None,
@@ -49,14 +107,40 @@ CrsOpt = Annotated[
 CellSizeOpt = Annotated[
     float | None,
     typer.Option(
-        "--cell-size", help="Cell size in metres for a DEM without a usable CRS.", min=0.0
+        "--cell-size",
+        help=_help("Cell size in metres for a DEM without a usable CRS.", CELL_SIZE_M),
+        parser=number(CELL_SIZE_M),
     ),
 ]
 ResolutionOpt = Annotated[
     float | None,
-    typer.Option("--resolution", help="Resample the DEM to this cell size in metres.", min=0.0),
+    typer.Option(
+        "--resolution",
+        help=_help("Resample the DEM to this cell size in metres.", CELL_SIZE_M),
+        parser=number(CELL_SIZE_M),
+    ),
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Random seed (optimisers).")]
+SeedOpt = Annotated[
+    int,
+    typer.Option("--seed", help=_help("Random seed (optimisers).", SEED), parser=number(SEED)),
+]
+WorkersOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        help=_help("Local worker processes (default: all cores).", WORKERS),
+        parser=number(WORKERS),
+    ),
+]
+SchedulerOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        help="Run on an existing Dask cluster at this address (tcp://HOST:PORT); its workers "
+        "must see the input files and the output folder at the same paths.",
+        parser=_scheduler,
+    ),
+]
 
 PLAN_DIR_OPTION = typer.Option(
     "--plan",
@@ -72,9 +156,16 @@ ScenarioOpt = Annotated[str, SCENARIO_OPTION]
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
-    """Print one ``error:`` line on stderr and return the Exit to raise."""
-    typer.echo(f"error: {message}", err=True)
+    """Print one ``error:`` line on stderr (a message that spans lines, a library's, is joined)
+    and return the Exit to raise."""
+    typer.echo(f"error: {one_line(message)}", err=True)
     return typer.Exit(code)
+
+
+def one_line(message: str) -> str:
+    """``message`` on one line: a library's multi-line message (a YAML parser's) joined, so
+    that scripts can grep the ``error:`` lines."""
+    return " ".join(message.split())
 
 
 def handle_errors(func: Callable[P, R]) -> Callable[P, R]:
@@ -88,6 +179,17 @@ def handle_errors(func: Callable[P, R]) -> Callable[P, R]:
             raise fail(str(err)) from err
 
     return wrapper
+
+
+def stderr_console(*, quiet: bool = False) -> Console:
+    """The console for progress and per-row lines on stderr. Strings from the user (scenario
+    ids, file names, reasons) are printed as they are: no markup (``[bold]``), no emoji codes
+    (``:thumbs_up:``), no highlighting."""
+    from rich.console import Console
+
+    return Console(
+        stderr=True, quiet=quiet, soft_wrap=True, markup=False, emoji=False, highlight=False
+    )
 
 
 def parse_xy(text: str, what: str) -> tuple[float, float]:

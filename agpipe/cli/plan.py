@@ -17,7 +17,9 @@ from agpipe.cli.options import (
     RobotOpt,
     SeedOpt,
     handle_errors,
+    number,
     parse_xy,
+    rate_option,
 )
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.parquet import safe_scenario_dir, write_results
@@ -25,6 +27,7 @@ from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
 from agpipe.planning.planners import PLANNERS
+from agpipe.ranges import EVALUATIONS
 from agpipe.scenario import Scenario, ScenarioResult, name_problems, plan_scenario
 
 __all__ = ["plan", "register"]
@@ -76,8 +79,9 @@ def plan(
         int,
         typer.Option(
             "--evaluations",
-            help="Fitness evaluations per switching point (optimiser budget).",
-            min=1,
+            help=f"Fitness evaluations per switching point (optimiser budget), "
+            f"{EVALUATIONS.text()}.",
+            parser=number(EVALUATIONS),
         ),
     ] = 200,
     smooth: Annotated[
@@ -94,11 +98,7 @@ def plan(
         bool, typer.Option("--rrd", help="Also write DIR/rerun/ID.rrd (Rerun).")
     ] = False,
     rate: Annotated[
-        float,
-        typer.Option(
-            "--rate",
-            help="Playback rate (Hz) of the plan's timeline in the MCAP and .rrd files.",
-        ),
+        float, rate_option("the plan's timeline in the MCAP and .rrd files")
     ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,

@@ -28,7 +28,15 @@ from agpipe.batch import (
     local_cores,
     run_batch,
 )
-from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.cli.options import (
+    OutDirOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    fail,
+    handle_errors,
+    rate_option,
+    stderr_console,
+)
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
@@ -117,18 +125,8 @@ def plan_batch(
         ),
     ],
     out: OutDirOpt,
-    workers: Annotated[
-        int | None,
-        typer.Option("--workers", help="Local worker processes (default: all cores).", min=1),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            help="Run on an existing Dask cluster at this address (tcp://HOST:PORT); its "
-            "workers must see the DEMs and DIR at the same paths.",
-        ),
-    ] = None,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
     resume: Annotated[
         bool,
         typer.Option(
@@ -143,11 +141,7 @@ def plan_batch(
         bool, typer.Option("--no-mcap", help="Do not write DIR/mcap/<id>.mcap.")
     ] = False,
     rate: Annotated[
-        float,
-        typer.Option(
-            "--rate",
-            help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
-        ),
+        float, rate_option("each plan's timeline in the MCAP and .rrd files")
     ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
@@ -170,7 +164,7 @@ def plan_batch(
     options = BatchOptions(
         resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
     )
-    console = Console(stderr=True, soft_wrap=True, highlight=False)
+    console = stderr_console()
     try:
         with ProgressDisplay(console) as display:
             report = run_batch(scenarios, out, factory, options, display)

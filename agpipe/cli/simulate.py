@@ -8,10 +8,21 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.progress import Progress
 
-from agpipe.cli.options import PlanDirOpt, ScenarioOpt, handle_errors
+from agpipe.cli.options import (
+    PlanDirOpt,
+    ScenarioOpt,
+    handle_errors,
+    number,
+    one_line,
+    out_path,
+    stderr_console,
+)
 from agpipe.config import load_robot
+from agpipe.files import ensure_output_dir, ensure_output_file
+from agpipe.ranges import MODE_RATE_HZ, NOISE_SCALE, SEED, STOP_FRACTION
 from agpipe.simulate import (
     BagFormat,
     NoiseParams,
@@ -41,18 +52,32 @@ def simulate(
         BagFormat,
         typer.Option("--format", help="ros1 (.bag file), ros2-sqlite or ros2-mcap (bag folder)."),
     ],
-    out: Annotated[Path, typer.Option("--out", help="Bag to write (file for ros1, else folder).")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="Bag to write (file for ros1, else folder).", parser=out_path),
+    ],
     seed: Annotated[
-        int, typer.Option("--seed", help="Seed of the sensor noise and of the start time.", min=0)
+        int,
+        typer.Option(
+            "--seed",
+            help=f"Seed of the sensor noise and of the start time, {SEED.text()}.",
+            parser=number(SEED),
+        ),
     ] = 0,
     noise_scale: Annotated[
         float,
-        typer.Option("--noise-scale", help="Multiply every sensor noise (0: noise-free).", min=0.0),
+        typer.Option(
+            "--noise-scale",
+            help=f"Multiply every sensor noise (0: noise-free), {NOISE_SCALE.text()}.",
+            parser=number(NOISE_SCALE),
+        ),
     ] = 1.0,
     stop_at: Annotated[
         float,
         typer.Option(
-            "--stop-at", help="End the run after this fraction of its duration (0-1].", min=0.0
+            "--stop-at",
+            help=f"End the run after this fraction of its duration, {STOP_FRACTION.text()}.",
+            parser=number(STOP_FRACTION),
         ),
     ] = 1.0,
     dem: Annotated[
@@ -71,8 +96,9 @@ def simulate(
         float,
         typer.Option(
             "--mode-rate",
-            help="Repeat /mode at this rate in Hz (0: only at the start and at every change).",
-            min=0.0,
+            help="Repeat /mode at this rate in Hz (0: only at the start and at every change), "
+            f"{MODE_RATE_HZ.text()}.",
+            parser=number(MODE_RATE_HZ),
         ),
     ] = 0.0,
 ) -> None:
@@ -81,6 +107,10 @@ def simulate(
     (100 Hz), /fix (5 Hz; only when the plan has a CRS), /mode (on change, or at --mode-rate)
     and /agpipe/meta,
     whose metadata marks the run as simulated."""
+    if fmt is BagFormat.ROS1:
+        ensure_output_file(out)  # an unusable --out fails now, not after simulating
+    else:
+        ensure_output_dir(out)
     planned = read_planned_run(plan, scenario)
     true_robot = load_robot(robot)
     terrain: TerrainSampler | None = None
@@ -98,9 +128,12 @@ def simulate(
             dem, cell_size_m=cell, bounds=box, bounds_crs=planned.crs_wkt, margin_m=50.0
         )
         terrain = terrain_sampler(loaded, planned.crs_wkt)
-    with Progress(transient=True) as bar, warnings.catch_warnings(record=True) as caught:
+    with (
+        Progress(console=stderr_console(), transient=True) as bar,
+        warnings.catch_warnings(record=True) as caught,
+    ):
         warnings.simplefilter("always")
-        task = bar.add_task(f"writing {out.name}", total=None)
+        task = bar.add_task(f"writing {escape(out.name)}", total=None)
         result = simulate_run(
             planned.waypoints,
             true_robot,
@@ -118,7 +151,7 @@ def simulate(
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     for w in caught:
-        typer.echo(f"warning: {w.message}", err=True)
+        typer.echo(f"warning: {one_line(str(w.message))}", err=True)
     counts = ", ".join(f"{topic} {n}" for topic, n in result.message_counts.items())
     typer.echo(
         f"wrote {result.path} ({result.format.value}, simulated {result.duration_s:.1f} s, "

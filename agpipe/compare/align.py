@@ -29,6 +29,7 @@ import pandas as pd
 from agpipe.compare.inputs import PlannedPath, RunStreams
 from agpipe.energy.measured import table_power_w
 from agpipe.errors import ConfigError, LogError
+from agpipe.ranges import TIME_OFFSET_S
 from agpipe.types import FloatArray
 
 __all__ = [
@@ -86,8 +87,8 @@ class TimeRequest:
             raise ConfigError(
                 f"align {text!r}: expected auto, start or an offset in seconds"
             ) from None
-        if not math.isfinite(offset):
-            raise ConfigError(f"align {text!r}: the offset must be finite")
+        if not TIME_OFFSET_S.contains(offset):
+            raise ConfigError(f"align {text!r}: the offset must be in {TIME_OFFSET_S.text()}")
         return cls(AlignMode.OFFSET, offset)
 
     def __str__(self) -> str:

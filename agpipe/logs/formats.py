@@ -8,6 +8,7 @@ command line are searched recursively; a ROS2 bag folder is one log and is not s
 from __future__ import annotations
 
 import hashlib
+import os
 from enum import StrEnum
 from pathlib import Path
 from typing import NamedTuple
@@ -147,8 +148,12 @@ def discover_logs(paths: list[Path]) -> Discovered:
     found = Discovered([], [])
     seen: set[Path] = set()
     for path in paths:
-        if not path.exists():
-            raise LogError(f"{path}: no such file or folder")
+        try:
+            os.stat(path)
+        except FileNotFoundError:
+            raise LogError(f"{path}: no such file or folder") from None
+        except OSError as err:  # a name too long, a symlink loop, no permission
+            raise LogError(f"{path}: {err.strerror or err}") from err
         explicit = not path.is_dir() or (path / "metadata.yaml").exists()
         candidates = [path]
         if not explicit:
@@ -157,7 +162,14 @@ def discover_logs(paths: list[Path]) -> Discovered:
             if not candidates:
                 raise LogError(f"{path}: no robot logs found in this folder; expected {_EXPECTED}")
         for candidate in candidates:
-            key = candidate.resolve()
+            try:
+                key = candidate.resolve()
+            except (OSError, RuntimeError) as err:  # RuntimeError: a loop (Python < 3.13)
+                loop = LogError(f"{candidate}: cannot be resolved ({err})")
+                if explicit:
+                    raise loop from err
+                found.rejected.append((candidate, loop))
+                continue
             if key in seen:
                 continue
             seen.add(key)

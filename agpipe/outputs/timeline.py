@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpipe.errors import ConfigError
+from agpipe.ranges import RATE_HZ
 from agpipe.types import FloatArray, SwitchPoint
 
 __all__ = [
@@ -48,7 +49,7 @@ __all__ = [
 DEFAULT_RATE_HZ = 10.0
 """Playback rate (samples per second) of the plan and run timelines in the viewer files."""
 
-MAX_RATE_HZ = 1000.0
+MAX_RATE_HZ = RATE_HZ.high
 
 
 def check_rate(rate_hz: float) -> float:

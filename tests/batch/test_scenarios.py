@@ -92,7 +92,7 @@ def test_empty_files_are_errors(tmp_path: Path, text: str, message: str) -> None
     ("change", "reason"),
     [
         ({"goal_y": "nan"}, "goal_y: expected a finite number, got 'nan'"),
-        ({"seed": "-1"}, "seed: expected an integer >= 0"),
+        ({"seed": "-1"}, "seed: expected an integer in the range 0 to 4294967295"),
         ({"seed": "1.5"}, "seed: expected an integer, got '1.5'"),
         ({"scenario_id": ""}, "scenario_id is empty"),
         ({"scenario_id": ".hidden"}, "not a safe file name"),
