@@ -37,6 +37,7 @@ __all__ = [
     "replace_file",
     "save_traceback",
     "staging_path",
+    "write_error",
 ]
 
 _STAGING = re.compile(r"^\.(?P<name>.+)\.(?:partial|old|tmp)-(?P<pid>\d+)-[0-9a-f]+(?:\.tmp)?$")
@@ -55,6 +56,21 @@ def staging_path(target: Path, kind: str = "partial") -> Path:
     return target.with_name(f".{target.name}.{kind}-{_token()}{suffix}")
 
 
+# What a write can meet that is the disk's or the path's fault, not agpipe's.
+_WRITE_ERRNOS = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.ENAMETOOLONG, errno.EROFS, errno.EIO}
+)
+
+
+def write_error(err: OSError, target: Path) -> OSError:
+    """``err``, met writing ``target``, as the error to raise: an
+    :class:`~agpipe.errors.OutputError` that names ``target`` and the reason (``No space left
+    on device``) when the disk or the path is at fault, else ``err`` itself (a bug)."""
+    if isinstance(err, OutputError) or err.errno not in _WRITE_ERRNOS:
+        return err
+    return OutputError(f"could not write {target}: {os.strerror(err.errno)}")
+
+
 def replace_file(source: Path, target: Path) -> None:
     """Rename ``source`` over ``target`` atomically (both in one folder)."""
     os.replace(source, target)
@@ -66,15 +82,22 @@ def atomic_path(target: Path) -> Iterator[Path]:
 
     The temporary file lives in the same folder (so ``os.replace`` is atomic) and is removed
     if the body raises, leaving any earlier ``target`` untouched. The folder is created if
-    missing.
+    missing. A full disk, a name too long or a read-only file system is an
+    :class:`~agpipe.errors.OutputError` naming ``target`` (:func:`write_error`).
     """
-    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = staging_path(target, "tmp")
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
         os.replace(tmp, target)
+    except OSError as err:
+        failure = write_error(err, target)
+        if failure is err:
+            raise
+        raise failure from err
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agpipe.batch.results import rrd_path
-from agpipe.errors import AgpipeError
+from agpipe.errors import AgpipeError, OutputError
 from agpipe.outputs.parquet import read_plan, read_summary
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
@@ -61,7 +61,8 @@ def export_rerun(
 ) -> list[ExportOutcome]:
     """Write ``DIR/rerun/<id>.rrd`` for every summary row of ``out_dir`` that has a terrain
     (status ok or infeasible), the plan's timeline at ``rate_hz``. Raises ScenarioError when
-    ``DIR/summary.parquet`` is missing."""
+    ``DIR/summary.parquet`` is missing, and OutputError (after ``on_row`` has seen the rows
+    written before it) when a file cannot be written for want of space or of a usable path."""
     summary = read_summary(out_dir)
     cache = TerrainCache()
     outcomes = []
@@ -104,6 +105,8 @@ def _export_one(out_dir: Path, sid: str, cache: TerrainCache, rate_hz: float) ->
     try:
         path = rrd_path(out_dir, sid)
         write_stored_viewers(out_dir, sid, {ViewerKind.RRD: path}, cache, rate_hz)
+    except OutputError:  # a full disk or an unusable folder fails every row after it: stop
+        raise
     except (AgpipeError, OSError, ValueError) as err:
         return ExportOutcome(sid, None, error=str(err))
     return ExportOutcome(sid, path)

@@ -35,6 +35,7 @@ from agpipe.batch.executor import WorkerPool
 from agpipe.batch.results import InputHasher, ResultStore, StoredResult
 from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scenarios
 from agpipe.batch.tasks import ScenarioTask, TaskOutcome, TaskTiming
+from agpipe.errors import OutputError
 from agpipe.outputs.parquet import summary_row
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.scenario import error_result
@@ -278,6 +279,8 @@ def _record(
     """Store a finished future's result; None when the task must be retried as a suspect."""
     row = entries.rows[index]
     err = future.exception()
+    if isinstance(err, OutputError):  # a full disk fails every row after it: stop the batch
+        raise err
     if err is None:
         outcome = future.result()
         store.save(outcome.result)

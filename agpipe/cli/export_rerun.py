@@ -9,7 +9,8 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from agpipe.batch.export import ExportOutcome, export_rerun
-from agpipe.cli.options import handle_errors, out_path, rate_option, stderr_console
+from agpipe.cli.options import fail, handle_errors, out_path, rate_option, stderr_console
+from agpipe.errors import OutputError
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
@@ -49,8 +50,18 @@ def export_rerun_command(
         if outcome.error:
             console.print(f"{outcome.scenario_id}: error: {outcome.error}", markup=False)
 
-    with progress:
-        outcomes = export_rerun(out, on_row, rate_hz=check_rate(rate))
+    written_before = 0
+
+    def counted(outcome: ExportOutcome) -> None:
+        nonlocal written_before
+        written_before += outcome.path is not None
+        on_row(outcome)
+
+    try:
+        with progress:
+            outcomes = export_rerun(out, counted, rate_hz=check_rate(rate))
+    except OutputError as err:  # a full disk: the files after it are not written
+        raise fail(f"{err}; {written_before} .rrd files were written before it", 1) from err
     written = sum(o.path is not None for o in outcomes)
     skipped = sum(bool(o.skipped) for o in outcomes)
     failed = sum(bool(o.error) for o in outcomes)

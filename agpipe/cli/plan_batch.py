@@ -37,6 +37,7 @@ from agpipe.cli.options import (
     rate_option,
     stderr_console,
 )
+from agpipe.errors import ExitStatus, OutputError
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
@@ -172,6 +173,12 @@ def plan_batch(
         raise fail(
             "interrupted; finished scenarios are kept, run again with --resume", 130
         ) from None
+    except OutputError as err:  # a full disk: some rows are not written
+        raise fail(
+            f"{err}; the scenarios finished before it are kept, free some space and run "
+            "again with --resume",
+            ExitStatus.NOT_OK,
+        ) from err
     typer.echo(report_line(report))
     if report.interrupted:
         raise typer.Exit(130)

@@ -60,6 +60,8 @@ def write_table(path: Path, columns: Mapping[str, Any], schema_name: str) -> pa.
     try:
         with atomic_path(path) as tmp:
             pq.write_table(table, tmp)
+    except OutputError:  # already names the file and the reason
+        raise
     except OSError as err:
         raise OutputError(f"could not write {path}: {err.strerror or err}") from err
     return table

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import io
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -57,27 +58,31 @@ class McapTarget:
 
 @contextlib.contextmanager
 def open_mcap_atomic(path: Path) -> Iterator[McapTarget]:
-    """Open an MCAP writer on a fresh ``foxglove.Context``, writing a temporary file that
-    replaces ``path`` only when the body finishes. If the body raises, nothing is left at
-    ``path`` beyond what was there before."""
+    """Open an MCAP writer on a fresh ``foxglove.Context`` that writes into memory; the bytes
+    replace ``path`` (atomically) only when the body finishes. If the body raises, nothing is
+    left at ``path`` beyond what was there before. agpipe writes the file, not the SDK, so a
+    full disk or a name too long is one OSError naming the file (the SDK would print an error
+    line per message and fail later with a message that names no file)."""
+    buffer = io.BytesIO()
+    ctx = foxglove.Context()
+    # One compression thread per file: batch workers already run in parallel.
+    options = MCAPWriteOptions(compression_threads=0)
+    try:
+        writer = foxglove.open_mcap(buffer, context=ctx, writer_options=options)
+    except Exception as err:
+        raise OSError(f"Could not open an MCAP writer for {path}: {err}.") from err
+    target = McapTarget(context=ctx, writer=writer)
+    try:
+        yield target
+    except BaseException:
+        writer.close()
+        target.release()
+        raise
+    try:
+        writer.close()
+    except Exception as err:
+        raise OSError(f"Could not finish MCAP {path}: {err}.") from err
+    finally:
+        target.release()
     with atomic_path(path) as tmp:
-        ctx = foxglove.Context()
-        # One compression thread per file: batch workers already run in parallel.
-        options = MCAPWriteOptions(compression_threads=0)
-        try:
-            writer = foxglove.open_mcap(tmp, context=ctx, writer_options=options)
-        except Exception as err:
-            raise OSError(f"Could not open MCAP {path} for writing: {err}.") from err
-        target = McapTarget(context=ctx, writer=writer)
-        try:
-            yield target
-        except BaseException:
-            writer.close()
-            target.release()
-            raise
-        try:
-            writer.close()
-        except Exception as err:
-            raise OSError(f"Could not finish MCAP {path}: {err}.") from err
-        finally:
-            target.release()
+        tmp.write_bytes(buffer.getbuffer())

@@ -135,9 +135,12 @@ def _blueprint_stream(blueprint: rrb.Blueprint) -> rr.RecordingStream:
 def open_rrd_atomic(
     path: Path, *, recording_name: str, blueprint: rrb.Blueprint
 ) -> Iterator[rr.RecordingStream]:
-    """A new recording saved (with ``blueprint`` as its default) to a temporary file that
-    replaces ``path`` when the body finishes; if it raises, ``path`` is left as it was.
+    """A new recording (with ``blueprint`` as its default) whose file replaces ``path`` when
+    the body finishes; if it raises, ``path`` is left as it was.
 
+    The SDK encodes into memory and agpipe writes the bytes (atomically), so a full disk or a
+    name too long is one OSError naming the file, as for every other output; the SDK's own
+    file sink only logs such a failure, leaves its temporary file, and can block its caller.
     Inside the body the Rerun SDK runs in strict mode (on this thread), so a bad call raises
     instead of logging a warning and writing an incomplete file.
     """
@@ -145,26 +148,23 @@ def open_rrd_atomic(
     # (rerun-io/rerun#2116); sweeping the earlier files' recordings here, and disconnecting the
     # blueprint stream below, keeps a batch worker that writes many files bounded.
     rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+    bp_stream = _blueprint_stream(blueprint)
+    try:
+        stream = rr.binary_stream(recording=rec)
+        rerun_bindings.send_blueprint(
+            bp_stream.memory_recording().storage, False, True, recording=rec.to_native()
+        )
+        with catch_and_log_exceptions(context="agpipe rrd writer", strict=True):
+            rec.send_recording_name(recording_name)
+            yield rec
+        rec.flush()
+        data = stream.read(flush=True)
+    finally:
+        rec.disconnect()
+        bp_stream.disconnect()
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        bp_stream = _blueprint_stream(blueprint)
-        try:
-            try:
-                rerun_bindings.save(
-                    path=str(tmp),
-                    default_blueprint=bp_stream.memory_recording().storage,
-                    recording=rec.to_native(),
-                    write_footer=True,
-                )
-            except Exception as err:
-                raise OSError(f"Could not open {path} for writing: {err}.") from err
-            with catch_and_log_exceptions(context="agpipe rrd writer", strict=True):
-                rec.send_recording_name(recording_name)
-                yield rec
-            rec.flush()
-        finally:
-            rec.disconnect()  # closes (and on success finalises) the file sink
-            bp_stream.disconnect()
+        tmp.write_bytes(data or b"")
 
 
 def log_terrain_entities(

@@ -5,6 +5,7 @@ ROS2 MCAP bag, written to a temporary name and renamed into place.
 from __future__ import annotations
 
 import heapq
+import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -86,6 +87,7 @@ def write_bag(
     except LogError:
         raise
     except (WriterError1, WriterError2, OSError) as err:
-        raise LogError(f"could not write the {fmt.value} bag {out}: {err}") from err
+        reason = os.strerror(err.errno) if isinstance(err, OSError) and err.errno else err
+        raise LogError(f"could not write the {fmt.value} bag {out}: {reason}") from err
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
