@@ -114,8 +114,8 @@ def plan(
     problems = name_problems({"planner": planner, "optimizer": optimizer})
     if problems:
         raise typer.BadParameter("; ".join(problems.values()))
-    safe_scenario_dir(out, scenario_id)
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
+    safe_scenario_dir(out, scenario_id)
     scenario = Scenario(
         scenario_id=scenario_id,
         dem=dem,

@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,10 +32,11 @@ from pathlib import Path
 from typing import Any
 
 from agpipe import __version__
-from agpipe.errors import PipelineError
+from agpipe.errors import AgpipeError, OutputError, PipelineError
 from agpipe.files import (
     atomic_path,
     clean_stale_staging,
+    ensure_output_dir,
     exclusive_lock,
     publish_dir,
     staging_path,
@@ -48,6 +50,7 @@ __all__ = [
     "StageOutcome",
     "StageStatus",
     "hash_path",
+    "preflight",
     "run_pipeline",
     "stage_fingerprint",
 ]
@@ -232,6 +235,43 @@ def _run_step(spec: PipelineSpec, stage: StageSpec, args: dict[str, Any], force:
     return summary
 
 
+def preflight(spec: PipelineSpec) -> None:
+    """Check, before the first stage runs, what the pipeline file promises of the world: every
+    input that no stage writes exists and is a file or a folder as its slot needs, a robot
+    TOML input (``prior``, ``robot``) loads, and the output folder can take files. Raises
+    PipelineError naming the pipeline file and the key (a missing scenario CSV would otherwise
+    fail its stage after the stages before it ran for minutes)."""
+    from agpipe.config import load_robot
+
+    for stage in spec.stages:
+        slots = {s.name: s for s in stage.stage_kind.inputs}
+        for name, items in stage.inputs:
+            key = f"{spec.path}: stages.{stage.name}.inputs.{name}"
+            slot = slots[name]
+            for item in items:
+                if item.path is None:
+                    continue
+                try:
+                    mode = os.stat(item.path).st_mode
+                except FileNotFoundError:
+                    raise PipelineError(f"{key}: {item.path} does not exist") from None
+                except OSError as err:
+                    raise PipelineError(f"{key}: {item.path}: {err.strerror or err}") from err
+                if slot.kind == "file" and not stat.S_ISREG(mode):
+                    raise PipelineError(f"{key}: {item.path} is not a file")
+                if slot.kind == "dir" and not stat.S_ISDIR(mode):
+                    raise PipelineError(f"{key}: {item.path} is not a folder")
+                if name in ("prior", "robot"):
+                    try:
+                        load_robot(item.path)
+                    except AgpipeError as err:
+                        raise PipelineError(f"{key}: {err}") from err
+    try:
+        ensure_output_dir(spec.out_dir, "pipeline.out")
+    except OutputError as err:
+        raise PipelineError(f"{spec.path}: {err}") from err
+
+
 def run_pipeline(
     spec: PipelineSpec,
     *,
@@ -239,8 +279,9 @@ def run_pipeline(
     on_start: Callable[[StageSpec], None] | None = None,
     on_stage: Callable[[StageOutcome], None] | None = None,
 ) -> PipelineReport:
-    """Run ``spec`` (see the module docstring). ``on_start`` is called before a stage's inputs
-    are hashed, ``on_stage`` with each stage's outcome."""
+    """Run ``spec`` (see the module docstring) after :func:`preflight`. ``on_start`` is called
+    before a stage's inputs are hashed, ``on_stage`` with each stage's outcome."""
+    preflight(spec)
     state_file = spec.out_dir / STATE_NAME
     outcomes: list[StageOutcome] = []
     busy = PipelineError(f"{spec.out_dir} is in use by another agpipe run of this pipeline")

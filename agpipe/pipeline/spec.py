@@ -156,7 +156,8 @@ def params_from_dict(cls: type[Any], data: Mapping[str, Any], path: Path, key: s
     """An instance of the frozen dataclass ``cls`` from a TOML table; an unknown key or a value
     of the wrong type is an error naming ``path`` and ``key.<name>``."""
     hints = typing.get_type_hints(cls)
-    names = tuple(f.name for f in dataclasses.fields(cls))
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    names = tuple(fields)
     _check_keys(data, names, path, key)
     values: dict[str, Any] = {}
     for name, value in data.items():
@@ -166,10 +167,31 @@ def params_from_dict(cls: type[Any], data: Mapping[str, Any], path: Path, key: s
             want = " or ".join(t.__name__ for t in allowed)
             raise _err(path, f"{key}.{name}", f"expected {want}, got {value!r}")
         values[name] = float(value) if hints[name] is float else value
+        _check_value(fields[name], values[name], path, f"{key}.{name}")
     try:
         return cls(**values)
     except (ValueError, TypeError) as err:
         raise _err(path, key, str(err)) from err
+
+
+def _check_value(spec: dataclasses.Field[Any], value: Any, path: Path, key: str) -> None:
+    """The checks a parameter's field metadata asks for: ``range`` (a
+    :class:`~agpipe.ranges.Range`; with ``or_zero`` also 0, "the default"), ``choices`` and
+    ``check`` (a function of a non-empty string that raises ValueError naming the problem)."""
+    bounds = spec.metadata.get("range")
+    or_zero = bool(spec.metadata.get("or_zero"))
+    if bounds is not None and not (or_zero and value == 0) and not bounds.contains(value):
+        zero = " (or 0 for the default)" if or_zero else ""
+        raise _err(path, key, f"{value!r} is not in the range {bounds.text()}{zero}")
+    choices = spec.metadata.get("choices")
+    if choices is not None and value not in choices:
+        raise _err(path, key, f"{value!r}: expected one of {', '.join(choices)}")
+    check = spec.metadata.get("check")
+    if check is not None and isinstance(value, str) and value:
+        try:
+            check(value)
+        except ValueError as err:
+            raise _err(path, key, str(err)) from err
 
 
 def _input_items(raw: Any, many: bool, root: Path, path: Path, key: str) -> tuple[InputItem, ...]:
@@ -322,6 +344,9 @@ def pipeline_from_dict(data: Mapping[str, Any], path: Path) -> PipelineSpec:
     for k in _PIPELINE_KEYS:
         if k in head and not isinstance(head[k], str):
             raise _err(path, f"pipeline.{k}", f"expected a string, got {head[k]!r}")
+    for k in ("root", "out"):
+        if k in head and not head[k].strip():
+            raise _err(path, f"pipeline.{k}", "an empty path is not a folder")
     name = head.get("name", path.stem)
     root = (path.parent.absolute() / head.get("root", ".")).resolve()
     out_dir = (root / head.get("out", f"{name}_out")).resolve()

@@ -15,13 +15,15 @@ import csv
 import dataclasses
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agpipe.addresses import check_scheduler_address
 from agpipe.csvfile import read_csv_table
 from agpipe.errors import PipelineError, ScenarioError
 from agpipe.files import atomic_path
+from agpipe.ranges import CELL_SIZE_M, DISTANCE_M, PERCENTILE, WORKERS
 
 __all__ = [
     "STAGE_KINDS",
@@ -99,10 +101,10 @@ class CalibrateParams:
     CRS (0: none); ``resolution_m``: resample the DEM to this cell (0: as it is)."""
 
     profile: str = "auto"
-    percentile: float = 0.0
-    drive_step_m: float = 0.0
-    cell_size_m: float = 0.0
-    resolution_m: float = 0.0
+    percentile: float = field(default=0.0, metadata={"range": PERCENTILE})
+    drive_step_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
+    cell_size_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
+    resolution_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
 
 
 def calibrate_step(
@@ -148,8 +150,8 @@ class PlanBatchParams:
     start-up cost); ``mcap``/``rrd``: viewer files per scenario; ``allow_failed``: a row that is
     infeasible or an error does not fail the stage."""
 
-    workers: int = 0
-    scheduler: str = ""
+    workers: int = field(default=0, metadata={"range": WORKERS, "or_zero": True})
+    scheduler: str = field(default="", metadata={"check": check_scheduler_address})
     in_process: bool = False
     mcap: bool = True
     rrd: bool = False
@@ -243,6 +245,12 @@ def plan_batch_step(
     return f"{report.total} scenarios: {counts}"
 
 
+def _check_align(text: str) -> None:
+    from agpipe.compare.align import TimeRequest
+
+    TimeRequest.parse(text)
+
+
 @dataclass(frozen=True)
 class CompareStageParams:
     """``align``: auto, start or seconds; ``position``: auto, odometry or gnss;
@@ -250,9 +258,9 @@ class CompareStageParams:
     ``profile``: ingest profile of runs not found in ``ingested``; ``mcap``/``rrd``: viewer
     files per pair; ``allow_failed``: a pair that cannot be compared does not fail the stage."""
 
-    align: str = "auto"
-    position: str = "auto"
-    goal_tolerance_m: float = 0.0
+    align: str = field(default="auto", metadata={"check": _check_align})
+    position: str = field(default="auto", metadata={"choices": ("auto", "odometry", "gnss")})
+    goal_tolerance_m: float = field(default=0.0, metadata={"range": DISTANCE_M})
     profile: str = "auto"
     mcap: bool = True
     rrd: bool = True

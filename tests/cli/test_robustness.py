@@ -18,6 +18,7 @@ from agpipe.errors import ExitStatus
 from agpipe.files import clean_stale_staging
 from agpipe.logs import read_runs
 from tests.batch.files import make_inputs, many_rows, write_csv
+from tests.cli.mounts import tmpfs
 from tests.logs.conftest import write_run
 from tests.logs.synthetic import ground_truth
 
@@ -112,18 +113,25 @@ def test_numba_gets_a_cache_folder_when_none_is_writable(monkeypatch: pytest.Mon
     assert os.environ["NUMBA_CACHE_DIR"] == "/mine"  # an explicit choice wins
 
 
+def _nobody_runs_python() -> bool:
+    try:
+        return _as_nobody(["--version"], dict(os.environ)).returncode == 0
+    except PermissionError:
+        return False
+
+
 def test_unwritable_out_and_no_writable_home(tmp_path: Path) -> None:
-    if os.getuid() == 0:
-        try:
-            _as_nobody(["--version"], dict(os.environ))
-        except PermissionError:
-            pytest.skip("root writes anywhere and this Python is not runnable by user nobody")
+    env = {**os.environ, "HOME": "/nonexistent", "PYTHONPATH": str(REPO)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    if os.getuid() == 0 and not _nobody_runs_python():
+        # Root writes through permissions, and user nobody cannot run this Python (CI): the
+        # kernel makes the folder unwritable instead, a read-only tmpfs.
+        _unwritable_as_root(tmp_path, env)
+        return
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o555)
     tmp_path.chmod(0o755)
-    env = {**os.environ, "HOME": "/nonexistent", "PYTHONPATH": str(REPO)}
-    env.pop("NUMBA_CACHE_DIR", None)
     denied = _as_nobody([*PLAN, "--out", str(locked / "plan")], env)
     assert denied.returncode == ExitStatus.BAD_INPUT, denied.stderr
     assert f"--out {locked / 'plan'}: cannot create the folder, {locked} is not writable" in (
@@ -137,6 +145,28 @@ def test_unwritable_out_and_no_writable_home(tmp_path: Path) -> None:
     ok = _as_nobody([*PLAN, "--out", str(writable / "plan")], env)
     assert ok.returncode == ExitStatus.OK, ok.stderr
     assert (writable / "plan" / "summary.parquet").is_file()
+
+
+def _unwritable_as_root(tmp_path: Path, env: dict[str, str]) -> None:
+    def agpipe(args: list[str]) -> subprocess.CompletedProcess[str]:
+        command = [sys.executable, "-c", "from agpipe.cli.main import run; run()", *args]
+        return subprocess.run(
+            command, capture_output=True, text=True, env=env, cwd="/tmp", timeout=600, check=False
+        )
+
+    with tmpfs(tmp_path / "locked", read_only=True) as locked:
+        cases = ((locked / "plan", "create the folder"), (locked, "write into the folder"))
+        for out, what in cases:
+            denied = agpipe([*PLAN, "--out", str(out)])
+            assert denied.returncode == ExitStatus.BAD_INPUT, denied.stderr
+            line = _one_error(denied.stderr)
+            assert f"--out {out}: cannot {what}, {locked} is not writable" in line
+            assert "Read-only file system" in line
+    # Planning itself with no writable home (HOME under /proc: not even root can create it).
+    env["HOME"] = "/proc/nonexistent"
+    ok = agpipe([*PLAN, "--out", str(tmp_path / "open" / "plan")])
+    assert ok.returncode == ExitStatus.OK, ok.stderr
+    assert (tmp_path / "open" / "plan" / "summary.parquet").is_file()
 
 
 def test_bug_is_exit_3_with_the_saved_traceback(
