@@ -45,7 +45,6 @@ __all__ = [
 FORMAT_VERSION = 1
 
 
-
 @dataclass(frozen=True)
 class EnergyParams:
     """The paper's energy model ("Energy Consumption Model") and the choices it leaves open.
@@ -199,6 +198,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "battery": BatteryParams,
     "optimiser": OptimiserParams,
 }
+
 
 def _positive(high: float) -> tuple[float, float, bool]:
     return (0.0, high, False)
