@@ -66,9 +66,15 @@ def write_error(err: OSError, target: Path) -> OSError:
     """``err``, met writing ``target``, as the error to raise: an
     :class:`~agpipe.errors.OutputError` that names ``target`` and the reason (``No space left
     on device``) when the disk or the path is at fault, else ``err`` itself (a bug)."""
-    if isinstance(err, OutputError) or err.errno not in _WRITE_ERRNOS:
+    if isinstance(err, OutputError):
         return err
-    return OutputError(f"could not write {target}: {os.strerror(err.errno)}")
+    cause: BaseException | None = err
+    while cause is not None:  # a writer's own OSError may wrap the system's (as its cause)
+        code = getattr(cause, "errno", None)
+        if isinstance(cause, OSError) and code in _WRITE_ERRNOS:
+            return OutputError(f"could not write {target}: {os.strerror(code)}")
+        cause = cause.__cause__ or cause.__context__
+    return err
 
 
 def replace_file(source: Path, target: Path) -> None:

@@ -22,6 +22,7 @@ __all__ = [
     "PERCENTILE",
     "RATE_HZ",
     "REGION_SIZE_M",
+    "RISK",
     "SEED",
     "SEEDS",
     "STOP_FRACTION",
@@ -33,21 +34,25 @@ __all__ = [
 
 
 class Range(NamedTuple):
-    """Numbers from ``low`` to ``high`` (both included, ``low`` excluded when ``low_open``),
-    integers only when ``integer``; ``unit`` is shown after the range."""
+    """Numbers from ``low`` to ``high`` (both included; ``low`` excluded when ``low_open``,
+    ``high`` when ``high_open``), integers only when ``integer``; ``unit`` is shown after the
+    range."""
 
     low: float
     high: float
     unit: str = ""
     low_open: bool = False
     integer: bool = False
+    high_open: bool = False
 
     def text(self) -> str:
         """The range as a user reads it: ``0.001 to 100000 m``, ``above 0 and at most 1000 Hz``."""
         unit = f" {self.unit}" if self.unit else ""
         low, high = _number(self.low, self.integer), _number(self.high, self.integer)
-        if self.low_open:
-            return f"above {low} and at most {high}{unit}"
+        if self.low_open or self.high_open:
+            above = f"above {low}" if self.low_open else f"at least {low}"
+            below = f"below {high}" if self.high_open else f"at most {high}"
+            return f"{above} and {below}{unit}"
         return f"{low} to {high}{unit}"
 
     def contains(self, value: float) -> bool:
@@ -57,7 +62,8 @@ class Range(NamedTuple):
         if not self.integer and not math.isfinite(value):
             return False
         above = value > self.low if self.low_open else value >= self.low
-        return above and value <= self.high
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
 
     def parse(self, text: str | float) -> float:
         """``text`` (or a number) as an ``int`` or ``float`` inside the range; ValueError that
@@ -106,5 +112,7 @@ MODE_RATE_HZ = Range(0.0, 1000.0, "Hz")
 NOISE_SCALE = Range(0.0, 1000.0)
 STOP_FRACTION = Range(0.0, 1.0, low_open=True)
 PERCENTILE = Range(0.0, 100.0)
+RISK = Range(0.0, 1.0, low_open=True, high_open=True)
+"""``--risk P``: the accepted probability of falling below the battery reserve."""
 TIME_OFFSET_S = Range(-1_000_000.0, 1_000_000.0, "s")
 """``--align OFFSET``: seconds into the run at which the plan starts."""

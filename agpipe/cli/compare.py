@@ -24,6 +24,7 @@ from agpipe.cli.options import (
 from agpipe.compare.align import AlignParams, TimeRequest
 from agpipe.compare.comparison import CompareOptions, RunPair, compare_batch, compare_run
 from agpipe.compare.metrics import CompareMetrics, MetricParams
+from agpipe.compare.report import band_summary
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 from agpipe.ranges import DISTANCE_M
@@ -57,7 +58,7 @@ def metrics_line(scenario_id: str, m: CompareMetrics | Mapping[str, Any]) -> str
         f"SOC RMSE {_num(get('soc_rmse'), '', '.4f').strip()}, cross-track RMSE "
         f"{_num(get('cross_track_rmse_m'), 'm')} max {_num(get('cross_track_max_m'), 'm')}, "
         f"duration error {_num(get('duration_error_s'), 's', '+.1f')}, switch distance "
-        f"{_num(get('switch_distance_m'), 'm')}"
+        f"{_num(get('switch_distance_m'), 'm')}; band: {band_summary(values)}"
     )
 
 

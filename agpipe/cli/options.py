@@ -11,7 +11,7 @@ import typer
 
 from agpipe.addresses import check_scheduler_address
 from agpipe.errors import AgpipeError
-from agpipe.ranges import CELL_SIZE_M, RATE_HZ, SEED, WORKERS, Range
+from agpipe.ranges import CELL_SIZE_M, RATE_HZ, RISK, SEED, WORKERS, Range
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -25,6 +25,7 @@ __all__ = [
     "OutDirOpt",
     "PlanDirOpt",
     "ResolutionOpt",
+    "RiskOpt",
     "RobotOpt",
     "ScenarioOpt",
     "SchedulerOpt",
@@ -139,6 +140,18 @@ SchedulerOpt = Annotated[
         help="Run on an existing Dask cluster at this address (tcp://HOST:PORT); its workers "
         "must see the input files and the output folder at the same paths.",
         parser=_scheduler,
+    ),
+]
+
+
+RiskOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--risk",
+        help="Largest accepted probability of falling below the battery reserve, e.g. 0.05: "
+        "the planner prices every edge at its mode's 1-P energy quantile, and a plan above P "
+        f"is infeasible. Needs the robot file's [uncertainty] (docs/robot.md). {RISK.text()}.",
+        parser=number(RISK),
     ),
 ]
 

@@ -39,6 +39,7 @@ from agpipe.logs.ingest import (
     publish_run,
     resolve_profile,
     stage_log,
+    without_facts_tables,
 )
 from agpipe.logs.ingested import read_runs
 from agpipe.logs.modes import ModeInference
@@ -267,9 +268,10 @@ def ingest_paths(
     chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
     rejected: list[IngestFailure] = []
     if logs is None:
-        found = discover_logs(list(paths))
+        found = discover_logs(list(paths), tables=chosen is not None and chosen.table is not None)
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
+    logs = without_facts_tables(logs, chosen)
     clean_stale_staging(out_dir)
     runs: list[RunRecord] = []
     failures = list(rejected)
