@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.status import Status
 
-from agpipe.cli.options import handle_errors
+from agpipe.cli.options import handle_errors, one_line, stderr_console
 from agpipe.pipeline import StageOutcome, StageSpec, StageStatus, load_pipeline, run_pipeline
 
 __all__ = ["register", "run"]
@@ -35,7 +34,7 @@ def run(
     why), 2 on a bad pipeline file.
     """
     spec = load_pipeline(pipeline)
-    console = Console(stderr=True, soft_wrap=True)
+    console = stderr_console()
     typer.echo(f"pipeline {spec.name}: {len(spec.stages)} stages, output {spec.out_dir}")
     status = Status("", console=console)
     if console.is_terminal:
@@ -46,7 +45,7 @@ def run(
 
     def on_stage(o: StageOutcome) -> None:
         took = f" in {o.elapsed_s:.1f} s" if o.status is StageStatus.RAN else ""
-        line = f"{o.stage} ({o.kind}): {o.status.value}{took}: {o.message}"
+        line = f"{o.stage} ({o.kind}): {o.status.value}{took}: {one_line(o.message)}"
         if o.status in (StageStatus.FAILED, StageStatus.BLOCKED):
             console.print(line, markup=False)
         else:

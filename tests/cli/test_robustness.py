@@ -201,11 +201,15 @@ def test_non_utf8_robot_file_is_a_config_error(
 def test_dem_resolution_limits_are_checked_up_front(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    status, err = _run([*PLAN, "--out", str(tmp_path / "a"), "--resolution", "0.0001"], capsys)
+    status, err = _run([*PLAN, "--out", str(tmp_path / "a"), "--resolution", "0.001"], capsys)
     assert status == ExitStatus.BAD_INPUT
     line = _one_error(err)
     assert "of memory but" in line and "bytes per cell" in line and "coarser resolution" in line
-    status, err = _run([*PLAN, "--out", str(tmp_path / "b"), "--resolution", "1e9"], capsys)
+    # Outside the range of any cell size: refused when the command line is read.
+    status, err = _run([*PLAN, "--out", str(tmp_path / "c"), "--resolution", "1e-4"], capsys)
+    assert status == ExitStatus.BAD_INPUT
+    assert "'--resolution': 1e-4 is not in the range 0.001 to 100000 m" in _one_error(err)
+    status, err = _run([*PLAN, "--out", str(tmp_path / "b"), "--resolution", "1e5"], capsys)
     assert status == ExitStatus.BAD_INPUT
     line = _one_error(err)
     assert "coarser than the DEM itself" in line and "nodata" not in line
