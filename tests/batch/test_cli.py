@@ -78,9 +78,12 @@ def test_unknown_column_is_one_error_listing_the_valid_columns(
 
 def test_workers_and_scheduler_are_exclusive(inputs: Inputs, tmp_path: Path) -> None:
     code, _, stderr = invoke(
-        "plan-batch", inputs.mixed_csv, "--out", tmp_path, "--workers", "1", "--scheduler", "x"
-    )
+        "plan-batch", inputs.mixed_csv, "--out", tmp_path, "--workers", "1", "--scheduler",
+        "tcp://127.0.0.1:8786",
+    )  # fmt: skip
     assert code == 2 and "--workers" in stderr
+    code, _, stderr = invoke("plan-batch", inputs.mixed_csv, "--out", tmp_path, "--scheduler", "x")
+    assert code == 2 and "'x' is not a Dask scheduler address" in stderr
 
 
 def test_dask_cluster_gives_the_same_summary_as_the_process_pool(
