@@ -26,7 +26,7 @@ test-latest:
 	rm -rf .venv-latest
 	$(PYTHON) -m venv .venv-latest || python3 -m venv .venv-latest
 	.venv-latest/bin/python -m pip install --quiet -e '.[dev]'
-	.venv-latest/bin/ruff check agpipe tests benchmarks examples
+	.venv-latest/bin/ruff check agpipe tests benchmarks examples _agpipe_entry.py
 	.venv-latest/bin/mypy
 	.venv-latest/bin/python -m pytest -q
 
@@ -34,7 +34,7 @@ demo: $(STAMP)
 	$(BIN)/agpipe run pipelines/demo.toml
 
 test: $(STAMP)
-	$(BIN)/ruff check agpipe tests benchmarks examples
+	$(BIN)/ruff check agpipe tests benchmarks examples _agpipe_entry.py
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 

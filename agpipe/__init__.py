@@ -14,16 +14,9 @@ See ``examples/plan_and_read_back.py``.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-from typing import TYPE_CHECKING
-
-try:
-    __version__ = version("agpipe")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
-
 # Before numba is imported anywhere: a read-only install without a writable home still plans.
 from pathlib import Path as _Path
+from typing import TYPE_CHECKING
 
 from agpipe.lazy import lazy_getattr
 from agpipe.resources import ensure_numba_cache as _ensure_numba_cache
@@ -31,6 +24,7 @@ from agpipe.resources import ensure_numba_cache as _ensure_numba_cache
 _ensure_numba_cache(_Path(__file__).parent / "planning")
 
 if TYPE_CHECKING:
+    from agpipe._version import __version__
     from agpipe.api import plan, write_plan
     from agpipe.config import RobotKind, RobotParams, load_robot, save_robot
     from agpipe.errors import AgpipeError
@@ -43,6 +37,8 @@ if TYPE_CHECKING:
 
 # Public name -> the module that is its one home.
 _HOMES = {
+    # importlib.metadata is a tenth of a second to import: the console script's start-up.
+    "__version__": "agpipe._version",
     "AgpipeError": "agpipe.errors",
     "Mode": "agpipe.types",
     "OptimizerName": "agpipe.planning.names",

@@ -7,8 +7,21 @@ chain parent -> fork server -> workers goes down with the parent, whatever kille
 
 The fork server is started by :mod:`multiprocessing` and runs only the modules it preloads, so
 importing this module is what arms it there: the import arms the process when the environment
-variable :data:`PARENT_ENV` names its parent's pid (set by :func:`mark_parent` just before the
-pool starts), and never in any other process. Workers call :func:`die_with_parent` first thing.
+variable :data:`PARENT_ENV` names its parent's pid, and never in any other process.
+:func:`start_fork_server` starts the fork server (and multiprocessing's resource tracker) at once,
+in the caller's thread, with that variable set for them alone, and:
+
+* with ``PYTHONSAFEPATH=1``, so neither puts the working folder on ``sys.path``: a folder named
+  ``agpipe`` in the working folder is never imported in place of the installed package;
+* with SIGINT blocked (a blocked signal mask survives ``exec``), so a Ctrl-C to the process group
+  never reaches the fork server or a worker, at any moment of their start-up: it is the batch's
+  to handle (it exits 130), and a pending one is delivered to the batch when unblocked.
+
+The import arms the fork server as its first preloaded module; should the batch have died before
+that (the kernel then has no parent to watch), the fork server exits there and then. Workers are
+armed in the fork server's fork hook, before any of their own code runs, so none is left
+waiting on its queue when the fork server dies. Workers also call :func:`die_with_parent` first
+thing (the ``spawn`` start method has no fork server).
 
 :func:`clean_stale_mp_folders` removes the ``pymp-*`` folders that :mod:`multiprocessing` leaves in
 the temporary folder when its process is killed (the fork server's socket lives there).
@@ -23,32 +36,60 @@ import shutil
 import signal
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-__all__ = ["PARENT_ENV", "clean_stale_mp_folders", "die_with_parent", "mark_parent"]
+__all__ = ["PARENT_ENV", "clean_stale_mp_folders", "die_with_parent", "start_fork_server"]
 
 PARENT_ENV = "AGPIPE_POOL_PARENT"
 _PR_SET_PDEATHSIG = 1
 _STALE_AFTER_S = 60.0  # a folder this old with no live socket belongs to a dead process
 
 
-def die_with_parent() -> bool:
+def die_with_parent(parent: int | None = None) -> bool:
     """Ask the kernel to SIGKILL this process when its parent dies; False where unsupported.
-    If the parent is already gone (re-parented to init), exit at once."""
+    If the parent is already gone (this process re-parented to init or a subreaper, or not the
+    child of ``parent`` when given), exit at once."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
             return False
     except (OSError, AttributeError):
         return False
-    if os.getppid() == 1:
+    # Checked after arming: a parent that dies from here on is caught by the kernel.
+    if os.getppid() == 1 or (parent is not None and os.getppid() != parent):
         os._exit(1)
     return True
 
 
-def mark_parent() -> None:
-    """Let the fork server about to be started know which pid it must not outlive."""
-    os.environ[PARENT_ENV] = str(os.getpid())
+@contextlib.contextmanager
+def _spawn_conditions() -> Iterator[None]:
+    """For the processes spawned in the body: this process as the parent to die with, no
+    working folder on ``sys.path`` and SIGINT blocked; all restored afterwards."""
+    env = {PARENT_ENV: str(os.getpid()), "PYTHONSAFEPATH": "1"}
+    saved = {key: os.environ.get(key) for key in env}
+    os.environ.update(env)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending Ctrl-C is raised here
+
+
+def start_fork_server(preload: Sequence[str]) -> None:
+    """Start multiprocessing's fork server (and its resource tracker) now, preloading
+    ``"agpipe.lifeline"`` and then ``preload``, under the conditions the module docstring lists.
+    A fork server already running in this process is kept as it is."""
+    from multiprocessing import forkserver
+
+    forkserver.set_forkserver_preload([__name__, *preload])
+    with _spawn_conditions():
+        forkserver.ensure_running()
 
 
 def _live_unix_sockets() -> set[str]:
@@ -82,5 +123,19 @@ def clean_stale_mp_folders(tmp: Path | None = None) -> list[Path]:
     return removed
 
 
-if os.environ.get(PARENT_ENV) == str(os.getppid()):
-    die_with_parent()
+def _arm_forked_child(parent: int) -> None:
+    die_with_parent(parent)
+
+
+def _arm_fork_server() -> None:
+    """In the fork server (the process whose environment names its parent): die with the batch,
+    or exit now if it is already gone; arm every child it forks the same way."""
+    parent = os.environ.pop(PARENT_ENV, None)  # not for the workers, nor what they start
+    if parent is None:
+        return
+    die_with_parent(int(parent) if parent.isdigit() else None)
+    me = os.getpid()
+    os.register_at_fork(after_in_child=lambda: _arm_forked_child(me))
+
+
+_arm_fork_server()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agpipe.batch.errors import SchedulerError, WorkerCrashError
+from agpipe.batch.errors import SchedulerError, SchedulerLostError, WorkerCrashError
 from agpipe.batch.executor import DaskPool, ProcessPool, TaskFunction, WorkerPool, local_cores
 from agpipe.batch.loop import BatchObserver, BatchOptions, BatchReport, RowOutcome, run_batch
 from agpipe.batch.results import InputHasher, ResultStore, StoredResult, mcap_path, rrd_path
@@ -28,6 +28,7 @@ __all__ = [
     "ScenarioRow",
     "ScenarioTask",
     "SchedulerError",
+    "SchedulerLostError",
     "StoredResult",
     "TaskFunction",
     "TaskOutcome",

@@ -5,12 +5,14 @@ Both back-ends hand out :class:`concurrent.futures.Future` objects for the same 
 is one code path: submit, ``concurrent.futures.wait``, record. What differs is only how a dead
 worker shows up (``BrokenProcessPool`` for every task of a broken pool, which this pool replaces
 with a fresh one on the next submit; ``KilledWorker`` from Dask after its own retries) and how
-many tasks to keep in flight.
+many tasks to keep in flight, and how the back-end itself can be lost (:meth:`WorkerPool.lost`:
+never for the local pool, the scheduler's connection for Dask).
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import functools
 import multiprocessing
 import os
@@ -18,9 +20,9 @@ from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
-from agpipe.batch.errors import SchedulerError
+from agpipe.batch.errors import SchedulerError, SchedulerLostError
 from agpipe.batch.tasks import init_worker, run_scenario_task
-from agpipe.lifeline import clean_stale_mp_folders, die_with_parent, mark_parent
+from agpipe.lifeline import clean_stale_mp_folders, die_with_parent, start_fork_server
 
 __all__ = ["DaskPool", "ProcessPool", "TaskFunction", "WorkerPool", "local_cores"]
 
@@ -64,8 +66,13 @@ class WorkerPool(Protocol):
         as opposed to the task itself raising."""
         ...
 
+    def lost(self) -> str | None:
+        """Why no task can run any more (the back-end itself is gone), or None while they can."""
+        ...
+
     def close(self, *, cancel: bool) -> None:
-        """Release the workers; with ``cancel`` do not wait for running tasks."""
+        """Release the workers; with ``cancel`` do not wait for running tasks, and stop workers
+        that are still running one (a hung or stopped worker does not hold up the exit)."""
         ...
 
 
@@ -78,8 +85,10 @@ class ProcessPool:
     ``initializer`` (default :func:`~agpipe.batch.tasks.init_worker`) once; ``preload`` names
     the modules the fork server imports for them (default: :mod:`agpipe.batch.preload`, the
     planning stack with numba's compiler loaded) besides the task's own module.
-    Workers and the fork server die with this process (:mod:`agpipe.lifeline`), and the
-    ``pymp-*`` folders of killed runs are removed when a pool starts.
+    The fork server starts here, not on the first submit: without the working folder on its
+    ``sys.path``, immune to Ctrl-C, and tied to this process, so that it and the workers die with
+    it (:mod:`agpipe.lifeline`). The ``pymp-*`` folders of killed runs are removed when a pool
+    starts.
     """
 
     def __init__(
@@ -100,8 +109,7 @@ class ProcessPool:
         if method == "forkserver":
             # Loaded once here instead of on every worker's first task (agpipe.batch.preload).
             modules = list(preload) if preload is not None else ["agpipe.batch.preload"]
-            mark_parent()
-            self._ctx.set_forkserver_preload(["agpipe.lifeline", *modules, task.__module__])
+            start_fork_server([*modules, task.__module__])
         self._workers = workers
         self._task = task
         self._initializer = functools.partial(_start_worker, initializer)
@@ -135,8 +143,20 @@ class ProcessPool:
     def worker_lost(self, err: BaseException) -> bool:
         return isinstance(err, BrokenProcessPool)
 
+    def lost(self) -> str | None:
+        return None  # a dead local worker is replaced on the next submit
+
     def close(self, *, cancel: bool) -> None:
-        self._pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        if cancel:
+            # A worker still running a task (hung, or stopped with SIGSTOP) would keep the
+            # executor's threads, and so this process's exit, waiting forever.
+            processes = list(getattr(self._pool, "_processes", {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for process in processes:
+                with contextlib.suppress(OSError, ValueError):
+                    process.kill()
+            return
+        self._pool.shutdown(wait=True)
 
 
 class DaskPool:
@@ -145,6 +165,11 @@ class DaskPool:
 
     Tasks are submitted with ``pure=False``, so a retried scenario is a new task. Each Dask
     worker process keeps its own :class:`~agpipe.batch.tasks.WorkerState` across tasks.
+
+    A lost scheduler (killed, or the network down) cancels every task the client had
+    submitted; :meth:`lost` says so at once (the client is no longer ``running``), and
+    :meth:`submit` turns the client's refusal into :class:`SchedulerLostError`, so the batch
+    stops with one line naming the scheduler instead of waiting for a reconnection.
     """
 
     def __init__(
@@ -172,6 +197,7 @@ class DaskPool:
         else:
             self._own_client = False
         self._client = client
+        self._address = str(client.scheduler.address if address is None else address)
         self._executor = client.get_executor(pure=False)
         self._task = task
         self._threads = max(1, int(sum(client.nthreads().values())))
@@ -185,7 +211,15 @@ class DaskPool:
         return 2 * self._threads
 
     def submit(self, task: Any) -> cf.Future[Any]:
-        future: cf.Future[Any] = self._executor.submit(self._task, task)
+        why = self.lost()
+        if why is not None:
+            raise SchedulerLostError(why)
+        try:
+            future: cf.Future[Any] = self._executor.submit(self._task, task)
+        except Exception as err:  # the client refuses work once its scheduler is gone
+            raise SchedulerLostError(
+                self.lost() or f"the Dask scheduler at {self._address} refused a task: {err}"
+            ) from err
         return future
 
     def worker_lost(self, err: BaseException) -> bool:
@@ -193,7 +227,16 @@ class DaskPool:
 
         return isinstance(err, KilledWorker)
 
+    def lost(self) -> str | None:
+        status = str(getattr(self._client, "status", "running"))
+        if status in ("running", "newly-created"):
+            return None
+        return f"lost the connection to the Dask scheduler at {self._address} (client {status})"
+
     def close(self, *, cancel: bool) -> None:
-        self._executor.shutdown(wait=not cancel)
+        if self.lost() is None:
+            with contextlib.suppress(Exception):
+                self._executor.shutdown(wait=not cancel)
         if self._own_client:
-            self._client.close()
+            with contextlib.suppress(Exception):  # closing a client whose scheduler is gone
+                self._client.close(timeout=5)

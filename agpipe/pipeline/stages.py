@@ -176,6 +176,9 @@ class InlinePool:
     def worker_lost(self, err: BaseException) -> bool:
         return False
 
+    def lost(self) -> str | None:
+        return None
+
     def close(self, *, cancel: bool) -> None:
         return None
 
