@@ -52,7 +52,7 @@ _HOMES = {
     "Terrain": "agpipe.types",
     "TerrainCache": "agpipe.scenario",
     "Waypoints": "agpipe.types",
-    "ingest_paths": "agpipe.logs.ingest",
+    "ingest_paths": "agpipe.logs.parallel",
     "load_dem": "agpipe.terrain.dem",
     "load_robot": "agpipe.config",
     "plan": "agpipe.api",

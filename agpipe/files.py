@@ -32,6 +32,7 @@ __all__ = [
     "clean_stale_staging",
     "ensure_output_dir",
     "exclusive_lock",
+    "folder_lock",
     "publish_dir",
     "replace_file",
     "save_traceback",
@@ -91,6 +92,31 @@ def exclusive_lock(lock: Path, busy: Exception) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+FOLDER_LOCK = Path(".agpipe") / "lock"
+"""The lock file of an output folder, relative to it (held by plan, plan-batch and ingest)."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, option: str = "--out") -> Iterator[None]:
+    """Own the output folder ``folder`` for the body: one writer at a time. ``plan``,
+    ``plan-batch`` and ``ingest`` all take this lock, so two of them never interleave their files
+    or overwrite each other's index. A second writer is refused at once with an
+    :class:`~agpipe.errors.OutputError` naming the folder and the lock file (exit 2), rather
+    than left waiting on a batch that may take hours."""
+    lock = folder / FOLDER_LOCK
+    busy = OutputError(
+        f"{option} {folder}: another agpipe process is writing this folder (it holds {lock}); "
+        "wait for it to finish, or choose another folder"
+    )
+    try:
+        with exclusive_lock(lock, busy):
+            yield
+    except OSError as err:
+        if isinstance(err, OutputError):
+            raise
+        raise OutputError(f"{option} {folder}: cannot lock {lock} ({_describe(err)})") from err
 
 
 def _remove(path: Path) -> None:

@@ -72,7 +72,8 @@ def run_plan(dem: Path, out: Path) -> dict[str, Any]:
     summary = out / "summary.parquet"
     if summary.exists():
         t = pq.read_table(summary).to_pylist()[0]
-        row.update(plan_time_s=t["plan_time_s"], energy_j=t["energy_j"], status=t["status"])
+        plan_s = pq.read_table(out / "timings.parquet")["plan_time_s"][0].as_py()
+        row.update(plan_time_s=plan_s, energy_j=t["energy_j"], status=t["status"])
         row["expansions"] = t.get("expansions")
     return row
 

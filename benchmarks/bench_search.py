@@ -361,7 +361,7 @@ def bench_cli() -> dict[str, Any]:
             cpus.append(usage.ru_utime + usage.ru_stime)
         import pyarrow.parquet as pq
 
-        plan_s = float(pq.read_table(Path(tmp) / "summary.parquet")["plan_time_s"][0].as_py())
+        plan_s = float(pq.read_table(Path(tmp) / "timings.parquet")["plan_time_s"][0].as_py())
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", "pass"], check=True)
     bare = time.perf_counter() - t0

@@ -79,7 +79,7 @@ def best(cmd: list[str], repeat: int) -> tuple[float, float, str]:
 def plan_case(name: str, args: list[str], repeat: int) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         wall, cpu, _ = best([AGPIPE, "plan", *args, "--out", tmp], repeat)
-        plan_s = float(pq.read_table(Path(tmp) / "summary.parquet")["plan_time_s"][0].as_py())
+        plan_s = float(pq.read_table(Path(tmp) / "timings.parquet")["plan_time_s"][0].as_py())
     return {
         "case": name,
         "load": os.getloadavg()[0],

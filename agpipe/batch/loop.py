@@ -9,7 +9,9 @@ Worker deaths: a task whose worker died is *suspect* (a broken process pool fail
 held, the guilty one among them). Suspects are retried one at a time with nothing else in
 flight; a suspect whose worker dies again, alone, is the culprit and becomes an ``error`` row.
 
-Several culprits in a row stop the batch (``BatchOptions.max_worker_deaths``).
+Several culprits in a row stop the batch (``BatchOptions.max_worker_deaths``). A task with no
+result after ``BatchOptions.task_timeout_s`` is retried once, then becomes an ``error`` row; a
+lost Dask scheduler stops the batch with :class:`SchedulerLostError`, keeping what finished.
 
 Ctrl-C (SIGINT) stops submitting and lets running scenarios finish and be recorded; a second
 Ctrl-C stops at once. Either way the tables are rebuilt before :func:`run_batch` returns or
@@ -28,9 +30,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
-from typing import Any, Protocol
+from typing import Protocol
 
-from agpipe.batch.errors import WorkerCrashError
+from agpipe.batch.errors import SchedulerLostError, WorkerCrashError
 from agpipe.batch.executor import WorkerPool
 from agpipe.batch.results import InputHasher, ResultStore, StoredResult
 from agpipe.batch.scenarios import ScenarioRow, placeholder_scenario, read_scenarios
@@ -49,6 +51,10 @@ class BatchOptions:
     ``max_worker_deaths``: stop the batch (:class:`WorkerCrashError`) when this many scenarios
     in a row each killed their worker while running alone: the workers themselves are broken
     (an import error, no memory), and retrying every scenario on a fresh pool would only be slow.
+    ``task_timeout_s``: a scenario with no result this long after it was submitted (its worker
+    hung, stopped, or lost on a machine that went away) is submitted again, once, while the
+    first attempt keeps its worker busy so the retry runs on another; a retry that also times
+    out becomes an ``error`` row that ``--resume`` tries again. Either way the batch ends.
     """
 
     resume: bool = False
@@ -57,6 +63,7 @@ class BatchOptions:
     summary_interval_s: float = 1.0
     rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
     max_worker_deaths: int = 3
+    task_timeout_s: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -118,9 +125,9 @@ class _Entries:
         self.results[index] = result
         self.outcomes[index] = outcome
 
-    def tables(self) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-        done = [self.results[i] for i in range(len(self.rows)) if i in self.results]
-        return [r.summary for r in done], [sp for r in done for sp in r.switch_points]
+    def done(self) -> list[StoredResult]:
+        """The stored results so far, in CSV order (the tables sort them by scenario id)."""
+        return [self.results[i] for i in range(len(self.rows)) if i in self.results]
 
 
 def run_batch(
@@ -141,7 +148,7 @@ def run_batch(
         store.sweep_temporaries()
         entries = _Entries(rows)
         pending = _prepare(entries, store, out_dir, options)
-        store.write_tables(*entries.tables())
+        store.write_tables(entries.done())
         where = "nothing to plan"
         restarts = 0
         interrupted = False
@@ -152,19 +159,20 @@ def run_batch(
                 if observer:
                     observer.started(len(rows), len(pending), where)
                     _replay(entries, observer)
+                run = _Run()
                 finished = False
                 try:
-                    interrupted = _execute(pool, pending, entries, store, options, observer)
-                    finished = True
+                    _execute(pool, pending, entries, store, options, observer, run)
+                    interrupted, finished = run.interrupted, True
                 finally:
-                    # After a second Ctrl-C, do not wait for the running scenarios.
-                    pool.close(cancel=not finished)
+                    # After a second Ctrl-C, or with tasks given up on, do not wait for them.
+                    pool.close(cancel=not finished or run.abandoned > 0)
                     restarts = int(getattr(pool, "restarts", 0))
             elif observer:
                 observer.started(len(rows), 0, where)
                 _replay(entries, observer)
         finally:
-            store.write_tables(*entries.tables())
+            store.write_tables(entries.done())
         if not interrupted:
             keep = {row.scenario_id for row in rows if row.scenario is not None}
             store.prune(keep)
@@ -211,6 +219,27 @@ def _replay(entries: _Entries, observer: BatchObserver) -> None:
         observer.row_done(entries.outcomes[index])
 
 
+@dataclass(frozen=True)
+class _Flight:
+    """A submitted task: its row, whether it runs alone (a suspect), when it was submitted
+    (monotonic s) and whether it is the retry of a task that timed out."""
+
+    index: int
+    task: ScenarioTask
+    alone: bool
+    submitted: float
+    retried: bool = False
+
+
+@dataclass
+class _Run:
+    """What :func:`_execute` found: stopped by Ctrl-C before the end; tasks given up after the
+    timeout (their workers may still hold them, so the pool must not be waited for)."""
+
+    interrupted: bool = False
+    abandoned: int = 0
+
+
 def _execute(
     pool: WorkerPool,
     pending: list[tuple[int, ScenarioTask]],
@@ -218,42 +247,71 @@ def _execute(
     store: ResultStore,
     options: BatchOptions,
     observer: BatchObserver | None,
-) -> bool:
-    """Run ``pending`` on ``pool``; True when stopped by Ctrl-C before the end."""
+    run: _Run,
+) -> None:
+    """Run ``pending`` on ``pool``, filling ``run``. Raises SchedulerLostError when the pool's
+    back-end is lost, WorkerCrashError when workers keep dying."""
     queue = deque(pending)
+    retries: deque[tuple[int, ScenarioTask]] = deque()  # timed out once: submitted first
     suspects: deque[tuple[int, ScenarioTask]] = deque()
-    inflight: dict[cf.Future[TaskOutcome], tuple[int, ScenarioTask, bool]] = {}
+    inflight: dict[cf.Future[TaskOutcome], _Flight] = {}
     last_write = time.monotonic()
     deaths = 0  # culprits found in a row, without a scenario finishing in between
+
+    def submit(index: int, task: ScenarioTask, *, alone: bool, retried: bool = False) -> None:
+        flight = _Flight(index, task, alone, time.monotonic(), retried)
+        inflight[pool.submit(task)] = flight
+
     with _sigint_flag() as stop:
-        while inflight or ((queue or suspects) and not stop.is_set()):
+        while inflight or ((queue or suspects or retries) and not stop.is_set()):
             if not stop.is_set():
                 if suspects:
                     if not inflight:
-                        index, task = suspects.popleft()
-                        inflight[pool.submit(task)] = (index, task, True)
+                        submit(*suspects.popleft(), alone=True)
                 else:
+                    while retries and len(inflight) < pool.capacity:
+                        submit(*retries.popleft(), alone=False, retried=True)
                     while queue and len(inflight) < pool.capacity:
-                        index, task = queue.popleft()
-                        inflight[pool.submit(task)] = (index, task, False)
+                        submit(*queue.popleft(), alone=False)
             done, _ = cf.wait(inflight, timeout=0.2, return_when=cf.FIRST_COMPLETED)
             for future in done:
-                index, task, alone = inflight.pop(future)
+                flight = inflight.pop(future)
                 if future.cancelled():
+                    if not stop.announced:  # not cancelled by us: the back-end dropped it
+                        _check_back_end(pool)
+                        queue.appendleft((flight.index, flight.task))
                     continue
-                outcome = _record(pool, future, index, task, alone, entries, store)
+                outcome = _record(pool, future, flight, entries, store)
                 if outcome is None:
-                    suspects.append((index, task))
+                    suspects.append((flight.index, flight.task))
                     continue
                 if observer:
                     observer.row_done(outcome)
-                deaths = deaths + 1 if outcome.source == "crashed" and alone else 0
+                deaths = deaths + 1 if outcome.source == "crashed" and flight.alone else 0
                 if deaths >= options.max_worker_deaths:
                     raise WorkerCrashError(
                         f"{deaths} scenarios in a row killed the worker process that planned "
                         f"them (the last: {outcome.scenario_id}, line {outcome.line}); stopping. "
                         "Finished scenarios are kept: fix the cause and run again with --resume"
                     )
+            _check_back_end(pool)
+            for future, flight in _overdue(inflight, options.task_timeout_s):
+                # Not cancelled: the hung task keeps its worker busy, so the retry goes elsewhere.
+                del inflight[future]
+                run.abandoned += 1
+                if not flight.retried:
+                    retries.append((flight.index, flight.task))
+                    continue
+                outcome = _fail(
+                    flight.index,
+                    flight.task,
+                    f"no result after {options.task_timeout_s:g} s, twice (--task-timeout): "
+                    "its worker may be hung or stopped",
+                    entries,
+                    store,
+                )
+                if observer:
+                    observer.row_done(outcome)
             if stop.is_set() and not stop.announced:
                 for future in [f for f in inflight if f.cancel()]:
                     del inflight[future]
@@ -261,21 +319,33 @@ def _execute(
                 if observer:
                     observer.interrupted(len(inflight))
             if done and time.monotonic() - last_write >= options.summary_interval_s:
-                store.write_tables(*entries.tables())
+                store.write_tables(entries.done())
                 last_write = time.monotonic()
-    return len(entries.results) < len(entries.rows)
+    run.interrupted = len(entries.results) < len(entries.rows)
+
+
+def _check_back_end(pool: WorkerPool) -> None:
+    why = pool.lost()
+    if why is not None:
+        raise SchedulerLostError(why)
+
+
+def _overdue(
+    inflight: dict[cf.Future[TaskOutcome], _Flight], timeout_s: float
+) -> list[tuple[cf.Future[TaskOutcome], _Flight]]:
+    now = time.monotonic()
+    return [(f, fl) for f, fl in inflight.items() if now - fl.submitted > timeout_s]
 
 
 def _record(
     pool: WorkerPool,
     future: cf.Future[TaskOutcome],
-    index: int,
-    task: ScenarioTask,
-    alone: bool,
+    flight: _Flight,
     entries: _Entries,
     store: ResultStore,
 ) -> RowOutcome | None:
     """Store a finished future's result; None when the task must be retried as a suspect."""
+    index, task, alone = flight.index, flight.task, flight.alone
     row = entries.rows[index]
     err = future.exception()
     if err is None:
@@ -290,6 +360,14 @@ def _record(
         reason = f"the worker process died while planning this scenario ({err})"
     else:
         reason = f"planning raised {type(err).__name__}: {err}"
+    return _fail(index, task, reason, entries, store)
+
+
+def _fail(
+    index: int, task: ScenarioTask, reason: str, entries: _Entries, store: ResultStore
+) -> RowOutcome:
+    """Record the task's row as a non-final ``error`` (``--resume`` plans it again)."""
+    row = entries.rows[index]
     result = replace(error_result(task.scenario, reason), input_hash=task.input_hash)
     stored = StoredResult(
         row.scenario_id, task.input_hash, summary_row(result), (), False, False, False, final=False

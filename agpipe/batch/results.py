@@ -5,10 +5,13 @@ Layout under the output folder ``DIR`` (the tables are those of :mod:`agpipe.out
 * ``DIR/.agpipe/results/<id>.json``: one record per finished scenario (its summary row, its switch
   points, the input hash and which viewer files were written). It is written last, atomically,
   after the scenario's waypoints and MCAP/rrd files, so its presence means "finished".
-* ``DIR/summary.parquet`` and ``DIR/switch_points.parquet``: rebuilt atomically from the records.
+* ``DIR/summary.parquet``, ``DIR/switch_points.parquet`` and ``DIR/timings.parquet``: rebuilt
+  atomically from the records, sorted by scenario id (so the first two are byte-identical after
+  any resume, on any number of workers).
 * ``DIR/mcap/<id>.mcap`` and ``DIR/rerun/<id>.rrd``: the viewer files.
-* ``DIR/.agpipe/lock``: held (``flock``) while a batch writes ``DIR``, so two batches never
-  interleave their files; the kernel releases it when the process dies.
+* ``DIR/.agpipe/lock``: held (``flock``, :func:`agpipe.files.folder_lock`) while a batch or a
+  ``plan`` writes ``DIR``, so two writers never interleave their files; the kernel releases it
+  when the process dies.
 
 The record format is JSON as Python writes it, with ``NaN`` for missing numbers.
 """
@@ -18,23 +21,25 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from agpipe.errors import ScenarioError
-from agpipe.files import exclusive_lock
+from agpipe.files import folder_lock
 from agpipe.outputs.parquet import (
     atomic_write_bytes,
     safe_scenario_dir,
+    summary_row,
+    switch_point_rows,
     waypoints_path,
-    write_summary,
-    write_switch_points,
+    write_tables,
 )
 from agpipe.outputs.schema import arrow_schema
 from agpipe.outputs.viewers import ViewerKind
-from agpipe.scenario import Scenario, file_digest
+from agpipe.scenario import Scenario, ScenarioResult, file_digest
 
 __all__ = [
     "InputHasher",
@@ -68,7 +73,8 @@ class StoredResult:
     """What a finished scenario left in ``DIR``: its summary row (schema ``summary``), its
     switch point rows (schema ``switch_points``) and which files it wrote. ``final`` is False
     for an error that may not happen again (its worker died, or the task raised something other
-    than an agpipe error), so ``--resume`` plans it again."""
+    than an agpipe error), so ``--resume`` plans it again. ``plan_time_s``: the wall-clock
+    planning time (its ``timings.parquet`` row; NaN when not planned)."""
 
     scenario_id: str
     input_hash: str
@@ -78,10 +84,30 @@ class StoredResult:
     has_mcap: bool
     has_rrd: bool
     final: bool = True
+    plan_time_s: float = math.nan
 
     @property
     def status(self) -> str:
         return str(self.summary["status"])
+
+    @classmethod
+    def of(
+        cls, result: ScenarioResult, *, has_waypoints: bool, has_mcap: bool, has_rrd: bool
+    ) -> StoredResult:
+        """The record of a planned ``result`` (its ``input_hash`` set) and the files written."""
+        return cls(
+            scenario_id=result.scenario.scenario_id,
+            input_hash=result.input_hash,
+            summary=summary_row(result),
+            switch_points=tuple(switch_point_rows(result)),
+            has_waypoints=has_waypoints,
+            has_mcap=has_mcap,
+            has_rrd=has_rrd,
+            plan_time_s=float(result.plan.plan_time_s),
+        )
+
+    def timing_row(self) -> dict[str, Any]:
+        return {"scenario_id": self.scenario_id, "plan_time_s": self.plan_time_s}
 
 
 class InputHasher:
@@ -117,10 +143,8 @@ class ResultStore:
 
     @contextlib.contextmanager
     def locked(self) -> Iterator[None]:
-        """Hold ``DIR/.agpipe/lock`` for the body; a second batch on ``DIR`` is a ScenarioError."""
-        lock = self.out_dir / ".agpipe" / "lock"
-        busy = ScenarioError(f"another batch is writing {self.out_dir} (lock {lock} is held)")
-        with exclusive_lock(lock, busy):
+        """Hold ``DIR/.agpipe/lock`` for the body; a second writer of ``DIR`` is an OutputError."""
+        with folder_lock(self.out_dir):
             yield
 
     def record_path(self, scenario_id: str) -> Path:
@@ -149,6 +173,7 @@ class ResultStore:
                 has_mcap=bool(data["has_mcap"]),
                 has_rrd=bool(data["has_rrd"]),
                 final=bool(data["final"]),
+                plan_time_s=float(data.get("plan_time_s", math.nan)),
             )
         except (OSError, ValueError, KeyError, TypeError):
             return None
@@ -173,12 +198,15 @@ class ResultStore:
             and (not rrd or (stored.has_rrd and rrd_path(self.out_dir, sid).is_file()))
         )
 
-    def write_tables(
-        self, summary_rows: Sequence[dict[str, Any]], switch_rows: Sequence[dict[str, Any]]
-    ) -> None:
-        """Atomically replace ``summary.parquet`` and ``switch_points.parquet``."""
-        write_summary(self.out_dir, summary_rows)
-        write_switch_points(self.out_dir, switch_rows)
+    def write_tables(self, results: Sequence[StoredResult]) -> None:
+        """Atomically replace ``summary.parquet``, ``switch_points.parquet`` and
+        ``timings.parquet`` with the rows of ``results`` (sorted by scenario id)."""
+        write_tables(
+            self.out_dir,
+            [r.summary for r in results],
+            [sp for r in results for sp in r.switch_points],
+            [r.timing_row() for r in results],
+        )
 
     def remove_outputs(self, scenario_id: str) -> None:
         """Delete every file of ``scenario_id`` (record first, so a crash midway re-plans it)."""
@@ -189,6 +217,13 @@ class ResultStore:
             part.parent.rmdir()
         mcap_path(self.out_dir, scenario_id).unlink(missing_ok=True)
         rrd_path(self.out_dir, scenario_id).unlink(missing_ok=True)
+
+    def recorded(self) -> list[StoredResult]:
+        """Every readable record in ``DIR``, sorted by scenario id."""
+        ids = sorted(
+            p.stem for p in _files(self.results_dir, "*.json") if not p.stem.startswith(".")
+        )
+        return [r for r in (self.load(i) for i in ids) if r is not None]
 
     def stored_ids(self) -> set[str]:
         """Ids with any per-scenario file in ``DIR`` (record, waypoints, MCAP or rrd)."""

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 from agpipe.batch.results import StoredResult, viewer_path
 from agpipe.errors import AgpipeError
 from agpipe.lazy import lazy_module
-from agpipe.outputs.parquet import summary_row, switch_point_rows, write_waypoints
+from agpipe.outputs.parquet import write_waypoints
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ
 from agpipe.outputs.viewers import ViewerKind, write_plan_viewer
 from agpipe.planning.graph import PlanningGrid
@@ -164,15 +164,8 @@ def run_scenario_task(task: ScenarioTask) -> TaskOutcome:
     t3 = time.perf_counter()
     has_rrd = _viewer_file(task, result, ViewerKind.RRD, state)
     t4 = time.perf_counter()
-    sid = task.scenario.scenario_id
-    stored = StoredResult(
-        scenario_id=sid,
-        input_hash=task.input_hash,
-        summary=summary_row(result),
-        switch_points=tuple(switch_point_rows(result)),
-        has_waypoints=has_waypoints,
-        has_mcap=has_mcap,
-        has_rrd=has_rrd,
+    stored = StoredResult.of(
+        result, has_waypoints=has_waypoints, has_mcap=has_mcap, has_rrd=has_rrd
     )
     timing = TaskTiming(
         worker=f"{socket.gethostname()}:{os.getpid()}",

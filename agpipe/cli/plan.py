@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from agpipe.batch.results import ResultStore, StoredResult, viewer_path
 from agpipe.cli.options import (
     CellSizeOpt,
     CrsOpt,
@@ -19,8 +20,9 @@ from agpipe.cli.options import (
     handle_errors,
     parse_xy,
 )
+from agpipe.errors import ScenarioError
 from agpipe.files import ensure_output_dir
-from agpipe.outputs.parquet import safe_scenario_dir, write_results
+from agpipe.outputs.parquet import read_summary, safe_scenario_dir, write_waypoints
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 from agpipe.planning.names import DEFAULT_PLANNER
 from agpipe.planning.optimise import OPTIMIZER_CHOICES
@@ -102,8 +104,12 @@ def plan(
     ] = DEFAULT_RATE_HZ,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
-    DIR/waypoints/scenario_id=ID/ and DIR/switch_points.parquet; with --mcap / --rrd also the
-    viewer files, the plan's timeline sampled at --rate Hz.
+    DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/timings.parquet; with
+    --mcap / --rrd also the viewer files, the plan's timeline sampled at --rate Hz.
+
+    A DIR that already holds plans (of agpipe plan or plan-batch) keeps them: the scenario is
+    added to its tables, or replaces the scenario of the same --id. A DIR whose summary lists
+    scenarios without their records (an older agpipe's) is refused.
 
     Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
     input.
@@ -116,6 +122,8 @@ def plan(
         raise typer.BadParameter("; ".join(problems.values()))
     safe_scenario_dir(out, scenario_id)
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
+    if out.is_dir():  # and so does one whose plans this one could not keep (checked again)
+        _other_plans(ResultStore(out.absolute()), scenario_id)
     scenario = Scenario(
         scenario_id=scenario_id,
         dem=dem,
@@ -134,9 +142,7 @@ def plan(
         smooth=smooth,
     )
     result = replace(plan_scenario(scenario), input_hash=scenario.input_hash())
-    write_results(out, [result])
-    if (mcap or rrd) and result.grid is not None:
-        _write_viewers(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)
+    _write_into(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)
     p = result.plan
     if p.ok:
         typer.echo(
@@ -152,16 +158,56 @@ def plan(
     raise typer.Exit(1)
 
 
-def _write_viewers(
+def _write_into(
     out: Path, result: ScenarioResult, *, mcap: bool, rrd: bool, rate_hz: float
 ) -> None:
-    """DIR/mcap/ID.mcap and/or DIR/rerun/ID.rrd, as plan-batch writes them."""
+    """Add ``result`` to the plan folder ``out`` as plan-batch records a scenario (waypoints,
+    viewer files, its record), then rebuild the tables from every record there, holding the
+    folder's lock: what was in ``out`` stays listed, nothing is left unlisted."""
     from agpipe.batch.tasks import write_result_viewer
     from agpipe.outputs.viewers import ViewerKind
 
-    for kind, wanted in ((ViewerKind.MCAP, mcap), (ViewerKind.RRD, rrd)):
-        if wanted:
-            write_result_viewer(out, result, kind, rate_hz=rate_hz)
+    out = out.absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    store = ResultStore(out)
+    sid = result.scenario.scenario_id
+    with store.locked():
+        store.sweep_temporaries()
+        others = _other_plans(store, sid)
+        has: dict[ViewerKind, bool] = {}
+        for kind, wanted in ((ViewerKind.MCAP, mcap), (ViewerKind.RRD, rrd)):
+            has[kind] = wanted and result.grid is not None
+            if has[kind]:
+                write_result_viewer(out, result, kind, rate_hz=rate_hz)
+            else:  # an earlier plan's file of this id would contradict this plan
+                viewer_path(out, sid, kind).unlink(missing_ok=True)
+        has_waypoints = write_waypoints(out, result) is not None
+        stored = StoredResult.of(
+            result,
+            has_waypoints=has_waypoints,
+            has_mcap=has[ViewerKind.MCAP],
+            has_rrd=has[ViewerKind.RRD],
+        )
+        store.save(stored)
+        store.write_tables([*others, stored])
+
+
+def _other_plans(store: ResultStore, scenario_id: str) -> list[StoredResult]:
+    """The recorded plans of ``store`` besides ``scenario_id``; a ScenarioError when its summary
+    lists a scenario without a record (a folder written by an older agpipe)."""
+    listed: set[str] = set()
+    if (store.out_dir / "summary.parquet").is_file():
+        listed = {str(r["scenario_id"]) for r in read_summary(store.out_dir)}
+    others = [r for r in store.recorded() if r.scenario_id != scenario_id]
+    unrecorded = sorted(listed - {r.scenario_id for r in others} - {scenario_id})
+    if unrecorded:
+        shown = ", ".join(unrecorded[:5]) + (" ..." if len(unrecorded) > 5 else "")
+        raise ScenarioError(
+            f"--out {store.out_dir}: its summary.parquet lists {len(unrecorded)} scenario(s) "
+            f"without their records ({shown}), written by an older agpipe; plan into another "
+            "folder, or re-plan them with plan-batch"
+        )
+    return others
 
 
 def register(app: typer.Typer) -> None:

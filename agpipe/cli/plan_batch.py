@@ -24,11 +24,13 @@ from agpipe.batch import (
     DaskPool,
     ProcessPool,
     RowOutcome,
+    SchedulerLostError,
     WorkerPool,
     local_cores,
     run_batch,
 )
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
 
@@ -149,14 +151,28 @@ def plan_batch(
             help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
         ),
     ] = DEFAULT_RATE_HZ,
+    task_timeout: Annotated[
+        float,
+        typer.Option(
+            "--task-timeout",
+            help="Seconds a scenario may go without a result after it was handed to a worker "
+            "before it is handed to another (the first worker may be hung or stopped); a "
+            "second timeout makes it an error row that --resume tries again.",
+            min=1.0,
+            max=7 * 24 * 3600.0,
+        ),
+    ] = BatchOptions.task_timeout_s,
 ) -> None:
-    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
-    order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
+    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, sorted by
+    scenario id), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet, DIR/timings.parquet
+    (the planning times) and DIR/mcap/ID.mcap. The same inputs give the same bytes in all but
+    timings.parquet, on any number of workers and after any --resume.
 
     Each scenario's files are written as it finishes, so an interrupted batch keeps them and
     --resume finishes it. A bad row or a failed plan is a summary row with its status and
     reason; the others are still planned. Exit status 0 when every row is ok, 1 when some row is
-    infeasible or an error, 2 on a bad CSV file or options, 130 when interrupted.
+    infeasible or an error or the Dask scheduler was lost midway (the finished rows are kept;
+    --resume finishes), 2 on a bad CSV file or options, 130 when interrupted.
     """
     if scheduler is not None and workers is not None:
         raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
@@ -168,7 +184,11 @@ def plan_batch(
     ensure_output_dir(out)  # an unusable --out fails now, not after planning
 
     options = BatchOptions(
-        resume=resume, write_mcap=not no_mcap, write_rrd=rerun, rate_hz=check_rate(rate)
+        resume=resume,
+        write_mcap=not no_mcap,
+        write_rrd=rerun,
+        rate_hz=check_rate(rate),
+        task_timeout_s=task_timeout,
     )
     console = Console(stderr=True, soft_wrap=True, highlight=False)
     try:
@@ -177,6 +197,12 @@ def plan_batch(
     except KeyboardInterrupt:
         raise fail(
             "interrupted; finished scenarios are kept, run again with --resume", 130
+        ) from None
+    except SchedulerLostError as err:
+        raise fail(
+            f"{err}; the scenarios finished so far are kept in {out}: run again with --resume "
+            "on a running scheduler to finish",
+            ExitStatus.NOT_OK,
         ) from None
     typer.echo(report_line(report))
     if report.interrupted:

@@ -5,6 +5,12 @@
   partitioned dataset, so ``pyarrow.dataset.dataset(DIR/"waypoints", partitioning="hive")``
   reads all scenarios with a ``scenario_id`` column.
 * ``DIR/switch_points.parquet``: take-off and landing points (schema ``switch_points``).
+* ``DIR/timings.parquet``: each scenario's wall-clock planning time (schema ``timings``).
+
+The tables are sorted by scenario id (a scenario's switch points by ``seq``), and the one
+column that differs between two runs of the same inputs, the planning time, lives in
+``timings.parquet``. So ``summary.parquet``, ``switch_points.parquet`` and the waypoints are
+byte-identical whatever the worker count, the order in which scenarios finished, or a resume.
 
 Every file is written to a temporary file in the same folder and renamed into place, so a crash
 never leaves a half-written file and never damages the previous one. :func:`read_plan` reads one
@@ -43,11 +49,14 @@ __all__ = [
     "safe_scenario_dir",
     "summary_row",
     "switch_point_rows",
+    "timing_row",
     "waypoints_path",
     "waypoints_table",
     "write_results",
     "write_summary",
     "write_switch_points",
+    "write_tables",
+    "write_timings",
     "write_waypoints",
 ]
 
@@ -100,10 +109,10 @@ PLAN_NUMBERS = (
     "fly_distance_m",
     "soc_final",
     "soc_min",
-    "plan_time_s",
 )
 """The float fields of a :class:`~agpipe.types.Plan` that are summary columns of the same name
-(written by :func:`summary_row`, read back by :func:`read_plan`; NaN stays NaN)."""
+(written by :func:`summary_row`, read back by :func:`read_plan`; NaN stays NaN). The planning
+time, ``plan_time_s``, is in ``timings.parquet`` instead (:func:`write_timings`)."""
 
 
 def _finite(v: float) -> float:
@@ -201,21 +210,58 @@ def write_waypoints(out_dir: Path, result: ScenarioResult) -> Path | None:
     return atomic_write_table(waypoints_table(result), path)
 
 
+def _by_scenario(rows: Sequence[dict[str, Any]], *keys: str) -> list[dict[str, Any]]:
+    # A stable sort: rows of one id (a duplicated id in a CSV) keep their given order.
+    return sorted(rows, key=lambda r: tuple(r[k] for k in ("scenario_id", *keys)))
+
+
 def write_summary(out_dir: Path, rows: Sequence[dict[str, Any]]) -> Path:
-    return atomic_write_table(_table(rows, "summary"), out_dir / "summary.parquet")
+    """``DIR/summary.parquet``, its rows sorted by scenario id."""
+    table = _table(_by_scenario(rows), "summary")
+    return atomic_write_table(table, out_dir / "summary.parquet")
 
 
 def write_switch_points(out_dir: Path, rows: Sequence[dict[str, Any]]) -> Path:
-    return atomic_write_table(_table(rows, "switch_points"), out_dir / "switch_points.parquet")
+    """``DIR/switch_points.parquet``, sorted by scenario id, then ``seq``."""
+    table = _table(_by_scenario(rows, "seq"), "switch_points")
+    return atomic_write_table(table, out_dir / "switch_points.parquet")
+
+
+def timing_row(result: ScenarioResult) -> dict[str, Any]:
+    """The scenario's ``timings.parquet`` row."""
+    sid = result.scenario.scenario_id
+    return {"scenario_id": sid, "plan_time_s": _finite(result.plan.plan_time_s)}
+
+
+def write_timings(out_dir: Path, rows: Sequence[dict[str, Any]]) -> Path:
+    """``DIR/timings.parquet`` (schema ``timings``), sorted by scenario id."""
+    table = _table(_by_scenario(rows), "timings")
+    return atomic_write_table(table, out_dir / "timings.parquet")
+
+
+def write_tables(
+    out_dir: Path,
+    summary_rows: Sequence[dict[str, Any]],
+    switch_rows: Sequence[dict[str, Any]],
+    timing_rows: Sequence[dict[str, Any]],
+) -> None:
+    """The three tables of a plan folder (the waypoints are written per scenario)."""
+    write_summary(out_dir, summary_rows)
+    write_switch_points(out_dir, switch_rows)
+    write_timings(out_dir, timing_rows)
 
 
 def write_results(out_dir: Path, results: Iterable[ScenarioResult]) -> None:
-    """Write the whole layout for a set of results (waypoints, then summary and switch points)."""
+    """Write the whole layout for a set of results (waypoints, then the tables)."""
     results = list(results)
     for r in results:
         write_waypoints(out_dir, r)
-    write_summary(out_dir, [summary_row(r) for r in results])
-    write_switch_points(out_dir, [row for r in results for row in switch_point_rows(r)])
+    write_tables(
+        out_dir,
+        [summary_row(r) for r in results],
+        [row for r in results for row in switch_point_rows(r)],
+        [timing_row(r) for r in results],
+    )
 
 
 # --- reading a plan folder back (the one reader: compare, simulate, export-rerun, pipelines) ---
@@ -360,6 +406,7 @@ def read_plan(
     metadata["dem"] = str(row.get("dem") or "")
     metadata["cell_size_m"] = _float(row, "cell_size_m")
     return Plan(
+        plan_time_s=_plan_time(plan_dir, scenario_id),
         status=plan_status,
         planner=str(row.get("planner") or ""),
         reason=str(row.get("reason") or ""),
@@ -369,6 +416,17 @@ def read_plan(
         metadata=metadata,
         **{key: _float(row, key) for key in PLAN_NUMBERS},
     )
+
+
+def _plan_time(plan_dir: Path, scenario_id: str) -> float:
+    """The scenario's planning time from ``timings.parquet``; NaN when the folder has none."""
+    path = plan_dir / "timings.parquet"
+    if not path.is_file():
+        return math.nan
+    for r in _read_parquet(path).to_pylist():
+        if r.get("scenario_id") == scenario_id:
+            return _float(r, "plan_time_s")
+    return math.nan
 
 
 def read_ok_plan(

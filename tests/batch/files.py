@@ -162,13 +162,10 @@ def read_summary(out: Path) -> list[dict[str, Any]]:
 
 
 def comparable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Summary rows without the wall-clock column, NaN made comparable."""
-    out = []
-    for r in rows:
-        clean = {k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()}
-        clean.pop("plan_time_s")
-        out.append(clean)
-    return out
+    """Summary rows with NaN made comparable."""
+    return [
+        {k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in rows
+    ]
 
 
 def mtimes(folder: Path) -> dict[str, int]:

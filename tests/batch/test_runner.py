@@ -43,18 +43,21 @@ def test_mixed_csv_gives_one_summary_row_per_input_row(inputs: Inputs, tmp_path:
     out = tmp_path / "out"
     report = run_batch(inputs.mixed_csv, out, partial(ProcessPool, 2), BatchOptions())
     summary = read_summary(out)
-    ids = [r["scenario_id"] for r in good_rows() + bad_rows()]
-    assert [r["scenario_id"] for r in summary] == ids
+    rows = good_rows() + bad_rows()
+    # Sorted by id; the two rows of the duplicated id s01 in CSV order (a stable sort).
+    order = sorted(range(len(rows)), key=lambda i: str(rows[i]["scenario_id"]))
+    assert [r["scenario_id"] for r in summary] == [rows[i]["scenario_id"] for i in order]
     n_good = len(good_rows())
-    for r in summary[:n_good]:
-        assert r["status"] == EXPECTED_STATUS[r["scenario_id"]], r["reason"]
-        assert (r["reason"] == "") == (r["status"] == "ok")
-    for r in summary[n_good:]:
-        assert r["status"] == "error"
-        assert BAD_REASONS[r["scenario_id"]] in r["reason"], r["reason"]
+    for i, r in zip(order, summary, strict=True):
+        if i < n_good:
+            assert r["status"] == EXPECTED_STATUS[r["scenario_id"]], r["reason"]
+            assert (r["reason"] == "") == (r["status"] == "ok")
+        else:
+            assert r["status"] == "error"
+            assert BAD_REASONS[r["scenario_id"]] in r["reason"], r["reason"]
     assert report.counts() == {"ok": 4, "infeasible": 1, "error": len(bad_rows())}
     assert not report.all_ok and not report.interrupted
-    by_id = {r["scenario_id"]: r for r in summary[:n_good]}
+    by_id = {r["scenario_id"]: r for i, r in zip(order, summary, strict=True) if i < n_good}
     assert by_id["s04"]["robot"] == "test-robot"
     assert by_id["s02"]["n_switches"] > 0 and by_id["s04"]["fly_distance_m"] > 0
     assert by_id["s01"]["input_hash"] and by_id["s01"]["dem"] == str(inputs.dem)
@@ -119,7 +122,7 @@ def test_unsafe_ids_never_write_outside_the_output_folder(inputs: Inputs, tmp_pa
     names = {p.name for p in created}
     assert "x.json" not in names and "scenario_id=a" not in names and "x.mcap" not in names
     statuses = [(r["scenario_id"], r["status"]) for r in read_summary(out)]
-    assert statuses == [(i, "ok" if i == "ok1" else "error") for i in ids]
+    assert statuses == [(i, "ok" if i == "ok1" else "error") for i in sorted(ids)]
 
 
 def test_each_worker_loads_the_dem_once(reference: Reference) -> None:
@@ -207,7 +210,7 @@ def test_killed_worker_marks_its_scenario_and_the_batch_goes_on(
     report = run_batch(csv, out, pool, BatchOptions())
     assert report.pool_restarts >= 1
     statuses = {r["scenario_id"]: (r["status"], r["reason"]) for r in read_summary(out)}
-    assert [r for r in statuses] == ids
+    assert [r for r in statuses] == sorted(ids)
     status, reason = statuses.pop("boom")
     assert status == "error" and "worker process died" in reason
     assert all(s == "ok" for s, _ in statuses.values())

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from agpipe.batch import InputHasher, ResultStore, StoredResult, mcap_path
-from agpipe.errors import ScenarioError
+from agpipe.errors import OutputError
 from agpipe.outputs.parquet import waypoints_path
 from agpipe.outputs.schema import arrow_schema
 from agpipe.scenario import Scenario
@@ -104,7 +104,7 @@ def test_lock_refuses_a_second_batch(tmp_path: Path) -> None:
     second = ResultStore(tmp_path)
     with (
         store.locked(),
-        pytest.raises(ScenarioError, match="another batch is writing"),
+        pytest.raises(OutputError, match="another agpipe process is writing this folder"),
         second.locked(),
     ):
         pass

@@ -251,3 +251,61 @@ def test_every_table_schema_is_loadable() -> None:
     assert {"summary", "waypoints", "switch_points"} <= set(names)
     for name in names:
         assert len(arrow_schema(name)) > 0
+
+
+def _listed_files(out: Path) -> tuple[set[str], set[str]]:
+    """Scenario ids in summary.parquet, and ids with any per-scenario file on disk."""
+    listed = set(pq.read_table(out / "summary.parquet")["scenario_id"].to_pylist())
+    on_disk = {p.name.removeprefix("scenario_id=") for p in (out / "waypoints").iterdir()}
+    on_disk |= {p.stem for p in out.glob("mcap/*.mcap")}
+    return listed, on_disk
+
+
+def test_plans_into_one_folder_add_to_its_summary(dem: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    base = ["plan", "--dem", str(dem), "--out", str(out), "--goal", xy(30, 30)]
+    for sid, col in (("a", 5), ("b", 8), ("a", 6)):  # the second "a" replaces the first
+        args = [*base, "--start", xy(30, col), "--id", sid, *(["--mcap"] if sid == "b" else [])]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.stderr
+    summary = pq.read_table(out / "summary.parquet").to_pylist()
+    assert [r["scenario_id"] for r in summary] == ["a", "b"]
+    assert summary[0]["start_x"] == pytest.approx(X0 + 6.5 * CELL)
+    listed, on_disk = _listed_files(out)
+    assert listed == on_disk == {"a", "b"}
+    timings = pq.read_table(out / "timings.parquet")["scenario_id"].to_pylist()
+    assert timings == ["a", "b"]
+
+
+def test_plan_into_a_batch_folder_adds_its_row(dem: Path, tmp_path: Path) -> None:
+    from tests.batch.files import COLUMNS, write_csv
+
+    out = tmp_path / "out"
+    start_x, start_y = (float(v) for v in xy(30, 5).split(","))
+    goal_x, goal_y = (float(v) for v in xy(30, 30).split(","))
+    row = {"dem": str(dem), "start_x": start_x, "start_y": start_y}
+    row |= {"goal_x": goal_x, "goal_y": goal_y}
+    csv = write_csv(tmp_path / "b.csv", [row | {"scenario_id": "z"}], COLUMNS)
+    result = runner.invoke(app, ["plan-batch", str(csv), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.stderr
+    args = ["plan", "--dem", str(dem), "--start", xy(30, 8), "--goal", xy(30, 30)]
+    result = runner.invoke(app, [*args, "--out", str(out), "--id", "p"])
+    assert result.exit_code == 0, result.stderr
+    listed, on_disk = _listed_files(out)
+    assert listed == on_disk == {"p", "z"}
+
+
+def test_plan_refuses_a_folder_listing_scenarios_it_cannot_keep(dem: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    args = ["plan", "--dem", str(dem), "--start", xy(30, 5), "--goal", xy(30, 30)]
+    assert runner.invoke(app, [*args, "--out", str(out), "--id", "old"]).exit_code == 0
+    # As an older agpipe left it: the tables, no records.
+    for record in (out / ".agpipe" / "results").glob("*.json"):
+        record.unlink()
+    before = (out / "summary.parquet").read_bytes()
+    result = runner.invoke(app, [*args, "--out", str(out), "--id", "new"])
+    assert result.exit_code == 2
+    (line,) = [x for x in result.stderr.splitlines() if x.startswith("error: ")]
+    assert "lists 1 scenario(s) without their records (old)" in line
+    assert (out / "summary.parquet").read_bytes() == before
+    assert not (out / "waypoints" / "scenario_id=new").exists()
