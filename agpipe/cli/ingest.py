@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from agpipe.batch.errors import SchedulerLostError
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
@@ -129,6 +130,12 @@ def ingest(
                 f"interrupted after {len(done)} runs; they are in {out / 'runs.parquet'}, run "
                 "again with --resume to finish",
                 ExitStatus.INTERRUPTED,
+            ) from None
+        except SchedulerLostError as err:
+            raise fail(
+                f"{err}; the {len(done)} runs ingested so far are in {out / 'runs.parquet'}: "
+                "run again with --resume on a running scheduler to finish",
+                ExitStatus.NOT_OK,
             ) from None
     failures = [IngestFailure(p, str(err)) for p, err in found.rejected] + list(result.failures)
     if not quiet:

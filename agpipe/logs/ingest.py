@@ -17,7 +17,14 @@ import agpipe
 from agpipe.errors import AgpipeError, LogError, OutputError
 from agpipe.files import publish_dir
 from agpipe.logs.formats import LogFormat, LogPath, content_hash
-from agpipe.logs.ingested import read_runs, safe_run_id, stage_run, write_index, write_table
+from agpipe.logs.ingested import (
+    read_runs,
+    safe_run_id,
+    stage_run,
+    write_index,
+    write_run_row,
+    write_table,
+)
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.profile_file import load_profile
 from agpipe.logs.profiles import (
@@ -235,15 +242,22 @@ def stage_log(
 
 def publish_run(staged: StagedRun, out_dir: Path, taken: set[str] | None = None) -> RunRecord:
     """Give a staged run its run id, move its folder to ``out_dir/<run_id>`` and add it to
-    ``out_dir/runs.parquet``. ``taken`` holds run ids already assigned in this batch."""
+    ``out_dir/runs.parquet``. ``taken`` holds run ids already assigned in this batch.
+
+    The folder carries its index row (:func:`~agpipe.logs.ingested.write_run_row`) before the
+    rename that publishes it, so a kill between the rename and the index update leaves a run
+    the next ingest adopts (:func:`~agpipe.logs.ingested.reconcile_index`)."""
     run_id = _run_id(staged.log, out_dir, staged.digest, taken or set())
+    record = dataclasses.replace(staged.record, run_id=run_id)
     try:
+        write_run_row(staged.staging, record.row())
         publish_dir(staged.staging, out_dir / run_id)
+    except OutputError:
+        raise
     except OSError as err:
         raise OutputError(f"could not write {out_dir / run_id}: {err.strerror or err}") from err
     finally:
         shutil.rmtree(staged.staging, ignore_errors=True)
-    record = dataclasses.replace(staged.record, run_id=run_id)
     write_index(out_dir, [record.row()])
     return record
 

@@ -4,11 +4,18 @@ Every file is written to a temporary name in its final folder and moved into pla
 (:mod:`agpipe.files`); a run's tables are first written to a hidden staging folder that replaces
 ``DIR/<run_id>`` in one rename, so a failed ingest leaves neither a half-written table nor a mix
 of old and new tables behind. Staging folders of killed ingests are removed by the next run.
+
+The staging folder also holds the run's index row (``DIR/<run_id>/.run.json``), so the rename
+that publishes a run publishes its row with it: a run folder on disk always carries what
+``runs.parquet`` must say about it. An ingest killed between that rename and the index update
+leaves a run that the next ingest adopts (:func:`reconcile_index`) before it reads anything, so
+the index lists exactly the run folders on disk.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import re
 import shutil
 from collections.abc import Iterator, Mapping
@@ -25,15 +32,19 @@ from agpipe.outputs.schema import arrow_schema, check_table
 
 __all__ = [
     "INDEX_NAME",
+    "RUN_ROW_NAME",
     "read_run",
     "read_runs",
+    "reconcile_index",
     "safe_run_id",
     "stage_run",
     "write_index",
+    "write_run_row",
     "write_table",
 ]
 
 INDEX_NAME = "runs.parquet"
+RUN_ROW_NAME = ".run.json"  # in each run folder: its runs.parquet row
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -108,18 +119,61 @@ def read_runs(out_dir: Path) -> pd.DataFrame:
     return frame
 
 
-def write_index(out_dir: Path, rows: list[dict[str, Any]]) -> pd.DataFrame:
-    """Merge ``rows`` into ``runs.parquet`` (a row replaces the earlier row of its run_id)."""
+def write_index(
+    out_dir: Path, rows: list[dict[str, Any]], *, drop: frozenset[str] = frozenset()
+) -> pd.DataFrame:
+    """Merge ``rows`` into ``runs.parquet`` (a row replaces the earlier row of its run_id) and
+    remove the rows of the run ids in ``drop``; the rows are sorted by run id."""
     old = read_runs(out_dir)
-    new_ids = {row["run_id"] for row in rows}
+    gone = {row["run_id"] for row in rows} | drop
     kept = [
-        {str(k): v for k, v in r.items()}
-        for r in old[~old["run_id"].isin(new_ids)].to_dict("records")
+        {str(k): v for k, v in r.items()} for r in old[~old["run_id"].isin(gone)].to_dict("records")
     ]
     merged = sorted([*kept, *rows], key=lambda r: str(r["run_id"]))
     columns = {f.name: [r[f.name] for r in merged] for f in arrow_schema("runs")}
     frame: pd.DataFrame = write_table(out_dir / INDEX_NAME, columns, "runs").to_pandas()
     return frame
+
+
+def write_run_row(folder: Path, row: dict[str, Any]) -> None:
+    """Write a run's index row into its (staging) folder, beside its tables."""
+    path = folder / RUN_ROW_NAME
+    try:
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(row, sort_keys=True), encoding="utf-8")
+    except OSError as err:
+        raise OutputError(f"could not write {path}: {err.strerror or err}") from err
+
+
+def _run_row(folder: Path) -> dict[str, Any] | None:
+    """The index row a run folder carries, or None (no row, unreadable, another schema)."""
+    try:
+        row = json.loads((folder / RUN_ROW_NAME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    names = set(arrow_schema("runs").names)
+    if not isinstance(row, dict) or set(row) != names or row.get("run_id") != folder.name:
+        return None
+    return row
+
+
+def reconcile_index(out_dir: Path) -> tuple[list[str], list[str]]:
+    """Make ``runs.parquet`` list exactly the run folders on disk, after an ingest was killed
+    midway: adopt every folder that carries its row (published, not yet indexed) and drop the
+    rows whose folder is gone (killed while replacing it). Folders without a row of their own
+    (not made by this ingest) are left alone. Returns ``(adopted, dropped)`` run ids. Run it
+    while holding the folder's lock."""
+    if not out_dir.is_dir():
+        return [], []
+    indexed = set(read_runs(out_dir)["run_id"].astype(str))
+    folders = {p.name: p for p in out_dir.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    adopted = {
+        name: row for name in sorted(set(folders) - indexed) if (row := _run_row(folders[name]))
+    }
+    dropped = sorted(indexed - set(folders))
+    if adopted or dropped:
+        write_index(out_dir, list(adopted.values()), drop=frozenset(dropped))
+    return sorted(adopted), dropped
 
 
 def read_run(out_dir: Path, run_id: str) -> dict[str, pd.DataFrame]:

@@ -14,6 +14,12 @@ the order the logs were found, so the output is the same on one worker or twenty
 in ``runs.parquet`` as soon as it is published, so an interrupted ingest keeps what it finished,
 and ``resume`` skips a log whose source and content hash are already indexed.
 
+An ingest owns its output folder (:func:`~agpipe.files.folder_lock`, the lock ``plan-batch``
+takes): a second writer is refused at once, so two ingests never overwrite each other's index.
+Under the lock it first removes the staging folders of dead ingests and adopts the runs a killed
+ingest published but did not index (:func:`~agpipe.logs.ingested.reconcile_index`), so run ids
+and tables after a kill and ``resume`` are those of an uninterrupted ingest.
+
 With a Dask cluster the logs and the output folder must be reachable by the workers at the
 same paths as here.
 """
@@ -29,8 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from agpipe.errors import AgpipeError, LogError
-from agpipe.files import clean_stale_staging, save_traceback
+from agpipe.errors import AgpipeError, LogError, OutputError
+from agpipe.files import clean_stale_staging, folder_lock, save_traceback
 from agpipe.logs.formats import LogPath, content_hash, discover_logs
 from agpipe.logs.ingest import (
     IngestFailure,
@@ -40,7 +46,7 @@ from agpipe.logs.ingest import (
     resolve_profile,
     stage_log,
 )
-from agpipe.logs.ingested import read_runs
+from agpipe.logs.ingested import read_runs, reconcile_index
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.profiles import Profile
 
@@ -185,7 +191,8 @@ def ingest_on_pool(
             while next_task < len(tasks) and len(running) < pool.capacity:
                 running[pool.submit(tasks[next_task])] = next_task
                 next_task += 1
-            finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            finished, _ = cf.wait(running, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+            _check_back_end(pool)
             for future in finished:
                 position = running.pop(future)
                 try:
@@ -204,6 +211,17 @@ def ingest_on_pool(
     finally:
         pool.close(cancel=cancel)
     return results
+
+
+def _check_back_end(pool: LogPool) -> None:
+    """Raise SchedulerLostError when the pool's back-end is gone (a Dask scheduler lost): its
+    tasks were cancelled, and waiting would only record each log as failed."""
+    lost = getattr(pool, "lost", None)
+    why = lost() if lost is not None else None
+    if why is not None:
+        from agpipe.batch.errors import SchedulerLostError
+
+        raise SchedulerLostError(why)
 
 
 def ingest_pool(workers: int | None = None, scheduler: str | None = None) -> Callable[[], Any]:
@@ -270,7 +288,26 @@ def ingest_paths(
         found = discover_logs(list(paths))
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
-    clean_stale_staging(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"could not create {out_dir}: {err.strerror or err}") from err
+    with folder_lock(out_dir):
+        clean_stale_staging(out_dir)
+        reconcile_index(out_dir)
+        return _ingest_locked(logs, rejected, out_dir, chosen, inference, on_log, pool, resume)
+
+
+def _ingest_locked(
+    logs: Sequence[LogPath],
+    rejected: list[IngestFailure],
+    out_dir: Path,
+    chosen: Profile | None,
+    inference: ModeInference | None,
+    on_log: Callable[[LogPath, RunRecord | IngestFailure], None] | None,
+    pool: Callable[[], Any] | None,
+    resume: bool,
+) -> IngestResult:
     runs: list[RunRecord] = []
     failures = list(rejected)
     unchanged: list[Path] = []
