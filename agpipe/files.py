@@ -111,12 +111,12 @@ def folder_lock(folder: Path, option: str = "--out") -> Iterator[None]:
         "wait for it to finish, or choose another folder"
     )
     try:
-        with exclusive_lock(lock, busy):
-            yield
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        lock.touch()
     except OSError as err:
-        if isinstance(err, OutputError):
-            raise
-        raise OutputError(f"{option} {folder}: cannot lock {lock} ({_describe(err)})") from err
+        raise OutputError(f"{option} {folder}: cannot create {lock} ({_describe(err)})") from err
+    with exclusive_lock(lock, busy):
+        yield
 
 
 def _remove(path: Path) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import functools
+import logging
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
@@ -169,7 +170,9 @@ class DaskPool:
     A lost scheduler (killed, or the network down) cancels every task the client had
     submitted; :meth:`lost` says so at once (the client is no longer ``running``), and
     :meth:`submit` turns the client's refusal into :class:`SchedulerLostError`, so the batch
-    stops with one line naming the scheduler instead of waiting for a reconnection.
+    stops with one line naming the scheduler instead of waiting for a reconnection. While a
+    pool that made its own client is open, distributed's own log lines (the reconnection
+    attempts and their tracebacks) are silenced: the batch reports the loss itself.
     """
 
     def __init__(
@@ -194,8 +197,10 @@ class DaskPool:
                     f"Could not connect to the Dask scheduler at {address}: {err}."
                 ) from err
             self._own_client = True
+            self._log_levels = _quiet_distributed_logs()
         else:
             self._own_client = False
+            self._log_levels = {}
         self._client = client
         self._address = str(client.scheduler.address if address is None else address)
         self._executor = client.get_executor(pure=False)
@@ -240,3 +245,15 @@ class DaskPool:
         if self._own_client:
             with contextlib.suppress(Exception):  # closing a client whose scheduler is gone
                 self._client.close(timeout=5)
+            for name, level in self._log_levels.items():
+                logging.getLogger(name).setLevel(level)
+
+
+def _quiet_distributed_logs() -> dict[str, int]:
+    """Raise every ``distributed`` logger to CRITICAL; return their levels to restore."""
+    names = ["distributed"]
+    names += [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    levels = {name: logging.getLogger(name).level for name in names}
+    for name in names:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    return levels
