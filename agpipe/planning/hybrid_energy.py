@@ -1,29 +1,25 @@
-"""``hybrid-energy``: the paper's alternation of searches with energy-aware decisions (default).
+"""``hybrid-energy`` (the default planner): the exact minimum energy over the ground grid and one
+terrain-following flight level, then each flight refined by the paper's staged 3D search.
 
-The paper's planner (``hybrid``) drives until eight M-index rejections in a row fire its take-off
-decision, escapes by a staged 3D search and lands at the first landable cell of its landing
-stage. On real terrain that takes off wherever the ground search is merely hemmed in, and lands
-wherever the stage opens. ``hybrid-energy`` keeps the same four parts and makes each decision by
-energy:
+1. *Ground grid plus the lowest flight level*: one exact A* (the layered loop with one level:
+   ``2N`` nodes instead of ``N*(K+1)``) in which every landable cell offers a take-off to, and
+   a landing from, a flight that follows the terrain at the clearance. It is ``optimal``
+   restricted to that level, so every take-off and landing it makes is an energy comparison
+   (nothing fires on a count of rejected neighbours), and it finds a path whenever the full
+   layered graph has one (the lowest level joins every pair of cells).
+2. *Each flight refined in 3D*: the flight between step 1's take-off and landing cells is
+   searched again in all the flight levels by the paper's trap-escape search (Algorithm 2:
+   dummy altitude, take-off / escape / landing stages, SOC rule), aimed at step 1's landing
+   cell, with the stage distances clipped to the hop (the paper's 100 m / 300 m would otherwise
+   never open the landing stage of a short hop over a cliff). The staged flight replaces the
+   terrain-following one when it costs less (over a range of ridges it holds its altitude where
+   the lowest level climbs every ridge), so the plan never costs more than step 1's.
+3. The take-off and landing cells stay step 1's; BAS (the pipeline's, as for ``hybrid``) may
+   move them afterwards.
 
-1. *Ground search with the take-off decision*: an A* on the ground grid in which every landable
-   cell also offers a take-off, priced as a terrain-following flight at the lowest flight level
-   (one extra layer: ``2N`` nodes instead of ``N*(K+1)``). The search takes off where that flight
-   and the drive after it cost less than driving on, or where it is the only way (the ground is
-   cut off), and it lands where landing and driving on is cheapest: every take-off and landing is
-   an energy comparison, none is a count of rejected neighbours.
-2. *Flight search with the trap-escape stages*: each flight of step 1 is searched again in the
-   full flight layers by the paper's trap-escape search (dummy altitude, take-off / escape /
-   landing stages, SOC rule), aimed at the landing cell step 1 chose, with the stage distances
-   clipped to the flight's length (the paper's 100 m / 300 m would otherwise never open the
-   landing stage of a short hop over a cliff). The 3D flight replaces the lowest-level one when
-   it costs less, so the plan never costs more than step 1's.
-3. *Landing*: at the cell of step 1; the ground search's path continues from there.
-4. *Switching-point optimisation*: the pipeline's BAS (as for ``hybrid``) moves the switches.
-
-Because the lowest flight level joins every pair of cells, step 1 finds a path whenever the full
-layered graph has one (the take-off and landing places are the same landable cells); its plan is
-a path of that graph, so ``optimal <= hybrid-energy <= the step-1 relaxation``.
+So ``optimal <= hybrid-energy <= step 1``: the staged search is not exact (``optimal`` is the
+exact search over all levels), and the take-off and landing cells are chosen for the lowest
+level. ``plan_path`` runs ``optimal`` when this plan is not ok (the SOC reserve, the budget).
 """
 
 from __future__ import annotations
@@ -36,10 +32,11 @@ import numpy.typing as npt
 from agpipe.config import RobotParams
 from agpipe.energy.model import joules_per_soc
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params
-from agpipe.planning.lazy_kernels import K
 from agpipe.planning.names import PlannerName
 from agpipe.planning.paths import assemble_plan, edge_costs, failed_plan, node_positions
-from agpipe.planning.searches import layered_search
+from agpipe.planning.search import params
+from agpipe.planning.search.calls import layered_search
+from agpipe.planning.search.compiled import ground, neighbours
 from agpipe.types import Plan, PlanStats
 
 __all__ = ["flight_runs", "path_energy", "plan_hybrid_energy"]
@@ -75,18 +72,18 @@ def flight_runs(nodes: IntArray, n: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _relaxed_search(
+def _lowest_level_search(
     grid: PlanningGrid, robot: RobotParams, start: int, goal: int
 ) -> tuple[int, IntArray, int]:
-    """Step 1: A* over the ground grid plus the lowest flight level; ``(status, nodes in the
-    full layered numbering, expansions)``."""
+    """Step 1: exact A* over the ground grid plus the lowest flight level (``optimal``
+    restricted to that level); ``(status, nodes in the full layered numbering, expansions)``."""
     levels = flight_levels(robot)
     landable = grid.landable(robot)
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=True)
     status, end, parent, exp = layered_search(grid, robot, start, goal, fp, landable, landable, 1)
-    if status != K.LAYER_FOUND:
+    if status != params.LAYER_FOUND:
         return status, np.zeros(0, dtype=np.int64), exp
-    nodes = K.reconstruct_path(parent, end).astype(np.int64)
+    nodes = ground.reconstruct_path(parent, end).astype(np.int64)
     n = grid.n
     # One layer: flight node of cell i is n + i; in the full numbering level 0 is n + i*levels.
     nodes = np.where(nodes >= n, n + (nodes - n) * levels, nodes)
@@ -102,8 +99,8 @@ def _staged_flight(
     cell = grid.cell_size_m
     tr, tc = divmod(takeoff, grid.cols)
     lr, lc = divmod(landing, grid.cols)
-    hkind = K.H_MANHATTAN if p.heuristic == "manhattan" else K.H_OCTILE
-    hop_m = cell * K.h2d_cells(tr - lr, tc - lc, hkind)
+    hkind = params.H_MANHATTAN if p.heuristic == "manhattan" else params.H_OCTILE
+    hop_m = cell * neighbours.h2d_cells(tr - lr, tc - lc, hkind)
     fp = flight_params(
         robot,
         cell,
@@ -113,8 +110,8 @@ def _staged_flight(
         soc_ref_j=p.soc_ref * joules_per_soc(robot.energy),
     )
     c_landing = min(p.c_landing_m, hop_m)
-    fp[K.F_C_LANDING] = c_landing
-    fp[K.F_C_ESCAPE] = min(p.c_escape_m, c_landing * p.c_escape_m / p.c_landing_m)
+    fp[params.F_C_LANDING] = c_landing
+    fp[params.F_C_ESCAPE] = min(p.c_escape_m, c_landing * p.c_escape_m / p.c_landing_m)
     takeoff_mask = np.zeros(grid.n, dtype=np.uint8)
     landing_mask = np.zeros(grid.n, dtype=np.uint8)
     takeoff_mask[takeoff] = 1
@@ -122,21 +119,22 @@ def _staged_flight(
     status, end, parent, exp = layered_search(
         grid, robot, takeoff, landing, fp, takeoff_mask, landing_mask
     )
-    if status != K.LAYER_FOUND or end != landing:
+    if status != params.LAYER_FOUND or end != landing:
         return None, exp
-    return K.reconstruct_path(parent, end).astype(np.int64), exp
+    return ground.reconstruct_path(parent, end).astype(np.int64), exp
 
 
 def plan_hybrid_energy(grid: PlanningGrid, start: Cell, goal: Cell, robot: RobotParams) -> Plan:
-    """Energy-aware ground search with take-off decisions, staged flights, landings (see the
-    module docstring); infeasible only when the layered graph has no path at all."""
+    """The exact plan over the ground and the lowest flight level, each flight refined by the
+    staged 3D search when that costs less (see the module docstring); infeasible when the
+    layered graph has no path, the budget runs out or the SOC falls below the reserve."""
     t0 = time.perf_counter()
     s, g = grid.node(*start), grid.node(*goal)
-    status, nodes, expansions = _relaxed_search(grid, robot, s, g)
+    status, nodes, expansions = _lowest_level_search(grid, robot, s, g)
     t1 = time.perf_counter()
     phases = [("ground+takeoff", t1 - t0)]
-    if status != K.LAYER_FOUND:
-        why = "search budget exhausted" if status == K.LAYER_BUDGET else "no path exists"
+    if status != params.LAYER_FOUND:
+        why = "search budget exhausted" if status == params.LAYER_BUDGET else "no path exists"
         return failed_plan(
             NAME,
             f"goal unreachable by driving or flying: {why}; {expansions} nodes expanded",
