@@ -63,13 +63,12 @@ def die_with_parent(parent: int | None = None) -> bool:
 
 
 @contextlib.contextmanager
-def _spawn_conditions() -> Iterator[None]:
-    """For the processes spawned in the body: this process as the parent to die with, no
-    working folder on ``sys.path`` and SIGINT blocked; all restored afterwards."""
+def _spawn_environment() -> Iterator[None]:
+    """For the processes spawned in the body: this process as the parent to die with, and no
+    working folder on ``sys.path``; the environment is restored afterwards."""
     env = {PARENT_ENV: str(os.getpid()), "PYTHONSAFEPATH": "1"}
     saved = {key: os.environ.get(key) for key in env}
     os.environ.update(env)
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
@@ -78,6 +77,14 @@ def _spawn_conditions() -> Iterator[None]:
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending Ctrl-C is raised here
 
 
@@ -85,11 +92,14 @@ def start_fork_server(preload: Sequence[str]) -> None:
     """Start multiprocessing's fork server (and its resource tracker) now, preloading
     ``"agpipe.lifeline"`` and then ``preload``, under the conditions the module docstring lists.
     A fork server already running in this process is kept as it is."""
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
     forkserver.set_forkserver_preload([__name__, *preload])
-    with _spawn_conditions():
-        forkserver.ensure_running()
+    with _spawn_environment():
+        # The tracker first: starting it unblocks SIGINT (it blocks and unblocks it itself).
+        resource_tracker.ensure_running()
+        with _sigint_blocked():
+            forkserver.ensure_running()
 
 
 def _live_unix_sockets() -> set[str]:
