@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import math
 import signal
 import threading
 import time
@@ -64,6 +65,10 @@ class BatchOptions:
     rate_hz: float = DEFAULT_RATE_HZ  # playback rate of the viewer files (Hz)
     max_worker_deaths: int = 3
     task_timeout_s: float = 600.0
+    # Compile the planners' kernels in this process before the pool starts (a local pool:
+    # its workers then load the cache instead of each compiling; agpipe.warmup).
+    warm_up: bool = False
+    risk: float | None = None  # --risk: the risk of rows with an empty risk cell
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,8 @@ class RowOutcome:
     reason: str
     source: str
     timing: TaskTiming | None = None
+    # The plan's reserve breach probability (NaN without a band: agpipe.energy.band).
+    breach_probability: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -141,7 +148,7 @@ def run_batch(
     scenario needs planning. Raises ScenarioError for a bad CSV file (nothing is written)."""
     t0 = time.perf_counter()
     out_dir = out_dir.absolute()
-    rows = read_scenarios(csv_path, out_dir)
+    rows = read_scenarios(csv_path, out_dir, risk=options.risk)
     store = ResultStore(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with store.locked():
@@ -154,6 +161,8 @@ def run_batch(
         interrupted = False
         try:
             if pending:
+                if options.warm_up:
+                    _warm_up(pending, observer)
                 pool = pool_factory()
                 where = pool.description
                 if observer:
@@ -178,6 +187,16 @@ def run_batch(
             store.prune(keep)
     outcomes = tuple(entries.outcomes[i] for i in sorted(entries.outcomes))
     return BatchReport(outcomes, len(rows), interrupted, restarts, time.perf_counter() - t0)
+
+
+def _warm_up(pending: list[tuple[int, ScenarioTask]], observer: BatchObserver | None) -> None:
+    """Compile the kernels of every planner the pending rows use, saying so if it compiles."""
+    from agpipe.warmup import ensure_compiled
+
+    say = getattr(observer, "note", None)
+    took = ensure_compiled(sorted({task.scenario.planner for _, task in pending}), say)
+    if took is not None and say is not None:
+        say(f"compiled in {took:.1f} s; later runs load them from the cache")
 
 
 def _prepare(
@@ -211,7 +230,16 @@ def _outcome(
     row: ScenarioRow, stored: StoredResult, source: str, timing: TaskTiming | None = None
 ) -> RowOutcome:
     s = stored.summary
-    return RowOutcome(row.line, row.scenario_id, str(s["status"]), str(s["reason"]), source, timing)
+    breach = s.get("reserve_breach_probability")
+    return RowOutcome(
+        row.line,
+        row.scenario_id,
+        str(s["status"]),
+        str(s["reason"]),
+        source,
+        timing,
+        breach_probability=float(breach) if isinstance(breach, int | float) else math.nan,
+    )
 
 
 def _replay(entries: _Entries, observer: BatchObserver) -> None:

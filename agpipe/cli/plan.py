@@ -15,11 +15,13 @@ from agpipe.cli.options import (
     DemOpt,
     OutDirOpt,
     ResolutionOpt,
+    RiskOpt,
     RobotOpt,
     SeedOpt,
     handle_errors,
     parse_xy,
 )
+from agpipe.energy.band import band_note
 from agpipe.errors import ScenarioError
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.parquet import read_summary, safe_scenario_dir, write_waypoints
@@ -102,6 +104,7 @@ def plan(
             help="Playback rate (Hz) of the plan's timeline in the MCAP and .rrd files.",
         ),
     ] = DEFAULT_RATE_HZ,
+    risk: RiskOpt = None,
 ) -> None:
     """Plan a drive/fly path from START to GOAL and write DIR/summary.parquet,
     DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/timings.parquet; with
@@ -111,8 +114,12 @@ def plan(
     added to its tables, or replaces the scenario of the same --id. A DIR whose summary lists
     scenarios without their records (an older agpipe's) is refused.
 
-    Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed), 2 on bad
-    input.
+    The plan carries the band of the robot file's [uncertainty] (waypoint soc_p05/soc_p95,
+    summary energy_j_p95 and reserve_breach_probability, on the terminal line too); without
+    that table the line says "no uncertainty calibrated".
+
+    Exit status 0 when the plan is ok, 1 when it is infeasible (the reason is printed, also a
+    breach probability above --risk), 2 on bad input.
     """
     check_rate(rate)
     sx, sy = parse_xy(start, "--start")
@@ -140,22 +147,39 @@ def plan(
         cell_size=cell_size,
         resolution=resolution,
         smooth=smooth,
+        risk=risk,
     )
+    _warm_up(planner)
     result = replace(plan_scenario(scenario), input_hash=scenario.input_hash())
     _write_into(out, result, mcap=mcap, rrd=rrd, rate_hz=rate)
     p = result.plan
+    band = band_note(p, result.robot)
     if p.ok:
         typer.echo(
             f"{scenario_id}: ok, {p.energy_j / 1000:.1f} kJ, {p.duration_s:.0f} s, "
             f"drive {p.drive_distance_m:.0f} m, fly {p.fly_distance_m:.0f} m, "
-            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, planned in {p.plan_time_s:.2f} s "
-            f"by {p.planner}"
+            f"{p.n_switches} switches, SOC {p.soc_final:.3f}, {band}, "
+            f"planned in {p.plan_time_s:.2f} s by {p.planner}"
         )
-        if "fallback" in p.metadata:
-            typer.echo(f"{scenario_id}: fallback: {p.metadata['fallback']}")
+        for key in ("fallback", "risk_fallback"):
+            if key in p.metadata:
+                typer.echo(f"{scenario_id}: {key.replace('_', ' ')}: {p.metadata[key]}")
         return
     typer.echo(f"{scenario_id}: {p.status.value}: {p.reason}", err=True)
     raise typer.Exit(1)
+
+
+def _warm_up(planner: str) -> None:
+    """Compile the planner's kernels first when they are not cached, saying so, so that
+    "planned in" is planning time (agpipe.warmup)."""
+    from agpipe.warmup import ensure_compiled
+
+    def say(text: str) -> None:
+        typer.echo(text, err=True)
+
+    took = ensure_compiled([planner], say)
+    if took is not None:
+        say(f"compiled in {took:.1f} s; later runs load them from the cache")
 
 
 def _write_into(

@@ -45,6 +45,7 @@ class PlannedPath:
     ``t_s`` seconds from the start, ``energy_j`` cumulative joules, ``soc`` in [0, 1].
     ``switch_points`` are the rows of ``switch_points.parquet`` (for the viewers);
     ``cell_size_m`` is the planning cell and ``dem`` the DEM path the plan was made on.
+    ``soc_p05``/``soc_p95``: the plan's SOC band per waypoint (None for a plan without one).
     """
 
     scenario_id: str
@@ -60,6 +61,8 @@ class PlannedPath:
     cell_size_m: float
     dem: str
     robot: str = ""
+    soc_p05: FloatArray | None = None
+    soc_p95: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -114,6 +117,8 @@ def read_planned_path(plan_dir: Path, scenario_id: str) -> PlannedPath:
         cell_size_m=float(meta["cell_size_m"]),
         dem=str(meta["dem"]),
         robot=str(meta.get("robot") or ""),
+        soc_p05=wp.soc_p05,
+        soc_p95=wp.soc_p95,
     )
 
 
@@ -198,9 +203,9 @@ def load_run_streams(
 def _ingest_without_imu(path: Path, out_dir: Path, profile: str) -> Any:
     """Ingest the one log at ``path`` with ``profile`` (``auto``: detected), leaving out the IMU
     stream, which a comparison does not use (it is most of a bag's messages)."""
-    from agpipe.logs.formats import LogFormat, discover_logs
+    from agpipe.logs.formats import discover_logs
     from agpipe.logs.ingest import ingest_log, resolve_profile
-    from agpipe.logs.profiles import BUILTIN_PROFILES, detect_profile, with_slots
+    from agpipe.logs.profiles import detect_profile, with_slots
     from agpipe.logs.sources import open_log
 
     found = discover_logs([path])
@@ -209,12 +214,12 @@ def _ingest_without_imu(path: Path, out_dir: Path, profile: str) -> Any:
     log = found.logs[0]
     chosen = resolve_profile(profile)
     if chosen is None:
-        if log.format is LogFormat.ULOG:
-            chosen = BUILTIN_PROFILES["ulog"]
+        if not log.format.is_bag:
+            chosen = detect_profile(log.format, ())
         else:
             source = open_log(log)
             try:
-                chosen = detect_profile(False, source.topics())
+                chosen = detect_profile(log.format, source.topics())
             finally:
                 source.close()
     return ingest_log(

@@ -45,6 +45,7 @@ from agpipe.logs.ingest import (
     publish_run,
     resolve_profile,
     stage_log,
+    without_facts_tables,
 )
 from agpipe.logs.ingested import read_runs, reconcile_index
 from agpipe.logs.modes import ModeInference
@@ -285,13 +286,14 @@ def ingest_paths(
     chosen = profile if isinstance(profile, Profile) else resolve_profile(profile)
     rejected: list[IngestFailure] = []
     if logs is None:
-        found = discover_logs(list(paths))
+        found = discover_logs(list(paths), tables=chosen is not None and chosen.table is not None)
         logs = found.logs
         rejected = [IngestFailure(p, str(err)) for p, err in found.rejected]
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"could not create {out_dir}: {err.strerror or err}") from err
+    logs = without_facts_tables(logs, chosen)
     with folder_lock(out_dir):
         clean_stale_staging(out_dir)
         reconcile_index(out_dir)

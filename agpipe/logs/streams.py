@@ -1,4 +1,4 @@
-"""Canonical stream tables (battery, pose, imu, gnss, mode) from the raw topics of a profile.
+"""Canonical stream tables (battery, pose, imu, gnss, wind, mode) from the raw topics of a profile.
 
 Each builder takes the :class:`RawTopic` of its slots, picks the time of every message, sorts
 and de-duplicates, applies the slot's conventions, and returns the columns in the order of
@@ -25,13 +25,16 @@ from agpipe.logs.conventions import (
     quat_to_euler,
     rotate_by_quat,
 )
+from agpipe.logs.geodetic import lonlat_to_utm, position_units
 from agpipe.logs.modes import (
     ModeInference,
     ModeTrace,
     mode_from_armed,
-    mode_from_height,
     mode_from_labels,
     mode_from_landed,
+    mode_from_motion,
+    off_the_ground,
+    still_rotors,
 )
 from agpipe.logs.profiles import STREAMS, Profile
 from agpipe.logs.topics import (
@@ -47,8 +50,11 @@ from agpipe.logs.topics import (
 
 __all__ = ["StreamTable", "build_streams"]
 
+_MAX_PLAUSIBLE_V = 250.0  # a 60S pack is 250 V full; beyond it a voltage is mV, not V
+_MAX_PLAUSIBLE_A = 2000.0
 # PX4 GPS fix_type -> sensor_msgs/NavSatStatus status (-1 none, 0 fix, 1 SBAS/DGPS, 2 RTK)
 _PX4_FIX = np.array([-1, -1, 0, 0, 1, 2, 2, 2, 2], dtype=np.int8)
+_PX4_ARMED = 2  # vehicle_status ARMING_STATE_ARMED
 
 
 class StreamTable(NamedTuple):
@@ -61,6 +67,7 @@ class StreamTable(NamedTuple):
     notes: list[str]
     warnings: list[str]
     inferred: bool = False
+    notice: str = ""  # a conversion worth the terminal line (also in notes)
 
     def __len__(self) -> int:
         return len(self.columns["t_ns"])
@@ -119,20 +126,49 @@ def _battery(b: _Timed, profile: Profile) -> StreamTable:
         "temperature_c": b.value("temperature_c"),
     }
     notes = [f"battery: {n}" for n in notes]
-    return StreamTable("battery", columns, (b.raw.topic,), b.note, notes, b.warnings)
+    warnings = [*b.warnings, *_implausible_units(b.raw.topic, voltage, current)]
+    return StreamTable("battery", columns, (b.raw.topic,), b.note, notes, warnings)
+
+
+def _implausible_units(topic: str, voltage: FloatArray, current: FloatArray) -> list[str]:
+    """A warning per battery value whose median no robot battery has (a unit off by 1000)."""
+    out = []
+    for name, values, limit, unit in (
+        ("voltage", voltage, _MAX_PLAUSIBLE_V, "V"),
+        ("current", current, _MAX_PLAUSIBLE_A, "A"),
+    ):
+        finite = np.abs(values[np.isfinite(values)])
+        if finite.size and float(np.median(finite)) > limit:
+            out.append(
+                f"battery ({topic}): median {name} {float(np.median(finite)):.6g} {unit} is "
+                f"beyond any robot battery: is it in milli{'volts' if unit == 'V' else 'amperes'}"
+                " (a scale of 0.001 in the profile)?"
+            )
+    return out
+
+
+def _orientation(t: _Timed) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """Roll, pitch, yaw of a topic in its own frames: from its quaternion, else from its Euler
+    angles (ArduPilot logs Euler angles), ``None`` when it has neither."""
+    if all(t.has(f"q{a}") for a in "wxyz"):
+        return quat_to_euler(*(t.value(f"q{a}") for a in "wxyz"))
+    if all(t.has(name) for name in ATTITUDE):
+        r, p, y = (t.value(name) for name in ATTITUDE)
+        return r, p, y
+    return None
 
 
 def _attitude(
     own: _Timed, other: _Timed | None, ned: bool, other_ned: bool
 ) -> tuple[tuple[FloatArray, FloatArray, FloatArray], str]:
-    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion, else from the
-    attitude topic ``other`` interpolated, else from its yaw alone."""
+    """Roll, pitch, yaw (ENU/FLU) at ``own``'s times: from its quaternion or Euler angles,
+    else from the attitude topic ``other`` interpolated, else from its yaw alone."""
     nan = np.full(own.t_ns.shape, np.nan)
-    if all(own.has(f"q{a}") for a in "wxyz"):
-        rpy = quat_to_euler(*(own.value(f"q{a}") for a in "wxyz"))
-        return (ned_to_enu_attitude(*rpy) if ned else rpy), "orientation from the same messages"
-    if other is not None and all(other.has(f"q{a}") for a in "wxyz"):
-        r, p, y = quat_to_euler(*(other.value(f"q{a}") for a in "wxyz"))
+    if (rpy := _orientation(own)) is not None:
+        what = "orientation" if own.has("qw") else "roll, pitch, yaw"
+        return (ned_to_enu_attitude(*rpy) if ned else rpy), f"{what} from the same messages"
+    if other is not None and (rpy := _orientation(other)) is not None:
+        r, p, y = rpy
         if other_ned:
             r, p, y = ned_to_enu_attitude(r, p, y)
         out = (
@@ -185,7 +221,15 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
     rpy, how = _attitude(p, att, ned, att_slot is not None and att_slot.options.frame == "ned")
     notes.append(how)
     frame = p.text("frame_id", "local")
-    if ned:
+    verdict = position_units(p.t_ns, x, y, v[0], v[1], slot.options.position)
+    warnings: list[str] = [verdict.warning] if verdict.warning else []
+    notice = ""
+    if verdict.degrees:
+        x, y, crs = lonlat_to_utm(x, y)
+        frame = [crs] * len(frame)
+        notice = f"positions were lon/lat degrees ({verdict.note}): converted to UTM metres, {crs}"
+        notes.append(notice)
+    elif ned:
         x, y, z = y, x, -z
         v = (v[1], v[0], -v[2])
         frame = [f"{f}_enu" for f in frame]
@@ -194,7 +238,18 @@ def _pose(p: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
         **dict(zip(POSITION, (x, y, z), strict=True)),
         **dict(zip(VELOCITY, v, strict=True)),
     }
-    return _oriented("pose", p, att, columns, rpy, frame, how, notes)
+    t = _oriented("pose", p, att, columns, rpy, frame, how, notes)
+    # not NamedTuple._replace: StreamTable's __len__ counts rows, which _replace relies on
+    return StreamTable(
+        t.stream,
+        t.columns,
+        t.topics,
+        t.time_source,
+        t.notes,
+        [*t.warnings, *warnings],
+        t.inferred,
+        notice,
+    )
 
 
 def _imu(m: _Timed, att: _Timed | None, profile: Profile) -> StreamTable:
@@ -246,9 +301,46 @@ def _gnss(g: _Timed) -> StreamTable:
     )
 
 
+def _wind(w: _Timed, profile: Profile) -> StreamTable:
+    slot = profile.slot("wind")
+    direction = slot.options.direction if slot is not None else "unknown"
+    speed = w.value("speed_mps")
+    notes = [f"wind: direction_deg as logged (direction convention: {direction})"]
+    negative = speed < 0
+    if negative.any():
+        notes.append(f"wind: {int(negative.sum())} negative speeds kept as logged")
+    columns = {"t_ns": w.t_ns, "speed_mps": speed, "direction_deg": w.value("direction_deg")}
+    return StreamTable("wind", columns, (w.raw.topic,), w.note, notes, w.warnings)
+
+
+def _says(t: _Timed, name: str) -> bool:
+    """True when topic ``t`` has a finite ``name`` value in some message."""
+    return len(t.rows) > 0 and t.has(name) and bool(np.isfinite(t.value(name)).any())
+
+
+def _from_motion(
+    pose: StreamTable, imu: StreamTable | None, params: ModeInference
+) -> tuple[ModeTrace, int | None]:
+    """The motion rule's trace, and the first pose time at which the IMU said the rotors were
+    still (``None``: never, or no usable IMU)."""
+    t = pose.columns["t_ns"]
+    if imu is not None and len(imu):
+        accel = np.sqrt(
+            sum(np.asarray(imu.columns[k], dtype=np.float64) ** 2 for k in ACCELERATION)
+        )
+        still, imu_note = still_rotors(t, imu.columns["t_ns"], accel, params)
+    else:
+        still, imu_note = np.zeros(t.shape, dtype=bool), "no IMU"
+    trace = mode_from_motion(
+        t, pose.columns["z_m"], pose.columns["vz_mps"], still, params, imu_note
+    )
+    return trace, (int(t[still][0]) if still.any() else None)
+
+
 def _mode(
     timed: Mapping[str, _Timed],
     pose: StreamTable | None,
+    imu: StreamTable | None,
     profile: Profile,
     inference: ModeInference,
 ) -> StreamTable | None:
@@ -263,14 +355,31 @@ def _mode(
             listed = ", ".join(f"{k!r} x{n}" for k, n in sorted(unknown.items()))
             warnings.append(f"mode ({m.raw.topic}): labels not understood, rows dropped: {listed}")
         source = m
-    elif (m := timed.get("land_detected")) is not None and len(m.rows):
-        trace, source = mode_from_landed(m.t_ns, m.value("landed")), m
+    elif (m := timed.get("land_detected")) is not None and _says(m, "landed"):
+        trace, source = mode_from_landed(m.t_ns, m.value("landed"), m.raw.resolved["landed"]), m
     elif (m := timed.get("vehicle_status")) is not None and len(m.rows):
-        trace, source = mode_from_armed(m.t_ns, m.value("arming_state")), m
+        if m.has("arming_state"):
+            armed = np.where(np.isfinite(s := m.value("arming_state")), s == _PX4_ARMED, np.nan)
+        else:
+            armed = m.value("armed")
+        trace, source = (
+            mode_from_armed(
+                m.t_ns, armed, m.raw.resolved.get("arming_state") or m.raw.resolved["armed"]
+            ),
+            m,
+        )
     elif pose is not None and len(pose):
-        trace = mode_from_height(pose.columns["t_ns"], pose.columns["z_m"], inference)
+        trace = _from_motion(pose, imu, inference)[0]
     if trace is None or not len(trace.modes):
         return None
+    notes = [f"mode: {trace.note}"]
+    if source is not None and source.raw.slot != "mode" and pose is not None and len(pose):
+        trace, dropped = off_the_ground(trace, *_from_motion(pose, imu, inference))
+        if dropped:
+            notes.append(
+                f"mode: {len(dropped)} flight(s) of {source.raw.topic} taken as ground time: "
+                f"the motion never had the robot airborne in them ({', '.join(dropped)})"
+            )
     inferred = source is None or source.raw.slot != "mode"
     columns = {
         "t_ns": trace.t_ns,
@@ -284,9 +393,7 @@ def _mode(
         assert pose is not None
         topics, time_note = pose.topics, f"pose times ({pose.time_source})"
     warnings += source.warnings if source is not None else []
-    return StreamTable(
-        "mode", columns, topics, time_note, [f"mode: {trace.note}"], warnings, inferred
-    )
+    return StreamTable("mode", columns, topics, time_note, notes, warnings, inferred)
 
 
 def build_streams(
@@ -296,7 +403,7 @@ def build_streams(
 
     A stream whose slot has no topic, or whose topic has no message, is left out; the mode is
     inferred (``inferred`` True) when the log has no mode topic but a land detector, arming
-    state or pose.
+    state or pose (with the IMU, see :func:`~agpipe.logs.modes.mode_from_motion`).
     """
     stream_of = {s.name: s.stream for s in profile.slots}
     timed = {slot: _timed(r, profile, stream_of[slot]) for slot, r in raw.items()}
@@ -310,7 +417,9 @@ def build_streams(
         tables["imu"] = _imu(m, attitude, profile)
     if (g := timed.get("gnss")) is not None and len(g.rows):
         tables["gnss"] = _gnss(g)
-    mode = _mode(timed, tables.get("pose"), profile, inference)
+    if (w := timed.get("wind")) is not None and len(w.rows):
+        tables["wind"] = _wind(w, profile)
+    mode = _mode(timed, tables.get("pose"), tables.get("imu"), profile, inference)
     if mode is not None:
         tables["mode"] = mode
     return {s: tables[s] for s in STREAMS if s in tables}
