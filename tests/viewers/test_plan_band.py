@@ -70,3 +70,39 @@ def test_the_band_reads_back_from_the_rrd(tmp_path: Path) -> None:
     np.testing.assert_allclose(series["/plots/soc/p05"], track.soc_p05, rtol=0, atol=1e-12)
     np.testing.assert_allclose(series["/plots/soc/p95"], track.soc_p95, rtol=0, atol=1e-12)
     assert np.all(np.asarray(series["/plots/soc/p05"]) <= np.asarray(series["/plots/soc"]))
+
+
+def test_agpipe_plan_writes_the_band_to_all_three_files(tmp_path: Path) -> None:
+    """Through the real CLI: the band in the Parquet waypoints, the MCAP (TypeScript reader)
+    and the .rrd (RrdReader) ends at the same values."""
+    import pyarrow.parquet as pq
+
+    from agpipe.config import save_robot
+    from tests.cli.test_plan_risk import ACROSS_WALL, UNCERTAINTY, plan, robot, write_wall_tif
+
+    root = install()
+    write_wall_tif(tmp_path / "wall.tif")
+    save_robot(robot().with_uncertainty(UNCERTAINTY), tmp_path / "robot.toml")
+    result = plan(tmp_path, ACROSS_WALL, "v", "--mcap", "--rrd")
+    assert result.exit_code == 0, result.output
+    part = pq.read_table(tmp_path / "v" / "waypoints" / "scenario_id=v" / "part-0.parquet")
+    lo, hi = (float(part.column(c).to_numpy()[-1]) for c in ("soc_p05", "soc_p95"))
+    topics = read_mcap_with_node(root, tmp_path / "v" / "mcap" / "v.mcap")["topics"]
+    assert topics["/soc_p05"]["count"] == topics["/soc"]["count"] > 2
+    assert topics["/soc_p05"]["decode_errors"] == topics["/soc_p95"]["decode_errors"] == 0
+    assert (topics["/soc_p05"]["last"]["soc"], topics["/soc_p95"]["last"]["soc"]) == (
+        pytest.approx(lo, abs=1e-12),
+        pytest.approx(hi, abs=1e-12),
+    )
+    rrd = tmp_path / "v" / "rerun" / "v.rrd"
+    assert "verified without error" in rerun_cli("rrd", "verify", rrd)
+    last: dict[str, float] = {}
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        if chunk.entity_path in ("/plots/soc/p05", "/plots/soc/p95"):
+            batch = chunk.to_record_batch().to_pydict()
+            column = next(k for k in batch if k.endswith("Scalars:scalars"))
+            last[chunk.entity_path] = batch[column][-1][0]
+    assert last == {
+        "/plots/soc/p05": pytest.approx(lo, abs=1e-12),
+        "/plots/soc/p95": pytest.approx(hi, abs=1e-12),
+    }
