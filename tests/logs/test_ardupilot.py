@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from agpipe.cli.main import app
 from agpipe.errors import LogError
 from agpipe.logs import RunRecord, discover_logs, ingest_log, read_run
+from tests.logs.dataflash_logs import write_dataflash
 from tests.logs.mavlink_logs import TlogTruth, write_tlog
 
 BIN = "arducopter_4s_flight_243s.bin"
@@ -209,3 +210,20 @@ def test_cli_prints_one_warning_for_a_cut_tlog(
     assert result.exit_code == 0, result.output
     lines = [line for line in result.output.splitlines() if line.strip().startswith("warning:")]
     assert len(lines) == 1 and "cut.tlog: the file ends inside" in lines[0], result.output
+
+
+def test_dataflash_with_fmtu_units_and_two_packs(tmp_path: Path) -> None:
+    """A log as ArduPilot 3.5 on writes it: units from FMTU (Curr in mA here), two battery
+    instances, no GPS (boot time, said once)."""
+    n = write_dataflash(tmp_path / "fmtu.bin")
+    run = _ingest(tmp_path / "fmtu.bin", tmp_path / "out")
+    assert run.counts == {"battery": n}  # pack 0 only
+    battery = read_run(tmp_path / "out", run.run_id)["battery"]
+    assert battery["voltage_v"].to_numpy() == pytest.approx(16.0)
+    assert battery["current_a"].to_numpy() == pytest.approx(14.0)  # 14000 mA
+    assert battery["temperature_c"].to_numpy() == pytest.approx(25.0)
+    assert battery["soc"].to_numpy() == pytest.approx(0.8)
+    assert "BAT units (FMTU): Volt V, Curr mA, RemPct %, Temp degC; converted to SI" in run.notes
+    assert "BAT: 2 instances (Inst) logged; used Inst = 0" in run.notes
+    (warning,) = run.warnings
+    assert "no GPS time" in warning and not run.time_is_utc
