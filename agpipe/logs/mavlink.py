@@ -59,6 +59,9 @@ _LANDED = {1: 1.0, 2: 0.0, 3: 0.0, 4: 0.0}
 _ARMED_FLAG = 0x80  # HEARTBEAT.base_mode MAV_MODE_FLAG_SAFETY_ARMED
 
 
+_MESSAGE_IDS = {cls.msgname: msgid for msgid, cls in dialect.mavlink_map.items()}
+
+
 class _Packet(NamedTuple):
     offset: int  # of the time stamp
     length: int  # time stamp and packet
@@ -163,13 +166,10 @@ class TlogSource:
             self._params[str(m.param_id)] = float(m.param_value)
         self._texts = [str(m.text) for _, m in self._decode("STATUSTEXT")]
 
-    def _name_id(self, name: str) -> int | None:
-        return next((i for i, c in dialect.mavlink_map.items() if c.msgname == name), None)
-
     def _decode(self, name: str, any_sender: bool = False) -> list[tuple[int, Any]]:
         """(receive time us, message) of every packet of ``name`` from the vehicle whose CRC
         holds; the others are counted in ``self._bad``."""
-        msgid = self._name_id(name)
+        msgid = _MESSAGE_IDS.get(name)
         out: list[tuple[int, Any]] = []
         for packet in self._by_id.get(msgid, []) if msgid is not None else []:
             if not any_sender and packet.sender != self._vehicle:
@@ -213,7 +213,7 @@ class TlogSource:
         decoded = self._decode(name)
         log_ns = np.array([t for t, _ in decoded], dtype=np.int64) * 1000
         msgs = [m for _, m in decoded]
-        cls = dialect.mavlink_map[self._name_id(name)]  # type: ignore[index]
+        cls = dialect.mavlink_map[_MESSAGE_IDS[name]]
         units: dict[str, str] = dict(getattr(cls, "fieldunits_by_name", {}))
         values: dict[str, FloatArray] = {}
         resolved: dict[str, str] = {}
