@@ -34,8 +34,11 @@ def _height_m(t: float, takeoff: float, landing: float) -> float:
     return 10.0 * min(1.0, (t - takeoff) / 5.0, (landing - t) / 5.0)
 
 
-def write_tlog(path: Path, seconds: float = 30.0, mavlink2: bool = True) -> TlogTruth:
-    """Write a tlog of ``seconds`` at 10 Hz and return what it holds."""
+def write_tlog(
+    path: Path, seconds: float = 30.0, mavlink2: bool = True, local_position: bool = True
+) -> TlogTruth:
+    """Write a tlog of ``seconds`` at 10 Hz and return what it holds (without
+    LOCAL_POSITION_NED when ``local_position`` is False)."""
     takeoff, landing = 5.0, seconds - 5.0
     vehicle = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
     gcs = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -86,11 +89,12 @@ def write_tlog(path: Path, seconds: float = 30.0, mavlink2: bool = True) -> Tlog
             vehicle.battery_status_encode(0, 0, 0, 2500, cells, int(current * 100), 100, 1000, 80),
             t + 0.004,
         )
-        put(
-            vehicle,
-            vehicle.local_position_ned_encode(boot_ms, t * 0.1, 0.0, -z, 0.1, 0.0, 0.0),
-            t + 0.005,
-        )
+        if local_position:
+            put(
+                vehicle,
+                vehicle.local_position_ned_encode(boot_ms, t * 0.1, 0.0, -z, 0.1, 0.0, 0.0),
+                t + 0.005,
+            )
         lat, lon = int(-35.3632 * 1e7), int(149.1652 * 1e7)
         put(
             vehicle,

@@ -227,3 +227,14 @@ def test_dataflash_with_fmtu_units_and_two_packs(tmp_path: Path) -> None:
     assert "BAT: 2 instances (Inst) logged; used Inst = 0" in run.notes
     (warning,) = run.warnings
     assert "no GPS time" in warning and not run.time_is_utc
+
+
+def test_tlog_pose_from_global_position_without_a_local_one(tmp_path: Path) -> None:
+    truth = write_tlog(tmp_path / "global.tlog", seconds=20.0, local_position=False)
+    run = _ingest(tmp_path / "global.tlog", tmp_path / "out")
+    assert run.topics["pose"] == ("GLOBAL_POSITION_INT", "ATTITUDE")
+    assert run.counts["pose"] == truth.counts["GLOBAL_POSITION_INT"]
+    pose = read_run(tmp_path / "out", run.run_id)["pose"]
+    assert pose["z_m"].max() == pytest.approx(10.0, abs=0.05)  # relative_alt mm, up
+    assert pose["vy_mps"].to_numpy() == pytest.approx(0.1)  # vx 10 cm/s north is ENU y
+    assert pose["x_m"].isna().all()  # no local position: not made up from lat/lon
