@@ -25,6 +25,7 @@ from agpipe.batch import (
     DaskPool,
     ProcessPool,
     RowOutcome,
+    SchedulerLostError,
     WorkerPool,
     local_cores,
     run_batch,
@@ -73,6 +74,10 @@ class ProgressDisplay:
 
     def __exit__(self, *exc: object) -> None:
         self.progress.stop()
+
+    def note(self, text: str) -> None:
+        """One line of its own (the kernels' compile, agpipe.warmup)."""
+        self.console.print(text, markup=False, highlight=False)
 
     def started(self, total: int, to_plan: int, where: str) -> None:
         self.console.print(f"planning {to_plan} of {total} scenarios on {where}")
@@ -163,15 +168,29 @@ def plan_batch(
     rate: Annotated[
         float, rate_option("each plan's timeline in the MCAP and .rrd files")
     ] = DEFAULT_RATE_HZ,
+    task_timeout: Annotated[
+        float,
+        typer.Option(
+            "--task-timeout",
+            help="Seconds a scenario may go without a result after it was handed to a worker "
+            "before it is handed to another (the first worker may be hung or stopped); a "
+            "second timeout makes it an error row that --resume tries again.",
+            min=1.0,
+            max=7 * 24 * 3600.0,
+        ),
+    ] = BatchOptions.task_timeout_s,
     risk: RiskOpt = None,
 ) -> None:
-    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
-    order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
+    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, sorted by
+    scenario id), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet, DIR/timings.parquet
+    (the planning times) and DIR/mcap/ID.mcap. The same inputs give the same bytes in all but
+    timings.parquet, on any number of workers and after any --resume.
 
     Each scenario's files are written as it finishes, so an interrupted batch keeps them and
     --resume finishes it. A bad row or a failed plan is a summary row with its status and
     reason; the others are still planned. Exit status 0 when every row is ok, 1 when some row is
-    infeasible or an error, 2 on a bad CSV file or options, 130 when interrupted.
+    infeasible or an error or the Dask scheduler was lost midway (the finished rows are kept;
+    --resume finishes), 2 on a bad CSV file or options, 130 when interrupted.
     """
     if scheduler is not None and workers is not None:
         raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
@@ -187,6 +206,8 @@ def plan_batch(
         write_mcap=not no_mcap,
         write_rrd=rerun,
         rate_hz=check_rate(rate),
+        task_timeout_s=task_timeout,
+        warm_up=scheduler is None,  # a Dask cluster's workers have their own caches
         risk=risk,
     )
     console = stderr_console()
@@ -203,6 +224,12 @@ def plan_batch(
             "again with --resume",
             ExitStatus.NOT_OK,
         ) from err
+    except SchedulerLostError as err:
+        raise fail(
+            f"{err}; the scenarios finished so far are kept in {out}: run again with --resume "
+            "on a running scheduler to finish",
+            ExitStatus.NOT_OK,
+        ) from None
     typer.echo(report_line(report))
     if report.interrupted:
         raise typer.Exit(130)

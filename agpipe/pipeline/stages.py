@@ -78,7 +78,7 @@ class StageKind:
 
 @dataclass(frozen=True)
 class IngestParams:
-    """``profile``: auto, ros, px4-ros2, ulog or a profile TOML path."""
+    """``profile``: auto, ros, px4-ros2, ulog, ardupilot or a profile TOML path."""
 
     profile: str = "auto"
 
@@ -148,7 +148,8 @@ class PlanBatchParams:
     """``workers``: local worker processes (0: all cores); ``scheduler``: a Dask scheduler
     address instead; ``in_process``: plan in the pipeline's own process (small batches, no
     start-up cost); ``mcap``/``rrd``: viewer files per scenario; ``allow_failed``: a row that is
-    infeasible or an error does not fail the stage."""
+    infeasible or an error does not fail the stage; ``risk``: ``agpipe plan-batch --risk`` (0:
+    none)."""
 
     workers: int = field(default=0, metadata={"range": WORKERS, "or_zero": True})
     scheduler: str = field(default="", metadata={"check": check_scheduler_address})
@@ -156,6 +157,11 @@ class PlanBatchParams:
     mcap: bool = True
     rrd: bool = False
     allow_failed: bool = False
+    risk: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.risk < 1.0:
+            raise ValueError(f"risk = {self.risk}: expected 0 (none) or a probability below 1")
 
 
 class InlinePool:
@@ -177,6 +183,9 @@ class InlinePool:
 
     def worker_lost(self, err: BaseException) -> bool:
         return False
+
+    def lost(self) -> str | None:
+        return None
 
     def close(self, *, cancel: bool) -> None:
         return None
@@ -230,7 +239,12 @@ def plan_batch_step(
         factory = lambda: DaskPool(params.scheduler)  # noqa: E731
     else:
         factory = lambda: ProcessPool(params.workers or local_cores())  # noqa: E731
-    options = BatchOptions(resume=not context.force, write_mcap=params.mcap, write_rrd=params.rrd)
+    options = BatchOptions(
+        resume=not context.force,
+        write_mcap=params.mcap,
+        write_rrd=params.rrd,
+        risk=params.risk or None,
+    )
     report = run_batch(csv_path, plans, factory, options)
     counts = ", ".join(f"{v} {k}" for k, v in report.counts().items())
     if report.interrupted:
