@@ -27,6 +27,7 @@ __all__ = [
     "SEEDS",
     "STOP_FRACTION",
     "SWITCHES",
+    "TASK_TIMEOUT_S",
     "TIME_OFFSET_S",
     "WORKERS",
     "Range",
@@ -112,6 +113,8 @@ MODE_RATE_HZ = Range(0.0, 1000.0, "Hz")
 NOISE_SCALE = Range(0.0, 1000.0)
 STOP_FRACTION = Range(0.0, 1.0, low_open=True)
 PERCENTILE = Range(0.0, 100.0)
+TASK_TIMEOUT_S = Range(1.0, 7 * 24 * 3600.0, "s")
+"""``plan-batch --task-timeout``: how long a handed-out scenario may go without a result."""
 RISK = Range(0.0, 1.0, low_open=True, high_open=True)
 """``--risk P``: the accepted probability of falling below the battery reserve."""
 TIME_OFFSET_S = Range(-1_000_000.0, 1_000_000.0, "s")

@@ -37,6 +37,7 @@ from agpipe.cli.options import (
     WorkersOpt,
     fail,
     handle_errors,
+    number,
     rate_option,
     stderr_console,
 )
@@ -44,6 +45,7 @@ from agpipe.energy.band import NO_BAND_NOTE
 from agpipe.errors import ExitStatus, OutputError
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
+from agpipe.ranges import TASK_TIMEOUT_S
 
 __all__ = ["ProgressDisplay", "band_line", "plan_batch", "register", "report_line"]
 
@@ -174,9 +176,9 @@ def plan_batch(
             "--task-timeout",
             help="Seconds a scenario may go without a result after it was handed to a worker "
             "before it is handed to another (the first worker may be hung or stopped); a "
-            "second timeout makes it an error row that --resume tries again.",
-            min=1.0,
-            max=7 * 24 * 3600.0,
+            "second timeout makes it an error row that --resume tries again; "
+            f"{TASK_TIMEOUT_S.text()}.",
+            parser=number(TASK_TIMEOUT_S),
         ),
     ] = BatchOptions.task_timeout_s,
     risk: RiskOpt = None,
