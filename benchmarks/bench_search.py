@@ -19,9 +19,12 @@
 5. ``cli``: wall time of a warm ``agpipe plan`` minus its in-process planning time.
 
 Every peer is built inside its own timing: ``t_*_s`` is the CPU time of building what the
-library searches (our drive-edge table from the cell costs, MCP's object, scipy's CSR matrix
-from the same costs) plus the search; ``t_*_search_s`` the search alone (what ``plan`` runs:
-its drive-edge table is built once per DEM and robot and cached). Every row asserts inside the
+library searches (our drive-edge table from the cell costs and its least edge, the bucket
+queue's bound; MCP's object; scipy's CSR matrix from the same costs) plus the search;
+``t_*_search_s`` the search alone (what ``plan`` runs: its drive-edge table and least edge are
+built once per DEM and robot and cached). The searches run on the bucket queue, as ``plan``'s
+do where it is exact (the cost fields, the ``ground`` planner's A*); the layered row's bound
+(the least voxel cost) is scanned inside its timing. Every row asserts inside the
 benchmark that the peers' costs are equal (whole fields to ``rtol`` 1e-9, A* path costs
 exactly), and records ``costs_equal``. Timings are the best of ``--repeat`` runs after one
 warm-up (numba compiled); ratios ``peer_over_ours`` are of CPU time (``time.process_time``:
@@ -113,16 +116,21 @@ def bench_field(n: int, repeat: int, contrast: float = 9.0) -> dict[str, Any]:
     gp = generic_ground_params(params.H_ZERO, 0.0)
     ws = Workspace(n * n)
 
-    def search(table: np.ndarray) -> np.ndarray:
-        gp[params.G_LEAST_EDGE] = least_edge(table)  # its scan is timed: the bucket queue's bound
+    def search(table: np.ndarray, least: float) -> np.ndarray:
+        gp[params.G_LEAST_EDGE] = least  # the bucket queue's bound (plan caches it per table)
         ground.ground_search_ws(
             table, landable, n, n, 0, -1, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
         )
         return ws.cost_field(n * n)
 
+    def built() -> np.ndarray:
+        table = generic_edge_table(valid, cost)
+        return search(table, least_edge(table))
+
     table = generic_edge_table(valid, cost)
-    t_search, ours = best_of(lambda: search(table), repeat, "ours")
-    t_ours, _ = best_of(lambda: search(generic_edge_table(valid, cost)), repeat, "ours_built")
+    least = least_edge(table)
+    t_search, ours = best_of(lambda: search(table, least), repeat, "ours")
+    t_ours, _ = best_of(built, repeat, "ours_built")
 
     def mcp() -> np.ndarray:
         costs, _ = MCP_Geometric(cost, fully_connected=True).find_costs([(0, 0)])
@@ -173,16 +181,21 @@ def bench_astar(n: int, repeat: int) -> dict[str, Any]:
     def build() -> np.ndarray:
         return generic_edge_table(~blocked, None, mean_cost_times_length=False)
 
-    def search(table: np.ndarray) -> tuple[float, int]:
-        gp[params.G_LEAST_EDGE] = least_edge(table)
+    def search(table: np.ndarray, least: float) -> tuple[float, int]:
+        gp[params.G_LEAST_EDGE] = least  # the bucket queue's bound (plan caches it per table)
         out = ground.ground_search_ws(
             table, landable, n, n, 0, goal, gp, -1, 0.0, 10**12, ws.buffers, ws.next_gen()
         )
         return float(ws.g[goal]), int(out[3])
 
+    def built() -> tuple[float, int]:
+        table = build()
+        return search(table, least_edge(table))
+
     table = build()
-    t_search, (cost_ours, expansions) = best_of(lambda: search(table), repeat, "ours")
-    t_ours, _ = best_of(lambda: search(build()), repeat, "ours_built")
+    least = least_edge(table)
+    t_search, (cost_ours, expansions) = best_of(lambda: search(table, least), repeat, "ours")
+    t_ours, _ = best_of(built, repeat, "ours_built")
     t_py, path = best_of(
         lambda: pyastar2d.astar_path(weights, (0, 0), (n - 1, n - 1), allow_diagonal=True),
         repeat,
