@@ -239,20 +239,28 @@ class DaskPool:
         return f"lost the connection to the Dask scheduler at {self._address} (client {status})"
 
     def close(self, *, cancel: bool) -> None:
-        if self.lost() is None:
+        lost = self.lost() is not None
+        if not lost:
             with contextlib.suppress(Exception):
                 self._executor.shutdown(wait=not cancel)
         if self._own_client:
             with contextlib.suppress(Exception):  # closing a client whose scheduler is gone
                 self._client.close(timeout=5)
+            if lost:
+                # The dead client's tasks are collected later with their errors unretrieved
+                # (asyncio logs each with a traceback): those lines stay silenced.
+                return
             for name, level in self._log_levels.items():
                 logging.getLogger(name).setLevel(level)
 
 
 def _quiet_distributed_logs() -> dict[str, int]:
-    """Raise every ``distributed`` logger to CRITICAL; return their levels to restore."""
-    names = ["distributed"]
-    names += [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    """Raise every ``distributed`` and ``tornado`` logger, and ``asyncio`` (the client's event
+    loop), to CRITICAL; return their levels to restore."""
+    names = ["distributed", "tornado", "asyncio"]
+    names += [
+        n for n in logging.root.manager.loggerDict if n.startswith(("distributed.", "tornado."))
+    ]
     levels = {name: logging.getLogger(name).level for name in names}
     for name in names:
         logging.getLogger(name).setLevel(logging.CRITICAL)
