@@ -20,6 +20,7 @@ __all__ = [
     "Plan",
     "PlanStats",
     "PlanStatus",
+    "SwitchKind",
     "SwitchPoint",
     "Terrain",
     "Waypoints",
@@ -69,6 +70,14 @@ class Terrain:
             raise ValueError(
                 f"elevation shape {self.elevation_m.shape} does not match grid {self.grid.shape}"
             )
+
+
+class SwitchKind(StrEnum):
+    """A switch between the modes: the one home of the switch kind names (a StrEnum, so it is
+    the plain string in every table and file)."""
+
+    TAKEOFF = "takeoff"  # drive -> fly
+    LANDING = "landing"  # fly -> drive
 
 
 class Mode(StrEnum):
@@ -140,7 +149,7 @@ class SwitchPoint:
     term R and fitness F at the chosen point (NaN without an optimiser).
     """
 
-    kind: str  # "takeoff" | "landing"
+    kind: SwitchKind
     x: float
     y: float
     z: float

@@ -34,7 +34,7 @@ from agpipe.compare.align import AlignedRun
 from agpipe.compare.band import band_check
 from agpipe.compare.inputs import PlannedPath
 from agpipe.errors import ConfigError
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, SwitchKind
 
 __all__ = [
     "CompareMetrics",
@@ -95,7 +95,7 @@ class SwitchEvent:
     """A take-off (leaving drive) or landing (back to drive) at ``t_s`` (plan time line, s)
     and ``x``, ``y`` (m, plan CRS)."""
 
-    kind: str
+    kind: SwitchKind
     t_s: float
     x: float
     y: float
@@ -106,7 +106,7 @@ class SwitchMatch:
     """The k-th planned switch of a kind against the k-th real one (NaN when the run has no
     such switch). ``distance_m`` horizontal, ``time_error_s`` real minus planned."""
 
-    kind: str
+    kind: SwitchKind
     planned: SwitchEvent
     real: SwitchEvent | None
     distance_m: float
@@ -326,13 +326,15 @@ def planned_switches(plan: PlannedPath) -> list[SwitchEvent]:
     n = len(plan)
     for i in range(n - 1):
         if not fly[i] and fly[i + 1]:
-            events.append(SwitchEvent("takeoff", float(plan.t_s[i]), plan.x[i], plan.y[i]))
+            events.append(SwitchEvent(SwitchKind.TAKEOFF, float(plan.t_s[i]), plan.x[i], plan.y[i]))
         elif fly[i] and not fly[i + 1] and i > 0:
-            events.append(SwitchEvent("landing", float(plan.t_s[i]), plan.x[i], plan.y[i]))
+            events.append(SwitchEvent(SwitchKind.LANDING, float(plan.t_s[i]), plan.x[i], plan.y[i]))
     if n >= 2 and fly[-1]:
         same_xy = plan.x[-1] == plan.x[-2] and plan.y[-1] == plan.y[-2]
         if same_xy and plan.z[-1] < plan.z[-2]:
-            events.append(SwitchEvent("landing", float(plan.t_s[-1]), plan.x[-1], plan.y[-1]))
+            events.append(
+                SwitchEvent(SwitchKind.LANDING, float(plan.t_s[-1]), plan.x[-1], plan.y[-1])
+            )
     return [SwitchEvent(e.kind, e.t_s, float(e.x), float(e.y)) for e in events]
 
 
@@ -352,11 +354,14 @@ def real_switches(run: AlignedRun) -> list[SwitchEvent]:
         if m == "fly" and last_solid == "drive":
             events.append(
                 SwitchEvent(
-                    "takeoff", pending_takeoff if pending_takeoff is not None else t, 0.0, 0.0
+                    SwitchKind.TAKEOFF,
+                    pending_takeoff if pending_takeoff is not None else t,
+                    0.0,
+                    0.0,
                 )
             )
         elif m == "drive" and last_solid == "fly":
-            events.append(SwitchEvent("landing", t, 0.0, 0.0))
+            events.append(SwitchEvent(SwitchKind.LANDING, t, 0.0, 0.0))
         if m in ("drive", "fly"):
             last_solid = m
             pending_takeoff = None
@@ -370,7 +375,7 @@ def real_switches(run: AlignedRun) -> list[SwitchEvent]:
 
 def _match_switches(planned: list[SwitchEvent], real: list[SwitchEvent]) -> list[SwitchMatch]:
     out: list[SwitchMatch] = []
-    for kind in ("takeoff", "landing"):
+    for kind in (SwitchKind.TAKEOFF, SwitchKind.LANDING):
         ps = [e for e in planned if e.kind == kind]
         rs = [e for e in real if e.kind == kind]
         for k, p in enumerate(ps):

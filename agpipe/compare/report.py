@@ -22,6 +22,7 @@ from agpipe.compare.metrics import CompareMetrics, Comparison, SwitchMatch
 from agpipe.compare.overlap import Overlap
 from agpipe.outputs.parquet import atomic_write_bytes, atomic_write_table
 from agpipe.outputs.schema import arrow_schema
+from agpipe.types import SwitchKind
 
 __all__ = [
     "PLOTS",
@@ -214,7 +215,7 @@ def _plots(
         keep = keep[:: max(1, len(keep) // max_points)]
         ax.plot(run.x[keep] - x0, run.y[keep] - y0, "-", color="tab:blue", lw=1, label="real")
         for sw in m.switches:
-            marker = "^" if sw.kind == "takeoff" else "v"
+            marker = "^" if sw.kind == SwitchKind.TAKEOFF else "v"
             ax.plot(sw.planned.x - x0, sw.planned.y - y0, "k" + marker, ms=8)
             if sw.real is not None:
                 ax.plot(sw.real.x - x0, sw.real.y - y0, marker, color="tab:red", ms=8)

@@ -9,7 +9,7 @@ from foxglove import messages as fm
 
 from agpipe.outputs import _scene
 from agpipe.outputs._scene import MapFrame, PathArrays, Rgba, TerrainSurface
-from agpipe.types import FloatArray, SwitchPoint
+from agpipe.types import FloatArray, SwitchKind, SwitchPoint
 
 __all__ = [
     "grid_message",
@@ -124,11 +124,11 @@ def switch_scene(
     ``size_m`` (m) with a text label; where optimisation moved the point, a grey cube at the
     initial point joined to the final one by a line."""
     entities = []
-    counters = {"takeoff": 0, "landing": 0}
+    counters = {SwitchKind.TAKEOFF: 0, SwitchKind.LANDING: 0}
     for sp in switch_points:
         counters[sp.kind] = counters.get(sp.kind, 0) + 1
         name = f"{sp.kind}_{counters[sp.kind]}"
-        rgba = _scene.TAKEOFF_RGBA if sp.kind == "takeoff" else _scene.LANDING_RGBA
+        rgba = _scene.TAKEOFF_RGBA if sp.kind == SwitchKind.TAKEOFF else _scene.LANDING_RGBA
         final = (sp.x - frame.origin_x_m, sp.y - frame.origin_y_m, sp.z)
         initial = (sp.initial_x - frame.origin_x_m, sp.initial_y - frame.origin_y_m, sp.initial_z)
         size = fm.Vector3(x=size_m, y=size_m, z=size_m)

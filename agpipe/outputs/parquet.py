@@ -31,7 +31,16 @@ from agpipe.outputs.columns import arrow_table
 from agpipe.outputs.schema import arrow_schema
 from agpipe.planning.names import PlannerName
 from agpipe.scenario import ScenarioResult
-from agpipe.types import FloatArray, GridSpec, Plan, PlanStats, PlanStatus, SwitchPoint, Waypoints
+from agpipe.types import (
+    FloatArray,
+    GridSpec,
+    Plan,
+    PlanStats,
+    PlanStatus,
+    SwitchKind,
+    SwitchPoint,
+    Waypoints,
+)
 
 __all__ = [
     "PLAN_FOLDER_FACTS",
@@ -369,7 +378,14 @@ def read_plan(
         ]
         for r in sorted(mine, key=lambda r: int(r["seq"])):
             values = {k: float(r[k]) for k in _SWITCH_NUMBERS}
-            points.append(SwitchPoint(kind=str(r["kind"]), **values))
+            try:
+                kind = SwitchKind(str(r["kind"]))
+            except ValueError:
+                raise ScenarioError(
+                    f"{switch_file}: scenario {scenario_id!r} has a switch point of unknown kind "
+                    f"{r['kind']!r} (expected takeoff or landing)"
+                ) from None
+            points.append(SwitchPoint(kind=kind, **values))
     metadata: dict[str, Any] = {k: row.get(k) for k in _RUN_KEYS}
     metadata |= {k: row.get(k) for k in PLAN_FOLDER_FACTS}
     metadata["crs_wkt"] = str(row.get("crs_wkt") or "") or None

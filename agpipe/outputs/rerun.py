@@ -52,7 +52,7 @@ from agpipe.outputs._scene import (
 )
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, PathDrawing
 from agpipe.terrain.layers import TerrainLayers
-from agpipe.types import Plan, Terrain
+from agpipe.types import Plan, SwitchKind, Terrain
 
 __all__ = [
     "APPLICATION_ID",
@@ -320,7 +320,7 @@ def log_path_entities(
             ).reshape(-1, 3),
             radii=0.5 * marker_size_m,
             colors=[
-                _rgb(_scene.TAKEOFF_RGBA if sp.kind == "takeoff" else _scene.LANDING_RGBA)
+                _rgb(_scene.TAKEOFF_RGBA if sp.kind == SwitchKind.TAKEOFF else _scene.LANDING_RGBA)
                 for sp in switch_points
             ],
             labels=labels,

@@ -24,7 +24,7 @@ from agpipe.energy.model import (
 )
 from agpipe.planning.graph import PlanningGrid, flight_levels
 from agpipe.terrain.grid import xy
-from agpipe.types import FloatArray, Plan, PlanStats, PlanStatus, SwitchPoint, Waypoints
+from agpipe.types import FloatArray, Plan, PlanStats, PlanStatus, SwitchKind, SwitchPoint, Waypoints
 
 __all__ = [
     "EdgeCosts",
@@ -185,7 +185,7 @@ def assemble_plan(
         if kind not in (EdgeCosts.TAKEOFF, EdgeCosts.LANDING):
             continue
         g = idx if kind == EdgeCosts.TAKEOFF else idx + 1
-        name = "takeoff" if kind == EdgeCosts.TAKEOFF else "landing"
+        name = SwitchKind.TAKEOFF if kind == EdgeCosts.TAKEOFF else SwitchKind.LANDING
         pt = (float(xs[g]), float(ys[g]), float(z[g]))
         ini = initial[len(switches)] if len(switches) < len(initial) else pt
         switches.append(SwitchPoint(name, *pt, *ini))

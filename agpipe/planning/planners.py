@@ -28,7 +28,7 @@ from agpipe.planning.paths import assemble_plan, failed_plan
 from agpipe.planning.search import params
 from agpipe.planning.search.calls import ParentArray, ground_search, layered_search
 from agpipe.planning.search.compiled import ground, neighbours
-from agpipe.types import Plan, PlanStats
+from agpipe.types import Plan, PlanStats, SwitchKind
 
 __all__ = [
     "PLANNERS",
@@ -88,7 +88,7 @@ def check_endpoints(
             goal,
             _drivable_edges(table, grid.node(*goal), grid.cols, False),
             "reaches",
-            "landing",
+            SwitchKind.LANDING,
         ),
     )
     for name, cell, drivable, verb, switch in ends:

@@ -32,7 +32,7 @@ from agpipe.errors import PlanningError
 from agpipe.planning.graph import PlanningGrid, flight_levels, flight_params
 from agpipe.planning.paths import edge_costs, node_positions
 from agpipe.planning.search.fields import flight_field, ground_field
-from agpipe.types import FloatArray
+from agpipe.types import FloatArray, SwitchKind
 
 __all__ = [
     "FitnessContext",
@@ -168,7 +168,7 @@ class Switch:
     """A switch in a node path: ``ground`` index of its ground node, ``top`` index of the highest
     node of the vertical run in its column, ``level`` that node's level."""
 
-    kind: str
+    kind: SwitchKind
     ground: int
     top: int
     level: int
@@ -270,7 +270,7 @@ def switch_problem(
     p = robot.planner
     fp = flight_params(robot, grid.cell_size_m, trap=False, allow_drive=False)
     fargs = (grid.base, grid.rows, grid.cols, levels, grid.cell_size_m, fp)
-    if sw.kind == "takeoff":
+    if sw.kind == SwitchKind.TAKEOFF:
         anchor = switches[j - 1].ground if j > 0 else 0
         far = switches[j + 1]  # the landing of this flight
         ground_source = int(nodes[anchor])

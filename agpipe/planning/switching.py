@@ -54,7 +54,7 @@ from agpipe.planning.switch_fitness import (
     switch_problem,
 )
 from agpipe.terrain.grid import xy
-from agpipe.types import Plan, PlanStats, SwitchPoint
+from agpipe.types import Plan, PlanStats, SwitchKind, SwitchPoint
 
 __all__ = ["SwitchFitness", "Weights", "optimise_switch_points", "r_layer"]
 
@@ -99,14 +99,14 @@ def _switches(nodes: IntArray, n: int, levels: int) -> list[Switch]:
                 if (nodes[top] - n) % levels == levels - 1:
                     break
                 top += 1
-            out.append(Switch("takeoff", i, top, int((nodes[top] - n) % levels)))
+            out.append(Switch(SwitchKind.TAKEOFF, i, top, int((nodes[top] - n) % levels)))
         else:  # landing: flight i -> ground i+1; the descent run ends at i
             top = i
             while top - 1 >= 0 and nodes[top - 1] == nodes[top] + 1:
                 if (nodes[top] - n) % levels == levels - 1:
                     break
                 top -= 1
-            out.append(Switch("landing", i + 1, top, int((nodes[top] - n) % levels)))
+            out.append(Switch(SwitchKind.LANDING, i + 1, top, int((nodes[top] - n) % levels)))
     return out
 
 
@@ -123,7 +123,7 @@ def _splice(
     row, col, level = chosen
     cell = row * grid.cols + col
     sw = switches[j]
-    if sw.kind == "takeoff":
+    if sw.kind == SwitchKind.TAKEOFF:
         anchor = switches[j - 1].ground if j > 0 else 0
         far = switches[j + 1]
         drive = follow_links(problem.ground_link, cell, problem.ground_source)[::-1]

@@ -24,7 +24,7 @@ from agpipe.calibration.records import (
     ModeSeries,
 )
 from agpipe.energy.measured import battery_power_w
-from agpipe.types import FloatArray, Mode
+from agpipe.types import FloatArray, Mode, SwitchKind
 
 __all__ = [
     "MeasuredPower",
@@ -85,7 +85,7 @@ class SwitchObservation:
     """Measured energy (J) of one transition of the run, from ``t0_s`` to ``t1_s``."""
 
     run_id: str
-    kind: str  # "takeoff" (before flying) | "landing" (after flying) | "switch"
+    kind: str  # a SwitchKind (takeoff before flying, landing after) or "switch" (other modes)
     t0_s: float
     t1_s: float
     energy_j: float
@@ -272,9 +272,9 @@ def switch_observations(
         before = int(codes[i - 1]) if i > 0 else -1
         after = int(codes[i + 1])
         kind = (
-            "takeoff"
+            SwitchKind.TAKEOFF
             if after == Mode.FLY.code
-            else "landing"
+            else SwitchKind.LANDING
             if before == Mode.FLY.code
             else "switch"
         )

@@ -22,7 +22,7 @@ from agpipe.calibration.records import CalibrationOptions, RunStreams
 from agpipe.calibration.screening import RunScreen
 from agpipe.config import RobotKind
 from agpipe.terrain import TerrainLayers
-from agpipe.types import FloatArray, Mode, Terrain
+from agpipe.types import FloatArray, Mode, SwitchKind, Terrain
 
 __all__ = ["drive_track", "spin_up_on_ground", "switch_places"]
 
@@ -110,7 +110,7 @@ def switch_places(
     fly = modes.codes == Mode.FLY.code
     places = []
     for i in np.flatnonzero(fly[1:] != fly[:-1]) + 1:
-        kind = "takeoff" if fly[i] else "landing"
+        kind = SwitchKind.TAKEOFF if fly[i] else SwitchKind.LANDING
         t = np.array([modes.t_s[i]])
         slope = float("nan")
         if terrain is not None and layers is not None:
