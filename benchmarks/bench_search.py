@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 import pyastar2d
+from generic import generic_edge_table, generic_flight_params, generic_ground_params
 from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 from skimage.graph import MCP_Geometric
@@ -55,14 +56,12 @@ from skimage.graph import MCP_Geometric
 from agpipe.config import RobotParams
 from agpipe.planning.graph import (
     Workspace,
-    generic_flight_params,
-    generic_ground_params,
     prepare,
 )
 from agpipe.planning.planners import plan_path
 from agpipe.planning.reference import table_to_csr
 from agpipe.planning.search import ground, layered, params
-from agpipe.planning.search.edges import generic_edge_table, least_edge
+from agpipe.planning.search.edges import least_edge
 from agpipe.terrain.dem import load_dem
 
 REPO = Path(__file__).resolve().parents[1]
@@ -343,7 +342,7 @@ def bench_cli() -> dict[str, Any]:
             cpus.append(usage.ru_utime + usage.ru_stime)
         import pyarrow.parquet as pq
 
-        plan_s = float(pq.read_table(Path(tmp) / "summary.parquet")["plan_time_s"][0].as_py())
+        plan_s = float(pq.read_table(Path(tmp) / "timings.parquet")["plan_time_s"][0].as_py())
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", "pass"], check=True)
     bare = time.perf_counter() - t0

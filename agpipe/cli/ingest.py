@@ -11,6 +11,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from agpipe.batch.errors import SchedulerLostError
 from agpipe.cli.options import OutDirOpt, fail, handle_errors
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
@@ -43,16 +44,18 @@ def ingest(
         str,
         typer.Option(
             "--profile",
-            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, table, or a profile "
-            "TOML file (see docs/ingest.md; a table profile maps CSV/Parquet columns).",
+            help="Topic profile: auto (detect per log), ros, px4-ros2, ulog, ardupilot, table, "
+            "or a profile TOML file (see docs/ingest.md; a table profile maps CSV/Parquet "
+            "columns).",
         ),
     ] = "auto",
     fly_height_m: Annotated[
         float,
         typer.Option(
             "--fly-height",
-            help="Mode inference without a mode topic or land detector: height above the start "
-            "(m) above which the robot counts as flying.",
+            help="Mode inference without a mode topic or land detector: height above the "
+            "take-off point (m) above which the robot counts as flying (with the vertical speed "
+            "and the IMU; see docs/ingest.md, Mode).",
             min=0.0,
         ),
     ] = ModeInference.fly_height_m,
@@ -137,6 +140,12 @@ def ingest(
                 f"interrupted after {len(done)} runs; they are in {out / 'runs.parquet'}, run "
                 "again with --resume to finish",
                 ExitStatus.INTERRUPTED,
+            ) from None
+        except SchedulerLostError as err:
+            raise fail(
+                f"{err}; the {len(done)} runs ingested so far are in {out / 'runs.parquet'}: "
+                "run again with --resume on a running scheduler to finish",
+                ExitStatus.NOT_OK,
             ) from None
     failures = [IngestFailure(p, str(err)) for p, err in found.rejected] + list(result.failures)
     if not quiet:

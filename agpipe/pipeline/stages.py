@@ -76,7 +76,7 @@ class StageKind:
 
 @dataclass(frozen=True)
 class IngestParams:
-    """``profile``: auto, ros, px4-ros2, ulog or a profile TOML path."""
+    """``profile``: auto, ros, px4-ros2, ulog, ardupilot or a profile TOML path."""
 
     profile: str = "auto"
 
@@ -181,6 +181,9 @@ class InlinePool:
 
     def worker_lost(self, err: BaseException) -> bool:
         return False
+
+    def lost(self) -> str | None:
+        return None
 
     def close(self, *, cancel: bool) -> None:
         return None
