@@ -31,11 +31,14 @@ __all__ = [
     "atomic_path",
     "clean_stale_staging",
     "ensure_output_dir",
+    "ensure_output_file",
     "exclusive_lock",
+    "folder_lock",
     "publish_dir",
     "replace_file",
     "save_traceback",
     "staging_path",
+    "write_error",
 ]
 
 _STAGING = re.compile(r"^\.(?P<name>.+)\.(?:partial|old|tmp)-(?P<pid>\d+)-[0-9a-f]+(?:\.tmp)?$")
@@ -54,6 +57,27 @@ def staging_path(target: Path, kind: str = "partial") -> Path:
     return target.with_name(f".{target.name}.{kind}-{_token()}{suffix}")
 
 
+# What a write can meet that is the disk's or the path's fault, not agpipe's.
+_WRITE_ERRNOS = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.ENAMETOOLONG, errno.EROFS, errno.EIO}
+)
+
+
+def write_error(err: OSError, target: Path) -> OSError:
+    """``err``, met writing ``target``, as the error to raise: an
+    :class:`~agpipe.errors.OutputError` that names ``target`` and the reason (``No space left
+    on device``) when the disk or the path is at fault, else ``err`` itself (a bug)."""
+    if isinstance(err, OutputError):
+        return err
+    cause: BaseException | None = err
+    while cause is not None:  # a writer's own OSError may wrap the system's (as its cause)
+        code = getattr(cause, "errno", None)
+        if isinstance(cause, OSError) and code in _WRITE_ERRNOS:
+            return OutputError(f"could not write {target}: {os.strerror(code)}")
+        cause = cause.__cause__ or cause.__context__
+    return err
+
+
 def replace_file(source: Path, target: Path) -> None:
     """Rename ``source`` over ``target`` atomically (both in one folder)."""
     os.replace(source, target)
@@ -65,15 +89,22 @@ def atomic_path(target: Path) -> Iterator[Path]:
 
     The temporary file lives in the same folder (so ``os.replace`` is atomic) and is removed
     if the body raises, leaving any earlier ``target`` untouched. The folder is created if
-    missing.
+    missing. A full disk, a name too long or a read-only file system is an
+    :class:`~agpipe.errors.OutputError` naming ``target`` (:func:`write_error`).
     """
-    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = staging_path(target, "tmp")
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
         os.replace(tmp, target)
+    except OSError as err:
+        failure = write_error(err, target)
+        if failure is err:
+            raise
+        raise failure from err
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -91,6 +122,31 @@ def exclusive_lock(lock: Path, busy: Exception) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+FOLDER_LOCK = Path(".agpipe") / "lock"
+"""The lock file of an output folder, relative to it (held by plan, plan-batch and ingest)."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, option: str = "--out") -> Iterator[None]:
+    """Own the output folder ``folder`` for the body: one writer at a time. ``plan``,
+    ``plan-batch`` and ``ingest`` all take this lock, so two of them never interleave their files
+    or overwrite each other's index. A second writer is refused at once with an
+    :class:`~agpipe.errors.OutputError` naming the folder and the lock file (exit 2), rather
+    than left waiting on a batch that may take hours."""
+    lock = folder / FOLDER_LOCK
+    busy = OutputError(
+        f"{option} {folder}: another agpipe process is writing this folder (it holds {lock}); "
+        "wait for it to finish, or choose another folder"
+    )
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        lock.touch()
+    except OSError as err:
+        raise OutputError(f"{option} {folder}: cannot create {lock} ({_describe(err)})") from err
+    with exclusive_lock(lock, busy):
+        yield
 
 
 def _remove(path: Path) -> None:
@@ -155,20 +211,60 @@ def _describe(err: OSError) -> str:
     return err.strerror or str(err)
 
 
+def _stat_problem(path: Path) -> str:
+    """Why ``path`` cannot be looked at ("" when it exists or simply does not): a name too long,
+    a symlink loop, a component that is a file, no permission."""
+    try:
+        os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):  # the caller names the file in the way
+        return ""
+    except OSError as err:
+        return _describe(err)
+    return ""
+
+
 def ensure_output_dir(path: Path, option: str = "--out", *, create: bool = False) -> Path:
     """Prove, before any work starts, that the output folder ``path`` can take files: it is a
     folder, or can be created as one, on a writable, real file system. Raises
-    :class:`~agpipe.errors.OutputError` naming ``option`` and the path when it is an existing
-    file, lies under /proc, /sys or /dev, or is not writable. Nothing is left behind unless
-    ``create`` (then the folder is made, and stale staging folders of dead runs removed)."""
+    :class:`~agpipe.errors.OutputError` naming ``option`` and the path when it is empty, an
+    existing file, lies under /proc, /sys or /dev, has a name too long or a symlink loop, or is
+    not writable (a read-only mount, an immutable folder, no permission). Nothing is left
+    behind unless ``create`` (then the folder is made, and stale staging folders of dead runs
+    removed)."""
+    return _ensure_dir(path, f"{option} {path}", create=create)
+
+
+def ensure_output_file(path: Path, option: str = "--out") -> Path:
+    """As :func:`ensure_output_dir` for a file to write at ``path`` (its folder must take a
+    file; ``path`` must not be an existing folder)."""
     where = f"{option} {path}"
+    if not str(path).strip():
+        raise OutputError(f"{option}: an empty path is not an output")
+    problem = _stat_problem(path)
+    if problem:
+        raise OutputError(f"{where}: {problem}")
+    if path.is_dir():
+        raise OutputError(f"{where}: is an existing folder, not a file")
+    _ensure_dir(path.parent, where, create=False, named=False)
+    return path
+
+
+def _ensure_dir(path: Path, where: str, *, create: bool, named: bool = True) -> Path:
+    """The checks of :func:`ensure_output_dir`; ``where`` names the option and the path the
+    user gave, which is ``path`` itself when ``named``, a file in it otherwise."""
+    if not str(path).strip():
+        raise OutputError(f"{where.split()[0]}: an empty path is not an output")
     resolved = path.absolute()
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, RuntimeError):
         resolved = path.resolve()
     if any(resolved == root or root in resolved.parents for root in _VIRTUAL_ROOTS):
         raise OutputError(f"{where}: is inside a kernel file system; choose a folder on disk")
+    problem = _stat_problem(path)
+    if problem:
+        raise OutputError(f"{where}: {problem}")
     if path.exists() and not path.is_dir():
-        raise OutputError(f"{where}: is an existing file, not a folder")
+        what = "is an existing file" if named else f"{path} is a file"
+        raise OutputError(f"{where}: {what}, not a folder")
     existing = path
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent

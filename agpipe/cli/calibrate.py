@@ -7,14 +7,25 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from agpipe.calibration import CalibrationOptions, CalibrationOutput, calibrate_paths
-from agpipe.cli.options import CellSizeOpt, ResolutionOpt, fail, handle_errors
-from agpipe.files import ensure_output_dir
+from agpipe.cli.options import (
+    CellSizeOpt,
+    ResolutionOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    fail,
+    handle_errors,
+    number,
+    one_line,
+    out_path,
+    stderr_console,
+)
+from agpipe.files import ensure_output_dir, ensure_output_file
 from agpipe.logs import IngestFailure, LogPath, RunRecord
 from agpipe.logs.parallel import ingest_pool
+from agpipe.ranges import CELL_SIZE_M, PERCENTILE
 from agpipe.run_facts import parse_runs_map
 
 __all__ = ["calibrate", "register"]
@@ -43,7 +54,7 @@ def calibrate(
         ),
     ],
     out: Annotated[
-        Path, typer.Option("--out", help="Robot TOML to write (atomically).", dir_okay=False)
+        Path, typer.Option("--out", help="Robot TOML to write (atomically).", parser=out_path)
     ],
     prior: Annotated[
         Path | None,
@@ -67,7 +78,7 @@ def calibrate(
     resolution: ResolutionOpt = None,
     report: Annotated[
         Path | None,
-        typer.Option("--report", help="Folder for report.md and the power plots.", file_okay=False),
+        typer.Option("--report", help="Folder for report.md and the power plots.", parser=out_path),
     ] = None,
     profile: Annotated[
         str,
@@ -78,8 +89,8 @@ def calibrate(
         typer.Option(
             "--drive-step",
             help="Planner grid step in metres (default: the DEM's cell size); needed for a "
-            "per-step standby energy and for the turn limit.",
-            min=0.0,
+            f"per-step standby energy and for the turn limit; {CELL_SIZE_M.text()}.",
+            parser=number(CELL_SIZE_M),
         ),
     ] = None,
     imu_mount: Annotated[
@@ -94,9 +105,8 @@ def calibrate(
         float,
         typer.Option(
             "--percentile",
-            help="Percentile of the sustained angles that becomes a limit.",
-            min=0.0,
-            max=100.0,
+            help=f"Percentile of the sustained angles that becomes a limit, {PERCENTILE.text()}.",
+            parser=number(PERCENTILE),
         ),
     ] = CalibrationOptions.limit_percentile,
     holdout: Annotated[
@@ -134,14 +144,8 @@ def calibrate(
         ),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary.")] = False,
-    workers: Annotated[
-        int | None,
-        typer.Option("--workers", help="Local processes reading logs (default: all cores).", min=1),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option("--scheduler", help="Read logs on the Dask cluster at tcp://HOST:PORT."),
-    ] = None,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
 ) -> None:
     """Fit the energy model (motor efficiency, drag, rolling friction, standby, switch energy)
     by robust least squares on the measured power of every run, and the M-index limits (pitch,
@@ -158,14 +162,16 @@ def calibrate(
     """
     if runs_map is not None and runs_csv is None:
         raise fail("--runs-map says how to read a --runs CSV; give --runs too")
-    ensure_output_dir(out.parent)  # before any log is read
+    ensure_output_file(out)  # before any log is read
+    if report is not None:
+        ensure_output_dir(report, "--report")
     options = CalibrationOptions(
         drive_step_m=drive_step, imu_mount_rpy_deg=_mount(imu_mount), limit_percentile=percentile
     )
-    console = Console(stderr=True, quiet=quiet)
+    console = stderr_console(quiet=quiet)
     with Progress(
         SpinnerColumn(),
-        TextColumn("[progress.description]{task.description}"),
+        TextColumn("{task.description}", markup=False),
         TimeElapsedColumn(),
         console=console,
         transient=True,
@@ -196,7 +202,7 @@ def calibrate(
             pool=ingest_pool(workers, scheduler),
         )
     for failure in (*output.failures, *output.warnings):
-        typer.echo(f"warning: {failure}", err=True)
+        typer.echo(f"warning: {one_line(failure)}", err=True)
     result = output.result
     typer.echo(result.screen_summary, err=True)
     for line in result.contradictions:

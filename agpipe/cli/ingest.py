@@ -8,10 +8,18 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from agpipe.cli.options import OutDirOpt, fail, handle_errors
+from agpipe.batch.errors import SchedulerLostError
+from agpipe.cli.options import (
+    OutDirOpt,
+    SchedulerOpt,
+    fail,
+    handle_errors,
+    number,
+    one_line,
+    stderr_console,
+)
 from agpipe.errors import ExitStatus
 from agpipe.files import ensure_output_dir
 from agpipe.logs.formats import LogPath, discover_logs
@@ -23,6 +31,7 @@ from agpipe.logs.ingest import (
 )
 from agpipe.logs.modes import ModeInference
 from agpipe.logs.parallel import ingest_paths, ingest_pool
+from agpipe.ranges import FLY_HEIGHT_M, WORKERS
 
 __all__ = ["ingest", "register"]
 
@@ -54,8 +63,8 @@ def ingest(
             "--fly-height",
             help="Mode inference without a mode topic or land detector: height above the "
             "take-off point (m) above which the robot counts as flying (with the vertical speed "
-            "and the IMU; see docs/ingest.md, Mode).",
-            min=0.0,
+            f"and the IMU; see docs/ingest.md, Mode), {FLY_HEIGHT_M.text()}.",
+            parser=number(FLY_HEIGHT_M),
         ),
     ] = ModeInference.fly_height_m,
     workers: Annotated[
@@ -63,18 +72,11 @@ def ingest(
         typer.Option(
             "--workers",
             help="Local worker processes, one log per task (default: all cores; 1 reads the "
-            "logs one after the other in one worker).",
-            min=1,
+            f"logs one after the other in one worker), {WORKERS.text()}.",
+            parser=number(WORKERS),
         ),
     ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            help="Read the logs on an existing Dask cluster at this address (tcp://HOST:PORT); "
-            "its workers must see the logs and OUT at the same paths.",
-        ),
-    ] = None,
+    scheduler: SchedulerOpt = None,
     resume: Annotated[
         bool,
         typer.Option(
@@ -105,11 +107,11 @@ def ingest(
     found = discover_logs(paths, tables=chosen is not None and chosen.table is not None)
     logs = without_facts_tables(found.logs, chosen)
     ensure_output_dir(out)  # before any log is read
-    console = Console(stderr=True, quiet=quiet)
+    console = stderr_console(quiet=quiet)
     done: list[RunRecord] = []
 
     with Progress(
-        TextColumn("[progress.description]{task.description}"),
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
@@ -140,6 +142,12 @@ def ingest(
                 "again with --resume to finish",
                 ExitStatus.INTERRUPTED,
             ) from None
+        except SchedulerLostError as err:
+            raise fail(
+                f"{err}; the {len(done)} runs ingested so far are in {out / 'runs.parquet'}: "
+                "run again with --resume on a running scheduler to finish",
+                ExitStatus.NOT_OK,
+            ) from None
     failures = [IngestFailure(p, str(err)) for p, err in found.rejected] + list(result.failures)
     if not quiet:
         for run in done:
@@ -152,11 +160,11 @@ def ingest(
                 f"{counts}{missing}{warned}{notices}"
             )
             for warning in run.warnings:
-                typer.echo(f"  warning: {warning}")
+                typer.echo(f"  warning: {one_line(warning)}")
         skipped = f", {len(result.unchanged)} unchanged (resume)" if result.unchanged else ""
         typer.echo(f"{len(done)} runs in {out / 'runs.parquet'}{skipped}")
     for failure in failures:
-        typer.echo(f"error: {failure.reason}", err=True)
+        typer.echo(f"error: {one_line(failure.reason)}", err=True)
     if any(f.internal for f in failures):
         raise typer.Exit(ExitStatus.INTERNAL)
     if failures:

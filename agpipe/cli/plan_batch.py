@@ -25,14 +25,27 @@ from agpipe.batch import (
     DaskPool,
     ProcessPool,
     RowOutcome,
+    SchedulerLostError,
     WorkerPool,
     local_cores,
     run_batch,
 )
-from agpipe.cli.options import OutDirOpt, RiskOpt, fail, handle_errors
+from agpipe.cli.options import (
+    OutDirOpt,
+    RiskOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    fail,
+    handle_errors,
+    number,
+    rate_option,
+    stderr_console,
+)
 from agpipe.energy.band import NO_BAND_NOTE
+from agpipe.errors import ExitStatus, OutputError
 from agpipe.files import ensure_output_dir
 from agpipe.outputs.timeline import DEFAULT_RATE_HZ, check_rate
+from agpipe.ranges import TASK_TIMEOUT_S
 
 __all__ = ["ProgressDisplay", "band_line", "plan_batch", "register", "report_line"]
 
@@ -139,18 +152,8 @@ def plan_batch(
         ),
     ],
     out: OutDirOpt,
-    workers: Annotated[
-        int | None,
-        typer.Option("--workers", help="Local worker processes (default: all cores).", min=1),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            help="Run on an existing Dask cluster at this address (tcp://HOST:PORT); its "
-            "workers must see the DEMs and DIR at the same paths.",
-        ),
-    ] = None,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
     resume: Annotated[
         bool,
         typer.Option(
@@ -165,21 +168,31 @@ def plan_batch(
         bool, typer.Option("--no-mcap", help="Do not write DIR/mcap/<id>.mcap.")
     ] = False,
     rate: Annotated[
+        float, rate_option("each plan's timeline in the MCAP and .rrd files")
+    ] = DEFAULT_RATE_HZ,
+    task_timeout: Annotated[
         float,
         typer.Option(
-            "--rate",
-            help="Playback rate (Hz) of each plan's timeline in the MCAP and .rrd files.",
+            "--task-timeout",
+            help="Seconds a scenario may go without a result after it was handed to a worker "
+            "before it is handed to another (the first worker may be hung or stopped); a "
+            "second timeout makes it an error row that --resume tries again; "
+            f"{TASK_TIMEOUT_S.text()}.",
+            parser=number(TASK_TIMEOUT_S),
         ),
-    ] = DEFAULT_RATE_HZ,
+    ] = BatchOptions.task_timeout_s,
     risk: RiskOpt = None,
 ) -> None:
-    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, in CSV
-    order), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet and DIR/mcap/ID.mcap.
+    """Plan every row of SCENARIOS and write DIR/summary.parquet (one row per CSV row, sorted by
+    scenario id), DIR/waypoints/scenario_id=ID/, DIR/switch_points.parquet, DIR/timings.parquet
+    (the planning times) and DIR/mcap/ID.mcap. The same inputs give the same bytes in all but
+    timings.parquet, on any number of workers and after any --resume.
 
     Each scenario's files are written as it finishes, so an interrupted batch keeps them and
     --resume finishes it. A bad row or a failed plan is a summary row with its status and
     reason; the others are still planned. Exit status 0 when every row is ok, 1 when some row is
-    infeasible or an error, 2 on a bad CSV file or options, 130 when interrupted.
+    infeasible or an error or the Dask scheduler was lost midway (the finished rows are kept;
+    --resume finishes), 2 on a bad CSV file or options, 130 when interrupted.
     """
     if scheduler is not None and workers is not None:
         raise fail("--workers sets local processes; a --scheduler cluster has its own workers")
@@ -195,16 +208,29 @@ def plan_batch(
         write_mcap=not no_mcap,
         write_rrd=rerun,
         rate_hz=check_rate(rate),
+        task_timeout_s=task_timeout,
         warm_up=scheduler is None,  # a Dask cluster's workers have their own caches
         risk=risk,
     )
-    console = Console(stderr=True, soft_wrap=True, highlight=False)
+    console = stderr_console()
     try:
         with ProgressDisplay(console) as display:
             report = run_batch(scenarios, out, factory, options, display)
     except KeyboardInterrupt:
         raise fail(
             "interrupted; finished scenarios are kept, run again with --resume", 130
+        ) from None
+    except OutputError as err:  # a full disk: some rows are not written
+        raise fail(
+            f"{err}; the scenarios finished before it are kept, free some space and run "
+            "again with --resume",
+            ExitStatus.NOT_OK,
+        ) from err
+    except SchedulerLostError as err:
+        raise fail(
+            f"{err}; the scenarios finished so far are kept in {out}: run again with --resume "
+            "on a running scheduler to finish",
+            ExitStatus.NOT_OK,
         ) from None
     typer.echo(report_line(report))
     if report.interrupted:

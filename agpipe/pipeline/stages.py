@@ -15,13 +15,15 @@ import csv
 import dataclasses
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agpipe.addresses import check_scheduler_address
 from agpipe.csvfile import read_csv_table
 from agpipe.errors import PipelineError, ScenarioError
 from agpipe.files import atomic_path
+from agpipe.ranges import CELL_SIZE_M, DISTANCE_M, PERCENTILE, WORKERS
 
 __all__ = [
     "STAGE_KINDS",
@@ -99,10 +101,10 @@ class CalibrateParams:
     CRS (0: none); ``resolution_m``: resample the DEM to this cell (0: as it is)."""
 
     profile: str = "auto"
-    percentile: float = 0.0
-    drive_step_m: float = 0.0
-    cell_size_m: float = 0.0
-    resolution_m: float = 0.0
+    percentile: float = field(default=0.0, metadata={"range": PERCENTILE})
+    drive_step_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
+    cell_size_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
+    resolution_m: float = field(default=0.0, metadata={"range": CELL_SIZE_M, "or_zero": True})
 
 
 def calibrate_step(
@@ -149,8 +151,8 @@ class PlanBatchParams:
     infeasible or an error does not fail the stage; ``risk``: ``agpipe plan-batch --risk`` (0:
     none)."""
 
-    workers: int = 0
-    scheduler: str = ""
+    workers: int = field(default=0, metadata={"range": WORKERS, "or_zero": True})
+    scheduler: str = field(default="", metadata={"check": check_scheduler_address})
     in_process: bool = False
     mcap: bool = True
     rrd: bool = False
@@ -181,6 +183,9 @@ class InlinePool:
 
     def worker_lost(self, err: BaseException) -> bool:
         return False
+
+    def lost(self) -> str | None:
+        return None
 
     def close(self, *, cancel: bool) -> None:
         return None
@@ -254,6 +259,12 @@ def plan_batch_step(
     return f"{report.total} scenarios: {counts}"
 
 
+def _check_align(text: str) -> None:
+    from agpipe.compare.align import TimeRequest
+
+    TimeRequest.parse(text)
+
+
 @dataclass(frozen=True)
 class CompareStageParams:
     """``align``: auto, start or seconds; ``position``: auto, odometry or gnss;
@@ -261,9 +272,9 @@ class CompareStageParams:
     ``profile``: ingest profile of runs not found in ``ingested``; ``mcap``/``rrd``: viewer
     files per pair; ``allow_failed``: a pair that cannot be compared does not fail the stage."""
 
-    align: str = "auto"
-    position: str = "auto"
-    goal_tolerance_m: float = 0.0
+    align: str = field(default="auto", metadata={"check": _check_align})
+    position: str = field(default="auto", metadata={"choices": ("auto", "odometry", "gnss")})
+    goal_tolerance_m: float = field(default=0.0, metadata={"range": DISTANCE_M})
     profile: str = "auto"
     mcap: bool = True
     rrd: bool = True
