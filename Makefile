@@ -36,6 +36,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check agpipe tests benchmarks examples _agpipe_entry.py
 	$(BIN)/mypy
+	.ci/pytest_halves
+
+# The suite in one process (about twice the wall time of `make test`'s two halves).
+pytest: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 # Build the wheel, install it in a fresh venv outside the checkout, run the commands there.
