@@ -24,37 +24,17 @@ import os
 import shutil
 import statistics
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import pyarrow.parquet as pq
+from bench_ingest_fleet import ingest_cpu, rosbags_loop  # the same peer loop
 from rosbags.convert import convert
-from rosbags.highlevel import AnyReader
 
-from agpipe.logs import byte_readers, ingest_paths
+from agpipe.logs import byte_readers
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "logs"
 HUSKY = SHARED / "husky_outdoor_drive.bag"
-TOPICS = ("/husky_velocity_controller/odom", "/imu/data", "/fix")
-
-
-def rosbags_loop(bag: Path) -> tuple[float, int]:
-    t0 = time.process_time()
-    count = 0
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic in TOPICS]
-        for conn, _, raw in reader.messages(connections=conns):
-            reader.deserialize(raw, conn.msgtype)
-            count += 1
-    return time.process_time() - t0, count
-
-
-def ingest_cpu(bag: Path, out: Path) -> float:
-    t0 = time.process_time()
-    result = ingest_paths([bag], out)
-    assert len(result.runs) == 1, result.failures
-    return time.process_time() - t0
 
 
 def tables(out: Path) -> dict[str, Any]:
@@ -77,13 +57,13 @@ def main() -> None:
             bags = [src] + [
                 Path(shutil.copytree(src, work / f"{src.name}_{i}")) for i in range(1, args.copies)
             ]
-            rosbags_loop(bags[0])  # warm: imports, typestore code generation
+            rosbags_loop(bags[:1])  # warm: imports, typestore code generation
             ingest_cpu(bags[0], work / "warm" / storage)
             peer, ours, plain, messages = [], [], [], 0
             load0 = os.getloadavg()[0]
             for r in range(args.rounds):
                 for i, bag in enumerate(bags):
-                    s, n = rosbags_loop(bag)
+                    s, n = rosbags_loop([bag])
                     peer.append(s)
                     messages += n
                     fast_out = work / "out" / f"{storage}_{r}_{i}_fast"
